@@ -1,0 +1,26 @@
+"""User-facing errors.
+
+An :class:`MtrmapError` is a problem with the user's input or environment, phrased for a person:
+what was wrong, what was expected, what to do. The CLI prints it on one line and exits non-zero;
+any other exception is a bug and keeps its traceback.
+"""
+
+
+class MtrmapError(Exception):
+    """A bad input or missing dependency, with a message that says how to fix it."""
+
+
+class MissingArgumentError(MtrmapError):
+    """A file format lacks information (resolution, height range) the caller must supply."""
+
+
+class UnknownFormatError(MtrmapError):
+    """A path whose format no reader understands."""
+
+
+def missing_extra(package: str, extra: str) -> MtrmapError:
+    """The error for an optional dependency that is not installed."""
+    return MtrmapError(
+        f"this feature needs the optional package '{package}': "
+        f"install it with  pip install 'mtrmap[{extra}]'"
+    )

@@ -1,0 +1,63 @@
+"""Shared fixtures. Real data is read from ../shared/data beside the repository (or the folder
+named by MTRMAP_SHARED_DATA); tests that need it skip cleanly where it is absent."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("MTRMAP_SHARED_DATA", REPO.parent / "shared" / "data"))
+REAL = SHARED_DATA / "real"
+
+
+@pytest.fixture
+def real_data() -> Path:
+    if not REAL.is_dir():
+        pytest.skip(f"real data not present at {REAL}")
+    return REAL
+
+
+# Every real file with the arguments a user must give for it (documented in the data README).
+REAL_FILES = {
+    "habtools/horseshoe.rda": {},
+    "habtools/horseshoe_1cm.npz": {},
+    "habtools/horseshoe_4cm.npz": {},
+    "terrain_navigation/hinwil.tif": {},
+    "traversability_estimation/elevation_map.bag": {},
+    "grid_map/grid_map.bag": {},
+    "grid_map/grid_map_bag_ros2": {},
+    "grid_map/heightmap_generated.png": dict(
+        resolution=0.03, height_range=(-0.3, 0.4), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/elevationMap_8_139cm.png": dict(
+        resolution=0.03, height_range=(0, 1.39), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/elevationMap_9_308cm.png": dict(
+        resolution=0.03, height_range=(0, 3.08), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/elevationMap_10_277cm.png": dict(
+        resolution=0.03, height_range=(0, 2.77), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/elevationMap_11_278cm.png": dict(
+        resolution=0.03, height_range=(0, 2.78), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/realStairs_125cm.png": dict(
+        resolution=0.04, height_range=(0, 1.25), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/stepping_stones_65cm.png": dict(
+        resolution=0.04, height_range=(0, 0.65), png_layout="grid_map"
+    ),
+    "elevation_mapping_cupy/elevationMap_0_107cm.png": dict(
+        resolution=0.04, height_range=(0, 1.07), png_layout="grid_map"
+    ),
+}
+
+
+@pytest.fixture
+def rng():
+    import numpy as np
+
+    return np.random.default_rng(12345)

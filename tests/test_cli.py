@@ -1,0 +1,94 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REAL_FILES
+from mtrmap.cli import main
+from mtrmap.grid import MTrMap
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mtrmap.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_demo_writes_figure_and_summary(tmp_path):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "elevation.png").stat().st_size > 10_000
+    summary = (tmp_path / "summary.txt").read_text()
+    for feature in ("steep_slope", "narrow_path", "large_step", "rough_ground"):
+        assert feature in summary
+
+
+def test_terrain_command_same_seed_same_bytes(tmp_path):
+    args = ["terrain", "--count", "2", "--seed", "5", "--size-m", "3", "--workers", "1"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    for name in ("tile_00000.npz", "tile_00001.npz"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def real_args(opts: dict) -> list[str]:
+    args = []
+    if "resolution" in opts:
+        args += ["--resolution", str(opts["resolution"])]
+    if "height_range" in opts:
+        args += ["--height-range", *map(str, opts["height_range"])]
+    if "png_layout" in opts:
+        args += ["--png-layout", opts["png_layout"]]
+    return args
+
+
+@pytest.mark.parametrize("name", sorted(REAL_FILES))
+def test_plot_draws_every_real_file(real_data, tmp_path, name):
+    out = tmp_path / "fig.png"
+    assert main(["plot", str(real_data / name), "-o", str(out), *real_args(REAL_FILES[name])]) == 0
+    assert out.stat().st_size > 5_000
+
+
+def test_plot_draws_an_mtrmap(tmp_path, rng):
+    trav = rng.uniform(size=(8, 40, 50)).astype(np.float32)
+    trav[:, :5] = np.nan
+    mtr = MTrMap(resolution=0.04, trav=trav)
+    np.savez(tmp_path / "m.npz", trav=mtr.trav, resolution=0.04, origin=mtr.origin)
+    assert main(["plot", str(tmp_path / "m.npz"), "-o", str(tmp_path / "m.png")]) == 0
+    assert (tmp_path / "m.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["plot", "missing.npz"], "does not exist"),
+        (["plot", "{tmp}/map.xyz"], "unknown elevation-map format"),
+        (["plot", "{tmp}/nan.npz"], "no known heights"),
+        (["plot", "{tmp}/flat.png"], "resolution"),
+        (
+            ["terrain", "--out", "{tmp}/t", "--kinds", "lava", "--count", "1"],
+            "unknown terrain kind",
+        ),
+    ],
+)
+def test_bad_input_one_line_error_nonzero_exit_nothing_written(tmp_path, args, message):
+    (tmp_path / "map.xyz").write_text("x")
+    np.savez(tmp_path / "nan.npz", heights=np.full((3, 3), np.nan), resolution=0.04)
+    from PIL import Image
+
+    Image.fromarray(np.full((4, 4), 9, np.uint8)).save(tmp_path / "flat.png")
+    before = set(tmp_path.rglob("*"))
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    result = (
+        run_cli(*args, "-o", str(tmp_path / "out.png")) if args[0] == "plot" else run_cli(*args)
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+    assert set(tmp_path.rglob("*")) == before
+
+
+def test_help_explains_every_command():
+    for command in ("demo", "terrain", "plot"):
+        result = run_cli(command, "--help")
+        assert result.returncode == 0 and "usage" in result.stdout

@@ -1,0 +1,133 @@
+import numpy as np
+import pytest
+
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import npz_bytes
+from mtrmap.terrain import GENERATORS, TileConfig, generate, generate_tile, load_tile, save_tile
+from mtrmap.terrain.batch import write_tiles
+from mtrmap.terrain.showcase import showcase_scene
+
+SHAPE, RES = (120, 150), 0.04
+EXPECTED_KINDS = {
+    "flat",
+    "stairs",
+    "ramp",
+    "potholes",
+    "rugged",
+    "dunes",
+    "mountain",
+    "steep_slope",
+    "narrow_path",
+    "step",
+}
+
+
+def test_every_paper_terrain_type_is_registered():
+    assert EXPECTED_KINDS <= set(GENERATORS)
+
+
+@pytest.mark.parametrize("name", sorted(GENERATORS))
+def test_generator_is_deterministic_and_bounded(name):
+    a = generate(name, np.random.default_rng(3), SHAPE, RES)
+    b = generate(name, np.random.default_rng(3), SHAPE, RES)
+    c = generate(name, np.random.default_rng(4), SHAPE, RES)
+    assert a.shape == SHAPE and a.dtype == np.float32
+    assert np.isfinite(a).all()
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c), "a different seed must give a different terrain"
+    assert np.ptp(a) <= 2.0 + 0.05, "a single feature must fit the 2 m height range"
+
+
+@pytest.mark.parametrize("name", sorted(GENERATORS))
+def test_generator_does_not_touch_global_random_state(name):
+    np.random.seed(0)  # noqa: NPY002 - the legacy global state is what we check
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    generate(name, np.random.default_rng(1), SHAPE, RES)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
+
+
+def test_ramp_reaches_steep_angles():
+    from mtrmap.terrain.generators import RampConfig
+
+    cfg = RampConfig(slope_deg=(45.0, 45.0), height_m=(1.0, 1.0), texture_m=0.0)
+    h = generate("ramp", np.random.default_rng(0), (200, 200), RES, cfg)
+    gy, gx = np.gradient(h, RES)
+    steepest = np.degrees(np.arctan(np.hypot(gx, gy)))
+    assert np.percentile(steepest[steepest > 1], 50) == pytest.approx(45, abs=3)
+
+
+def test_narrow_path_width_is_respected():
+    from mtrmap.terrain.generators import NarrowPathConfig
+
+    cfg = NarrowPathConfig(
+        width_m=(0.6, 0.6), height_m=(0.5, 0.5), curve_m=(0, 0), modes=("path",), texture_m=0.0
+    )
+    h = generate("narrow_path", np.random.default_rng(0), (200, 200), RES, cfg)
+    raised = (h > 0.25).sum() * RES**2
+    assert raised == pytest.approx(0.6 * 200 * RES * 1.0, rel=0.5)  # width x length (rotated)
+    assert h.max() == pytest.approx(0.5)
+
+
+def test_tile_is_21m_at_4cm_within_bounds_and_reproducible():
+    cfg = TileConfig()
+    a, b = generate_tile(cfg, seed=7, index=3), generate_tile(cfg, seed=7, index=3)
+    assert a.elevation.shape == (525, 525)
+    assert a.elevation.resolution == pytest.approx(0.04)
+    h = a.elevation.heights
+    assert h.min() >= 0 and h.max() <= 2.0
+    np.testing.assert_array_equal(h, b.elevation.heights)
+    assert not np.array_equal(h, generate_tile(cfg, seed=7, index=4).elevation.heights)
+    assert set(np.unique(a.kind_map)) <= set(range(len(a.kind_names)))
+
+
+def test_tile_kinds_restrict_the_mix():
+    cfg = TileConfig(size_m=6.0, kinds=("stairs", "step"))
+    tile = generate_tile(cfg, seed=1)
+    assert set(tile.kind_at(*np.nonzero(np.ones_like(tile.kind_map)))) <= {"stairs", "step"}
+
+
+def test_unknown_kind_is_a_clear_error():
+    with pytest.raises(MtrmapError, match="known kinds"):
+        TileConfig(kinds=("lava",))
+
+
+def test_tile_file_round_trip_and_same_bytes(tmp_path):
+    cfg = TileConfig(size_m=4.0)
+    tile = generate_tile(cfg, seed=2, index=5)
+    save_tile(tile, tmp_path / "a.npz")
+    save_tile(generate_tile(cfg, seed=2, index=5), tmp_path / "b.npz")
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    back = load_tile(tmp_path / "a.npz")
+    np.testing.assert_array_equal(back.elevation.heights, tile.elevation.heights)
+    assert back.config == cfg and back.index == 5 and back.kind_names == tile.kind_names
+    with np.load(tmp_path / "a.npz") as data:
+        assert {"heights", "resolution", "origin", "generator", "config"} <= set(data.files)
+
+
+def test_npz_bytes_do_not_depend_on_time():
+    arrays = {"a": np.arange(3)}
+    assert npz_bytes(arrays) == npz_bytes(arrays)
+
+
+def test_write_tiles_is_worker_independent_and_resumes(tmp_path):
+    cfg = TileConfig(size_m=3.0)
+    one = write_tiles(tmp_path / "one", cfg, 4, seed=9, workers=1)
+    two = write_tiles(tmp_path / "two", cfg, 4, seed=9, workers=2)
+    assert [p.read_bytes() for p in one] == [p.read_bytes() for p in two]
+    one[2].unlink()
+    again = write_tiles(tmp_path / "one", cfg, 4, seed=9, workers=1)
+    assert again[2].read_bytes() == two[2].read_bytes()
+    with pytest.raises(MtrmapError, match="another config"):
+        write_tiles(tmp_path / "one", cfg, 4, seed=10)
+
+
+def test_showcase_scene_has_its_features():
+    emap, features = showcase_scene()
+    assert {f.name for f in features} == {
+        "steep_slope",
+        "narrow_path",
+        "large_step",
+        "rough_ground",
+    }
+    step = emap.crop_world(*[b for b in features if b.name == "large_step"][0].box)
+    assert np.ptp(step.heights) == pytest.approx(0.35, abs=1e-6)
