@@ -1,0 +1,125 @@
+"""The robot as plain data, and the perception geometry that follows from it (DESIGN §3).
+
+The default is an AgileX Hunter SE. Every number says where it comes from:
+
+- [spec]   AgileX Hunter SE spec sheet: chassis 820 x 640 x 310 mm, 42 kg, 50 kg payload,
+           120 mm ground clearance, climbs 30 deg and 50 mm obstacles unloaded.
+- [ros]    AgileX's ROS driver (hunter_ros): wheelbase 0.55 m, track 0.52 m, wheel radius
+           0.1375 m, 1:4 drive reduction.
+- [paper]  the MTrMap paper: 0.82 x 0.69 x 0.68 m overall with sensors.
+- [gazebo] AgileX's Gazebo model of the related Hunter 2.0: tyre friction 0.8.
+- [est]    an estimate; the reasoning is in the field's comment.
+
+Another robot is another ``RobotSpec`` (a JSON/YAML file loaded with
+:func:`mtrmap.config.load_config`), not new code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from mtrmap.errors import MtrmapError
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A wheeled ground robot with rear-wheel drive and straight-held front steering.
+
+    Body frame: x forward, y left, z up, origin at the chassis centre at axle height.
+    """
+
+    name: str = "hunter_se"
+    length_m: float = 0.82  # [spec][paper] overall length = chassis length
+    width_m: float = 0.69  # [paper] overall width, wheels included
+    height_m: float = 0.68  # [paper] with sensors
+    chassis_width_m: float = 0.64  # [spec]
+    chassis_height_m: float = 0.31  # [spec] chassis top above ground: 0.31 m
+    ground_clearance_m: float = 0.12  # [spec]
+    wheelbase_m: float = 0.55  # [ros]
+    track_m: float = 0.52  # [ros]
+    wheel_radius_m: float = 0.1375  # [ros]
+    # [est] overall width 0.69 = track 0.52 + one tyre width: 0.17 m; tread width ~0.15 m.
+    wheel_width_m: float = 0.15
+    mass_kg: float = 42.0  # [spec] unloaded
+    # [est] hub motors and tyres: rear (driven, with motor) 4.5 kg each, front 2.5 kg each.
+    rear_wheel_mass_kg: float = 4.5
+    front_wheel_mass_kg: float = 2.5
+    # [est] lidar + computer + mount that make the paper's robot 0.68 m tall; mass 4 kg at
+    # 0.5 m above ground, on top of the 42 kg.
+    sensor_mass_kg: float = 4.0
+    sensor_height_m: float = 0.50
+    # [est] battery and drive electronics sit behind the centre: body COM 5 cm behind the
+    # middle, 0.2 m above ground.
+    com_offset_x_m: float = -0.05
+    com_height_m: float = 0.20
+    tyre_friction: float = 0.8  # [gazebo]
+    # [est] per rear wheel, after the 1:4 reduction: enough for the spec's 30 deg climb with
+    # margin (42 kg x g x sin 30 x 0.1375 m / 2 wheels = 14 N m), i.e. ~5 N m at the motor.
+    max_wheel_torque_nm: float = 20.0
+    # [est] the rear hub motors run a PI speed loop, modelled as stiffness on the integrated
+    # wheel angle plus damping on wheel speed. With zero command the loop holds the wheels
+    # (a brake up to max_wheel_torque_nm); the unpowered front wheels roll freely. The
+    # gains make the drive reach 0.2 m/s within ~0.1 s on flat ground.
+    drive_stiffness_nm_per_rad: float = 300.0
+    drive_damping_nm_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        positive = ("length_m", "width_m", "wheelbase_m", "track_m", "wheel_radius_m", "mass_kg")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise MtrmapError(f"robot {name} must be positive, got {getattr(self, name)}")
+        if self.wheelbase_m >= self.length_m:
+            raise MtrmapError("robot wheelbase must be shorter than its length")
+        if self.track_m + self.wheel_width_m > self.width_m + 1e-9:
+            raise MtrmapError("robot track + wheel width must fit in its overall width")
+
+    @property
+    def front_overhang_m(self) -> float:
+        """Distance from the front axle to the front end (m)."""
+        return (self.length_m - self.wheelbase_m) / 2
+
+    @property
+    def body_mass_kg(self) -> float:
+        """Chassis mass without wheels (m)."""
+        return self.mass_kg - 2 * (self.rear_wheel_mass_kg + self.front_wheel_mass_kg)
+
+
+def circumcircle_radius(resolution_m: float) -> float:
+    """Radius r of a cell's circumcircle: res * sqrt(2) / 2 (DESIGN §3)."""
+    return resolution_m * math.sqrt(2) / 2
+
+
+def uni_patch_extent(robot: RobotSpec, resolution_m: float) -> tuple[float, float, float, float]:
+    """(u_min, u_max, v_min, v_max) in metres of the area swept while the front centre crosses
+    the circumcircle, in the heading frame (u forward, v left, origin at the cell centre)."""
+    r = circumcircle_radius(resolution_m)
+    return -r - robot.length_m, r, -robot.width_m / 2, robot.width_m / 2
+
+
+def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int = 27, multi: int = 45):
+    """Refuse patch sizes too small to hold the robot's sweep (DESIGN §3).
+
+    The uni patch (``uni`` x ``uni`` cells, centred at u = -L/2) must span the sweep's length
+    and width; the multi patch (``multi`` cells, centred on the cell) must reach the farthest
+    point any of the 8 sweeps reaches behind the cell.
+    """
+    u0, u1, v0, v1 = uni_patch_extent(robot, resolution_m)
+    side = uni * resolution_m
+    if side < (u1 - u0) or side < (v1 - v0):
+        raise MtrmapError(
+            f"uni-directional patch of {uni} cells ({side:.2f} m) cannot hold the robot's "
+            f"{u1 - u0:.2f} x {v1 - v0:.2f} m sweep at {resolution_m} m; use a larger patch"
+        )
+    reach = max(
+        max(abs(u * math.cos(t) - v * math.sin(t)), abs(u * math.sin(t) + v * math.cos(t)))
+        for t in (k * math.pi / 4 for k in range(8))
+        for u in (u0, u1)
+        for v in (v0, v1)
+    )
+    half = (multi / 2) * resolution_m  # from the cell centre to the patch's outer edge
+    if half < reach:
+        raise MtrmapError(
+            f"multi-directional patch of {multi} cells reaches {half:.2f} m but the sweeps "
+            f"reach {reach:.2f} m from the cell; use a larger patch"
+        )

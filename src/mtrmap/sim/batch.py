@@ -1,0 +1,309 @@
+"""Batch simulation into a dataset: shards, resume, local processes or Ray (DESIGN §9).
+
+The work is cut into shards of consecutive samples of one tile. A shard's samples depend only
+on (seed, tile index, config), and MuJoCo is deterministic, so a shard gives the same bytes on
+any worker and in any order; a shard file appears only when complete (atomic rename), so an
+interrupted run resumes by skipping the shard files that exist.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mtrmap import __version__
+from mtrmap.config import to_dict
+from mtrmap.data.dataset import (
+    DATASET_FORMAT,
+    MANIFEST,
+    PLAN,
+    load_dataset_tile,
+    save_dataset_tile,
+    sha256_file,
+    write_table,
+)
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.labels import LabelThresholds, label_arrays
+from mtrmap.sim.config import SimConfig
+from mtrmap.sim.plan import PlanConfig, assign_splits, samples_per_tile, tile_plan
+from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
+
+TILE_SUFFIXES = (".npz", ".tif", ".tiff")
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """Everything that determines a dataset (saved as plan.json)."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    labels: LabelThresholds = field(default_factory=LabelThresholds)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """Samples [start, stop) of tile ``tile_index``'s plan."""
+
+    root: Path
+    tile_index: int
+    split: str
+    start: int
+    stop: int
+    count: int  # samples planned for the whole tile
+    cfg: SimulateConfig
+
+    @property
+    def file(self) -> str:
+        return f"shard_t{self.tile_index:05d}_{self.start // self.cfg.plan.shard_size:04d}.parquet"
+
+    @property
+    def path(self) -> Path:
+        return self.root / "shards" / self.file
+
+
+# --- preparing a dataset folder -------------------------------------------------------------
+
+
+def find_tiles(terrains: Path) -> list[Path]:
+    """Terrain files in a folder (sorted), or the single file given."""
+    if terrains.is_file():
+        return [terrains]
+    if not terrains.is_dir():
+        raise MtrmapError(
+            f"terrain folder {terrains} does not exist (make one with mtrmap terrain)"
+        )
+    files = sorted(p for p in terrains.iterdir() if p.suffix.lower() in TILE_SUFFIXES)
+    if not files:
+        raise MtrmapError(f"{terrains} holds no terrain files (.npz / .tif); run mtrmap terrain")
+    return files
+
+
+def _read_terrain(path: Path):
+    """(elevation, kind_map, kind_names) of an mtrmap tile or any elevation map file."""
+    from mtrmap.io import load_elevation
+
+    with_kinds = path.suffix == ".npz"
+    if with_kinds:
+        with np.load(path, allow_pickle=False) as data:
+            with_kinds = "kind_map" in data.files
+    if with_kinds:
+        return load_dataset_tile(path)
+    emap = load_elevation(path)
+    return emap, np.zeros(emap.shape, np.uint8), ("unknown",)
+
+
+def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
+    """Create or re-open ``out``: copy tiles, record the plan, list every shard."""
+    plan_text = json.dumps(
+        {"format": DATASET_FORMAT, "config": to_dict(cfg)}, indent=2, sort_keys=True
+    )
+    plan_path = out / PLAN
+    if plan_path.is_file():
+        if plan_path.read_text() != plan_text + "\n":
+            raise MtrmapError(
+                f"{out} holds a dataset made with another configuration or seed; "
+                "use another --out or delete it"
+            )
+    elif out.exists() and any(out.iterdir()):
+        raise MtrmapError(f"{out} exists and is not an mtrmap dataset; choose an empty --out")
+    files = find_tiles(terrains)
+    (out / "tiles").mkdir(parents=True, exist_ok=True)
+    (out / "shards").mkdir(exist_ok=True)
+    splits = assign_splits(len(files), cfg.plan, cfg.seed)
+    per_tile = samples_per_tile(cfg.plan, len(files))
+    jobs = []
+    for index, (path, split) in enumerate(zip(files, splits, strict=True)):
+        target = out / "tiles" / f"tile_{index:05d}.npz"
+        if not target.is_file():
+            emap, kinds, names = _read_terrain(path)
+            save_dataset_tile(target, emap, kinds, names)
+        size = cfg.plan.shard_size
+        jobs += [
+            ShardJob(out, index, split, s, min(s + size, per_tile), per_tile, cfg)
+            for s in range(0, per_tile, size)
+        ]
+    names = {f"tile_{i:05d}.npz": p.name for i, p in enumerate(files)}
+    atomic_write_bytes(out / "sources.json", (json.dumps(names, indent=2) + "\n").encode())
+    if not plan_path.is_file():
+        atomic_write_bytes(plan_path, (plan_text + "\n").encode())
+    return jobs
+
+
+# --- running one shard ----------------------------------------------------------------------
+
+_WORKER_CACHE: dict[int, tuple[Rollout, np.ndarray, tuple[str, ...]]] = {}
+
+
+def _rollout_for(job: ShardJob):
+    if job.tile_index not in _WORKER_CACHE:
+        _WORKER_CACHE.clear()  # one terrain model per worker at a time
+        emap, kinds, names = load_dataset_tile(
+            job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
+        )
+        _WORKER_CACHE[job.tile_index] = (Rollout(emap, job.cfg.sim), kinds, names)
+    return _WORKER_CACHE[job.tile_index]
+
+
+def run_shard(job: ShardJob) -> dict:
+    """Simulate one shard, write its Parquet file, return its label counts."""
+    rollout, kinds, names = _rollout_for(job)
+    plan = tile_plan(
+        rollout.raw_elevation,
+        job.split,
+        job.count,
+        job.cfg.seed,
+        job.tile_index,
+        job.cfg.plan.edge_margin_m,
+    )
+    cols = {k: v[job.start : job.stop] for k, v in plan.items()}
+    outcomes = [
+        rollout.run(x, y, h)
+        for x, y, h in zip(cols["x"], cols["y"], cols["heading_rad"], strict=True)
+    ]
+    table = _table(job, cols, outcomes, kinds, names)
+    write_table(job.path, table)
+    return {"file": job.file, "counts": _counts(table["label"])}
+
+
+def _table(job, cols, outcomes, kinds, names) -> dict:
+    n = job.stop - job.start
+    table = {
+        "tile_index": np.full(n, job.tile_index, np.int32),
+        "sample_index": np.arange(job.start, job.stop, dtype=np.int64),
+        "split": [job.split] * n,
+        "row": cols["row"].astype(np.int32),
+        "col": cols["col"].astype(np.int32),
+        "x": cols["x"],
+        "y": cols["y"],
+        "heading_rad": cols["heading_rad"],
+        "direction": cols["direction"].astype(np.int8),
+        "kind": [names[k] for k in kinds[cols["row"], cols["col"]]],
+    }
+    for name in OUTCOME_FIELDS:
+        values = [getattr(o, name) for o in outcomes]
+        table[name] = values if name == "reason" else np.asarray(values)
+    table["label"] = label_arrays(table, job.cfg.labels)
+    return table
+
+
+def _counts(labels: np.ndarray) -> dict[str, int]:
+    return {
+        "traversable": int((labels == 1).sum()),
+        "non_traversable": int((labels == 0).sum()),
+        "invalid": int((labels == -1).sum()),
+    }
+
+
+# --- running many ---------------------------------------------------------------------------
+
+
+def simulate_dataset(
+    terrains: Path,
+    out: Path,
+    cfg: SimulateConfig,
+    workers: int = 0,
+    backend: str = "local",
+    address: str | None = None,
+) -> Path:
+    """Simulate every shard not yet on disk, then write the manifest. Returns ``out``."""
+    jobs = prepare(out, terrains, cfg)
+    todo = [j for j in jobs if not j.path.is_file()]
+    total = sum(j.stop - j.start for j in jobs)
+    bar = tqdm(
+        total=total,
+        initial=total - sum(j.stop - j.start for j in todo),
+        desc="simulate",
+        unit="sample",
+        smoothing=0.05,
+    )
+    balance: Counter = Counter()
+    with bar:
+        for job, result in _execute(todo, workers, backend, address):
+            balance.update(result["counts"])
+            bar.update(job.stop - job.start)
+            done = max(sum(balance.values()), 1)
+            bar.set_postfix(
+                trav=f"{balance['traversable'] / done:.0%}",
+                invalid=f"{balance['invalid'] / done:.1%}",
+            )
+    write_manifest(out, jobs, cfg)
+    return out
+
+
+def _execute(todo: list[ShardJob], workers: int, backend: str, address: str | None):
+    if backend == "ray":
+        from mtrmap.sim.ray_backend import run_on_ray
+
+        yield from run_on_ray(todo, address)
+        return
+    if backend != "local":
+        raise MtrmapError(f"unknown backend {backend!r}; use local or ray")
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or len(todo) <= 1:
+        for job in todo:
+            yield job, run_shard(job)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers) as pool:
+        yield from zip(todo, pool.map(run_shard, todo), strict=True)
+
+
+def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict:
+    """Checksum every tile and shard and write manifest.json (the dataset's table of contents)."""
+    from mtrmap.data.dataset import read_table
+
+    tiles, shards, counts = {}, [], {}
+    for job in jobs:
+        table = read_table(job.path)
+        c = _counts(table["label"])
+        shards.append(
+            {
+                "file": job.file,
+                "tile_index": job.tile_index,
+                "split": job.split,
+                "samples": job.stop - job.start,
+                "sha256": sha256_file(job.path),
+                "counts": c,
+            }
+        )
+        split_counts = counts.setdefault(job.split, Counter())
+        split_counts.update(c)
+        split_counts["samples"] += job.stop - job.start
+        if job.tile_index not in tiles:
+            path = out / "tiles" / f"tile_{job.tile_index:05d}.npz"
+            emap, _, _ = load_dataset_tile(path)
+            tiles[job.tile_index] = {
+                "index": job.tile_index,
+                "file": path.name,
+                "name": path.stem,
+                "split": job.split,
+                "shape": list(emap.shape),
+                "resolution": emap.resolution,
+                "sha256": sha256_file(path),
+            }
+    manifest = {
+        "format": DATASET_FORMAT,
+        "mtrmap_version": __version__,
+        "seed": cfg.seed,
+        "config": to_dict(cfg),
+        "counts": {k: dict(v) for k, v in counts.items()},
+        "tiles": [tiles[i] for i in sorted(tiles)],
+        "shards": shards,
+    }
+    atomic_write_bytes(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+    return manifest
+
+
+def clear(out: Path) -> None:
+    """Remove a dataset folder (used by tests and --overwrite)."""
+    shutil.rmtree(out)

@@ -1,0 +1,81 @@
+"""Typed configuration of the physics and of the rollout protocol."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mtrmap.errors import MtrmapError
+from mtrmap.robot import RobotSpec
+
+
+WHEEL_GEOMS = ("ellipsoid", "cylinder", "sphere")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo settings; the README's simulation section says why each was chosen.
+
+    Attributes:
+        timestep_s: integration step.
+        integrator, solver, cone, impratio, iterations, ls_iterations: MuJoCo options. Newton
+            with an elliptic cone needs ~50 line-search iterations or it silently stops solving.
+        wheel_geom: "ellipsoid" (tyre radius and width, rounded; default), "cylinder" (flat
+            tread: ~40 contacts on planar ground, 3-4x slower) or "sphere" (no width).
+        chassis_pool: the chassis collides with a copy of the terrain max-pooled by this factor
+            (coarser, conservative), because box-vs-fine-heightfield collision costs ~1000
+            prism tests a step while the chassis rarely touches the ground.
+        contact_margin_m: contact margin of the wheels (helps on sharp edges).
+    """
+
+    timestep_s: float = 0.005
+    integrator: str = "implicitfast"
+    solver: str = "Newton"
+    cone: str = "elliptic"
+    impratio: float = 10.0
+    iterations: int = 50
+    ls_iterations: int = 50
+    wheel_geom: str = "ellipsoid"
+    chassis_pool: int = 4
+    contact_margin_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.wheel_geom not in WHEEL_GEOMS:
+            raise MtrmapError(f"wheel_geom must be one of {WHEEL_GEOMS}, not {self.wheel_geom!r}")
+        if not 0 < self.timestep_s <= 0.02:
+            raise MtrmapError(f"timestep_s must be in (0, 0.02], got {self.timestep_s}")
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """The rollout protocol of DESIGN §5.
+
+    Attributes:
+        speed_mps: constant forward command after settling (paper: 0.2 m/s).
+        settle_time_s: longest hold with zero command before driving.
+        settle_min_s, rest_speed_mps: settling ends early once the base moves slower than
+            ``rest_speed_mps`` after at least ``settle_min_s`` (saves ~half the settle steps).
+        drive_time_s: longest drive recorded; >= the label's time limit so labels can be
+            re-derived with a longer limit without re-simulating.
+        record_hz: pose recording rate (paper: ~50 Hz).
+        drop_gap_m: the robot is placed this far above the ground.
+        abort_tilt_deg: a drive stops early once roll or pitch exceeds this (far beyond any
+            threshold a label would use).
+    """
+
+    speed_mps: float = 0.2
+    settle_time_s: float = 0.5
+    settle_min_s: float = 0.3
+    rest_speed_mps: float = 0.005
+    drive_time_s: float = 1.2
+    record_hz: float = 50.0
+    drop_gap_m: float = 0.01
+    abort_tilt_deg: float = 70.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything a simulation run needs besides terrain and samples."""
+
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)

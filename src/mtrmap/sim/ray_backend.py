@@ -1,0 +1,51 @@
+"""Running shards as Ray tasks (``--backend ray``), the same shards as the local backend.
+
+Ray is an optional extra (``pip install 'mtrmap[cluster]'``). A local Ray is bound to loopback
+with no dashboard and usage statistics off, so it never reaches for an outside address.
+"""
+
+from __future__ import annotations
+
+import os
+
+from mtrmap.errors import missing_extra
+
+
+def _ray():
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError as err:
+        raise missing_extra("ray", "cluster") from err
+    return ray
+
+
+def init_ray(address: str | None = None):
+    """Connect to ``address`` or start a local, loopback-only Ray instance."""
+    ray = _ray()
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, include_dashboard=False, logging_level="ERROR")
+        else:
+            ray.init(
+                include_dashboard=False,
+                _node_ip_address="127.0.0.1",
+                logging_level="ERROR",
+                log_to_driver=False,
+            )
+    return ray
+
+
+def run_on_ray(jobs, address: str | None = None):
+    """Yield (job, result) as Ray tasks finish; each task writes its own shard file."""
+    from mtrmap.sim.batch import run_shard
+
+    if not jobs:
+        return
+    ray = init_ray(address)
+    task = ray.remote(num_cpus=1)(run_shard)
+    pending = {task.remote(job): job for job in jobs}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            yield pending.pop(ref), ray.get(ref)

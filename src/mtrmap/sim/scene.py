@@ -1,0 +1,210 @@
+"""The MuJoCo scene: a terrain height field and the robot, generated from their specs.
+
+The model is generated as MJCF text from :class:`~mtrmap.robot.RobotSpec` and
+:class:`~mtrmap.sim.config.PhysicsConfig` (never a hand-edited file), compiled once per
+terrain, and re-used for every sample on that terrain.
+
+Collision filtering (contype / conaffinity bits): wheels touch only the fine height field;
+the chassis touches only the coarse, max-pooled copy; nothing else collides.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import maximum_filter
+
+from mtrmap.errors import missing_extra
+from mtrmap.grid import ElevationMap
+from mtrmap.robot import RobotSpec
+from mtrmap.sim.config import PhysicsConfig
+
+WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
+
+
+def import_mujoco():
+    try:
+        import mujoco
+    except ImportError as err:  # pragma: no cover - mujoco is a core dependency
+        raise missing_extra("mujoco", "sim") from err
+    return mujoco
+
+
+@dataclass(frozen=True)
+class HeightField:
+    """Terrain heights laid out for MuJoCo: vertices at cell centres, row 0 at the lowest y.
+
+    Attributes:
+        heights: (rows, cols) metres, NaN-free.
+        centre: map-frame (x, y) of the field's centre (m); half_size: (rx, ry) (m).
+        z_min, z_range: the field spans z_min .. z_min + z_range (m).
+    """
+
+    heights: np.ndarray
+    centre: tuple[float, float]
+    half_size: tuple[float, float]
+    z_min: float
+    z_range: float
+
+    @classmethod
+    def from_map(cls, emap: ElevationMap, pool: int = 1) -> HeightField:
+        """The field of ``emap``, optionally max-pooled by ``pool`` (a conservative copy)."""
+        h = np.asarray(emap.heights, np.float64)
+        if pool > 1:
+            # Max over each block and its neighbours, sampled at block centres, so the coarse
+            # surface is never below the fine one between vertices.
+            h = maximum_filter(h, size=2 * pool + 1, mode="nearest")[
+                pool // 2 :: pool, pool // 2 :: pool
+            ]
+        rows, cols = h.shape
+        step = emap.resolution * pool
+        x0, x1, y0, y1 = emap.extent
+        first = emap.resolution * (pool // 2 + 0.5)
+        cx = x0 + first + (cols - 1) * step / 2
+        cy = y0 + first + (rows - 1) * step / 2
+        z_min = float(h.min())
+        z_range = max(float(h.max()) - z_min, 1e-3)
+        return cls(h, (cx, cy), ((cols - 1) * step / 2, (rows - 1) * step / 2), z_min, z_range)
+
+    def normalised(self) -> np.ndarray:
+        """Row-major data in [0, 1], as MuJoCo's ``hfield_data`` expects."""
+        return ((self.heights - self.z_min) / self.z_range).astype(np.float32).ravel()
+
+
+def _box_inertia(mass: float, sx: float, sy: float, sz: float) -> np.ndarray:
+    return mass / 12 * np.array([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2])
+
+
+def body_inertial(robot: RobotSpec) -> tuple[np.ndarray, float, np.ndarray]:
+    """(COM in body frame, mass, diagonal inertia) of chassis + sensor payload.
+
+    Body frame origin is at axle height, so heights above ground are shifted by the wheel radius.
+    """
+    r = robot.wheel_radius_m
+    m_body, m_sensor = robot.body_mass_kg, robot.sensor_mass_kg
+    body_com = np.array([robot.com_offset_x_m, 0.0, robot.com_height_m - r])
+    sensor_com = np.array([0.0, 0.0, robot.sensor_height_m - r])
+    mass = m_body + m_sensor
+    com = (m_body * body_com + m_sensor * sensor_com) / mass
+    chassis_h = robot.chassis_height_m - robot.ground_clearance_m
+    inertia = _box_inertia(m_body, robot.length_m, robot.chassis_width_m, chassis_h)
+    for m, p in ((m_body, body_com), (m_sensor, sensor_com)):
+        d = p - com
+        inertia = inertia + m * np.array(
+            [d[1] ** 2 + d[2] ** 2, d[0] ** 2 + d[2] ** 2, d[0] ** 2 + d[1] ** 2]
+        )
+    return com, mass, inertia
+
+
+def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str) -> str:
+    front = name.startswith("front")
+    left = name.endswith("left")
+    x = (1 if front else -1) * robot.wheelbase_m / 2
+    y = (1 if left else -1) * robot.track_m / 2
+    r, w = robot.wheel_radius_m, robot.wheel_width_m
+    mass = robot.front_wheel_mass_kg if front else robot.rear_wheel_mass_kg
+    inertia = mass * np.array([(3 * r**2 + w**2) / 12, r**2 / 2, (3 * r**2 + w**2) / 12])
+    if physics.wheel_geom == "cylinder":
+        geom = f'type="cylinder" size="{r} {w / 2}" euler="{math.pi / 2} 0 0"'
+    elif physics.wheel_geom == "ellipsoid":
+        geom = f'type="ellipsoid" size="{r} {w / 2} {r}"'
+    else:
+        geom = f'type="sphere" size="{r}"'
+    return f"""
+      <body name="{name}" pos="{x} {y} 0">
+        <joint name="{name}" type="hinge" axis="0 1 0" damping="{0.02 if front else 0.0}"/>
+        <inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
+        <geom name="{name}" {geom} contype="0" conaffinity="1" condim="3"
+              friction="{robot.tyre_friction} 0.005 0.0001" margin="{physics.contact_margin_m}"/>
+      </body>"""
+
+
+def scene_xml(
+    robot: RobotSpec, physics: PhysicsConfig, fine: HeightField, coarse: HeightField
+) -> str:
+    """The MJCF text of terrain + robot. Height-field data is filled in after compiling."""
+    com, mass, inertia = body_inertial(robot)
+    chassis_h = robot.chassis_height_m - robot.ground_clearance_m
+    chassis_z = robot.ground_clearance_m - robot.wheel_radius_m + chassis_h / 2
+    rows, cols = fine.heights.shape
+    crows, ccols = coarse.heights.shape
+    wheels = "".join(_wheel_xml(robot, physics, n) for n in WHEELS)
+    # A PI wheel-speed loop: the actuator state integrates the speed command into a reference
+    # angle, and the torque is kp (reference - angle) - kd speed, clipped to the motor limit.
+    # With zero command it holds the wheel where it is (a brake, up to the torque limit).
+    kp, kd = robot.drive_stiffness_nm_per_rad, robot.drive_damping_nm_s
+    actuators = "".join(
+        f'<general name="{n}" joint="{n}" dyntype="integrator" gainprm="{kp}" '
+        f'biastype="affine" biasprm="0 {-kp} {-kd}" '
+        f'forcerange="{-robot.max_wheel_torque_nm} {robot.max_wheel_torque_nm}"/>'
+        for n in WHEELS
+        if n.startswith("rear")
+    )
+    return f"""<mujoco model="mtrmap_{robot.name}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{physics.timestep_s}" integrator="{physics.integrator}" solver="{physics.solver}"
+          cone="{physics.cone}" impratio="{physics.impratio}" iterations="{physics.iterations}"
+          ls_iterations="{physics.ls_iterations}" gravity="0 0 -9.81"/>
+  <size memory="8M"/>
+  <asset>
+    <hfield name="fine" nrow="{rows}" ncol="{cols}"
+            size="{fine.half_size[0]} {fine.half_size[1]} {fine.z_range} 0.5"/>
+    <hfield name="coarse" nrow="{crows}" ncol="{ccols}"
+            size="{coarse.half_size[0]} {coarse.half_size[1]} {coarse.z_range} 0.5"/>
+  </asset>
+  <worldbody>
+    <geom name="terrain" type="hfield" hfield="fine" pos="{fine.centre[0]} {fine.centre[1]} {fine.z_min}"
+          contype="1" conaffinity="0" friction="{robot.tyre_friction} 0.005 0.0001"/>
+    <geom name="terrain_coarse" type="hfield" hfield="coarse"
+          pos="{coarse.centre[0]} {coarse.centre[1]} {coarse.z_min}" contype="2" conaffinity="0"
+          friction="{robot.tyre_friction} 0.005 0.0001"/>
+    <body name="base" pos="0 0 1">
+      <freejoint name="root"/>
+      <inertial pos="{com[0]} {com[1]} {com[2]}" mass="{mass}"
+                diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
+      <geom name="chassis" type="box" pos="0 0 {chassis_z}"
+            size="{robot.length_m / 2} {robot.chassis_width_m / 2} {chassis_h / 2}"
+            contype="0" conaffinity="2" condim="3" friction="0.5 0.005 0.0001"/>
+      <site name="front" pos="{robot.length_m / 2} 0 0"/>{wheels}
+    </body>
+  </worldbody>
+  <actuator>{actuators}</actuator>
+</mujoco>"""
+
+
+class TerrainScene:
+    """A compiled MuJoCo model of one terrain with the robot, plus its data buffer.
+
+    Attributes:
+        model, data: MuJoCo model and data. elevation: the terrain (map frame).
+    """
+
+    def __init__(self, elevation: ElevationMap, robot: RobotSpec, physics: PhysicsConfig):
+        mujoco = import_mujoco()
+        if not np.isfinite(elevation.heights).all():
+            elevation = elevation.replace(heights=np.nan_to_num(elevation.heights, nan=0.0))
+        self.elevation, self.robot, self.physics = elevation, robot, physics
+        self.fine = HeightField.from_map(elevation)
+        self.coarse = HeightField.from_map(elevation, physics.chassis_pool)
+        self.coarse_map = _pooled_map(self.coarse, elevation.resolution * physics.chassis_pool)
+        self.model = mujoco.MjModel.from_xml_string(
+            scene_xml(robot, physics, self.fine, self.coarse)
+        )
+        self.model.hfield_data[: self.fine.heights.size] = self.fine.normalised()
+        self.model.hfield_data[self.fine.heights.size :] = self.coarse.normalised()
+        self.data = mujoco.MjData(self.model)
+        self.base_body = self.model.body("base").id
+        self.front_site = self.model.site("front").id
+        self.rear_actuators = np.arange(self.model.nu)
+
+
+def _pooled_map(field: HeightField, resolution: float) -> ElevationMap:
+    """The coarse height field as an ElevationMap (cell centres at its vertices)."""
+    rows, cols = field.heights.shape
+    origin = (
+        field.centre[0] - field.half_size[0] - resolution / 2,
+        field.centre[1] - field.half_size[1] - resolution / 2,
+    )
+    return ElevationMap.from_array(field.heights, resolution, origin)
