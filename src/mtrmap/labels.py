@@ -8,6 +8,11 @@ Thresholds are config (defaults from the paper). A sample is
   the front-end centre passes the circle's far end within ``time_s`` of the drive command, and
   its lateral offset stays under ``lateral_m``;
 - invalid (-1) if the physics failed or the pose could not be simulated.
+
+``max_settle_speed_mps`` is an optional rule beyond the paper's: a robot still sliding faster
+than this at the end of the settle is statically unsafe. The paper's rules leave it off, and
+so a rear-braked robot that slides slowly down a steep slope (under 50 cm during the settle)
+counts as descending it (README, "What makes downhill traversable").
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ class LabelThresholds:
     displacement_m: float = 0.5
     time_s: float = 0.8
     lateral_m: float = 0.06
+    max_settle_speed_mps: float | None = None
 
 
 def label_arrays(
@@ -42,6 +48,8 @@ def label_arrays(
         | (o["settle_pitch_rad"] > pitch)
         | (o["settle_displacement_m"] > th.displacement_m)
     )
+    if th.max_settle_speed_mps is not None:
+        static_bad |= o["settle_speed_mps"] > th.max_settle_speed_mps
     passed = np.nan_to_num(o["pass_time_s"], nan=np.inf) <= th.time_s
     steady = (
         (o["max_roll_rad"] < roll)

@@ -136,3 +136,35 @@ def load_dataset_tile(path: Path) -> tuple[ElevationMap, np.ndarray, tuple[str, 
             data["heights"], float(data["resolution"]), tuple(data["origin"])
         )
         return emap, data["kind_map"], tuple(str(k) for k in data["kind_names"])
+
+
+def label_balance(
+    samples: dict[str, np.ndarray], by: str = "kind"
+) -> list[tuple[str, int, float, float]]:
+    """(group, samples, traversable fraction, invalid fraction) per value of column ``by``."""
+    rows = []
+    for value in sorted(set(samples[by].tolist())):
+        sel = samples[by] == value
+        labels = samples["label"][sel]
+        rows.append(
+            (str(value), int(sel.sum()), float((labels == 1).mean()), float((labels == -1).mean()))
+        )
+    return rows
+
+
+def describe(ds: Dataset) -> str:
+    """A text report: counts per split and label, label balance per terrain type and heading."""
+    lines = [f"dataset {ds.root} ({len(ds.tiles)} tiles, seed {ds.manifest['seed']})"]
+    for split, c in ds.manifest["counts"].items():
+        lines.append(
+            f"  {split:<5} {c['samples']:>8} samples: {c['traversable']:>8} traversable, "
+            f"{c['non_traversable']:>8} non-traversable, {c['invalid']:>6} invalid"
+        )
+    samples = ds.samples()
+    for by, title in (("kind", "terrain type"), ("direction", "heading bin k")):
+        lines.append(f"  by {title}:")
+        for value, n, trav, bad in label_balance(samples, by):
+            lines.append(
+                f"    {value:<12} {n:>8} samples  {trav:6.1%} traversable  {bad:5.1%} invalid"
+            )
+    return "\n".join(lines)

@@ -119,9 +119,9 @@ def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     (out / "tiles").mkdir(parents=True, exist_ok=True)
     (out / "shards").mkdir(exist_ok=True)
     splits = assign_splits(len(files), cfg.plan, cfg.seed)
-    per_tile = samples_per_tile(cfg.plan, len(files))
     jobs = []
     for index, (path, split) in enumerate(zip(files, splits, strict=True)):
+        per_tile = samples_per_tile(cfg.plan, len(files), split)
         target = out / "tiles" / f"tile_{index:05d}.npz"
         if not target.is_file():
             emap, kinds, names = _read_terrain(path)

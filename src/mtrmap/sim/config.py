@@ -7,7 +7,6 @@ from dataclasses import dataclass, field
 from mtrmap.errors import MtrmapError
 from mtrmap.robot import RobotSpec
 
-
 WHEEL_GEOMS = ("ellipsoid", "cylinder", "sphere")
 
 
@@ -21,13 +20,14 @@ class PhysicsConfig:
             with an elliptic cone needs ~50 line-search iterations or it silently stops solving.
         wheel_geom: "ellipsoid" (tyre radius and width, rounded; default), "cylinder" (flat
             tread: ~40 contacts on planar ground, 3-4x slower) or "sphere" (no width).
-        chassis_pool: the chassis collides with a copy of the terrain max-pooled by this factor
-            (coarser, conservative), because box-vs-fine-heightfield collision costs ~1000
-            prism tests a step while the chassis rarely touches the ground.
+        chassis_pool: 1 (default): the chassis collides with the terrain itself. > 1: with a
+            copy max-pooled by this factor, which is ~30 % faster but inflates obstacles by up
+            to a block and turned ~11 % of labels non-traversable in a test (README).
+        chassis_segments: the chassis collision volume is this grid (along, across) of boxes.
         contact_margin_m: contact margin of the wheels (helps on sharp edges).
     """
 
-    timestep_s: float = 0.005
+    timestep_s: float = 0.008
     integrator: str = "implicitfast"
     solver: str = "Newton"
     cone: str = "elliptic"
@@ -35,7 +35,8 @@ class PhysicsConfig:
     iterations: int = 50
     ls_iterations: int = 50
     wheel_geom: str = "ellipsoid"
-    chassis_pool: int = 4
+    chassis_pool: int = 1
+    chassis_segments: tuple[int, int] = (2, 2)
     contact_margin_m: float = 0.0
 
     def __post_init__(self) -> None:

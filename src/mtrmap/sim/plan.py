@@ -71,8 +71,13 @@ def assign_splits(n_tiles: int, cfg: PlanConfig, seed: int) -> list[str]:
     return splits
 
 
-def samples_per_tile(cfg: PlanConfig, n_tiles: int) -> int:
-    return max(1, math.ceil(cfg.samples / n_tiles))
+def samples_per_tile(cfg: PlanConfig, n_tiles: int, split: str) -> int:
+    """Samples planned for one tile: an equal share, a multiple of 8 for val / test tiles
+    (every held-out cell is simulated at all 8 headings)."""
+    share = max(1, math.ceil(cfg.samples / n_tiles))
+    if split == "train":
+        return share
+    return max(NUM_DIRECTIONS, share // NUM_DIRECTIONS * NUM_DIRECTIONS)
 
 
 def valid_cells(emap: ElevationMap, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +110,9 @@ def tile_plan(
         heading = rng.uniform(0.0, 2 * np.pi, count)
         direction = np.rint(heading / (np.pi / 4)).astype(np.int64) % NUM_DIRECTIONS
     else:
-        n_cells = max(1, count // NUM_DIRECTIONS)
+        if count % NUM_DIRECTIONS:
+            raise MtrmapError(f"a {split} tile needs a multiple of 8 samples, got {count}")
+        n_cells = count // NUM_DIRECTIONS
         pick = np.repeat(
             rng.choice(rows.size, n_cells, replace=n_cells > rows.size), NUM_DIRECTIONS
         )

@@ -11,18 +11,27 @@ import os
 from mtrmap.errors import missing_extra
 
 
-def _ray():
+def _ray(local: bool):
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if local:
+        # Ray replaces 127.0.0.1 by the address it would use to reach other machines unless
+        # it believes it cannot form a cluster; this switch (read at import) keeps a local
+        # instance on loopback.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
         import ray
     except ImportError as err:
         raise missing_extra("ray", "cluster") from err
+    if local:
+        from ray._private import ray_constants  # imported before us: apply the switch directly
+
+        ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
 
 
 def init_ray(address: str | None = None):
     """Connect to ``address`` or start a local, loopback-only Ray instance."""
-    ray = _ray()
+    ray = _ray(local=not address)
     if not ray.is_initialized():
         if address:
             ray.init(address=address, include_dashboard=False, logging_level="ERROR")

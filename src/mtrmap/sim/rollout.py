@@ -81,7 +81,7 @@ class Rollout:
     def place(self, x: float, y: float, heading_rad: float) -> Placement:
         return place(
             self.raw_elevation,
-            self.scene.coarse_map,
+            self.scene.chassis_map,
             self.cfg.robot,
             (x, y),
             heading_rad,

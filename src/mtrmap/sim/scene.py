@@ -4,8 +4,9 @@ The model is generated as MJCF text from :class:`~mtrmap.robot.RobotSpec` and
 :class:`~mtrmap.sim.config.PhysicsConfig` (never a hand-edited file), compiled once per
 terrain, and re-used for every sample on that terrain.
 
-Collision filtering (contype / conaffinity bits): wheels touch only the fine height field;
-the chassis touches only the coarse, max-pooled copy; nothing else collides.
+Collision filtering (contype / conaffinity bits): wheels touch the terrain height field; the
+chassis touches it too (or, with ``chassis_pool > 1``, a coarse max-pooled copy); the robot's
+parts never collide with each other.
 """
 
 from __future__ import annotations
@@ -53,9 +54,10 @@ class HeightField:
         """The field of ``emap``, optionally max-pooled by ``pool`` (a conservative copy)."""
         h = np.asarray(emap.heights, np.float64)
         if pool > 1:
-            # Max over each block and its neighbours, sampled at block centres, so the coarse
-            # surface is never below the fine one between vertices.
-            h = maximum_filter(h, size=2 * pool + 1, mode="nearest")[
+            # Vertices sit every `pool` cells; each takes the max over the `pool + 1` cells
+            # around it, so a peak between two vertices is in both windows and the
+            # interpolated coarse surface is never below it.
+            h = maximum_filter(h, size=pool + 1, mode="nearest")[
                 pool // 2 :: pool, pool // 2 :: pool
             ]
         rows, cols = h.shape
@@ -121,15 +123,49 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str) -> str:
       </body>"""
 
 
+def _chassis_xml(robot: RobotSpec, physics: PhysicsConfig, affinity: int) -> str:
+    """The chassis as a grid of boxes.
+
+    One box would do geometrically, but a height field tests every prism under a geom's
+    bounding box, and a tilted 0.82 m box has a large one; a few smaller boxes cover the same
+    volume with far fewer prism tests.
+    """
+    nx, ny = physics.chassis_segments
+    h = robot.chassis_height_m - robot.ground_clearance_m
+    z = robot.ground_clearance_m - robot.wheel_radius_m + h / 2
+    sx, sy = robot.length_m / nx, robot.chassis_width_m / ny
+    boxes = []
+    for i in range(nx):
+        for j in range(ny):
+            x = -robot.length_m / 2 + (i + 0.5) * sx
+            y = -robot.chassis_width_m / 2 + (j + 0.5) * sy
+            boxes.append(
+                f'<geom name="chassis_{i}_{j}" type="box" pos="{x} {y} {z}" '
+                f'size="{sx / 2} {sy / 2} {h / 2}" contype="0" conaffinity="{affinity}" '
+                'condim="3" friction="0.5 0.005 0.0001"/>'
+            )
+    return "\n      ".join(boxes)
+
+
 def scene_xml(
-    robot: RobotSpec, physics: PhysicsConfig, fine: HeightField, coarse: HeightField
+    robot: RobotSpec, physics: PhysicsConfig, fine: HeightField, coarse: HeightField | None
 ) -> str:
     """The MJCF text of terrain + robot. Height-field data is filled in after compiling."""
     com, mass, inertia = body_inertial(robot)
-    chassis_h = robot.chassis_height_m - robot.ground_clearance_m
-    chassis_z = robot.ground_clearance_m - robot.wheel_radius_m + chassis_h / 2
     rows, cols = fine.heights.shape
-    crows, ccols = coarse.heights.shape
+    chassis = _chassis_xml(robot, physics, affinity=1 if coarse is None else 2)
+    coarse_asset = coarse_geom = ""
+    if coarse is not None:
+        crows, ccols = coarse.heights.shape
+        coarse_asset = (
+            f'<hfield name="coarse" nrow="{crows}" ncol="{ccols}" '
+            f'size="{coarse.half_size[0]} {coarse.half_size[1]} {coarse.z_range} 0.5"/>'
+        )
+        coarse_geom = (
+            f'<geom name="terrain_coarse" type="hfield" hfield="coarse" '
+            f'pos="{coarse.centre[0]} {coarse.centre[1]} {coarse.z_min}" contype="2" '
+            f'conaffinity="0" friction="{robot.tyre_friction} 0.005 0.0001"/>'
+        )
     wheels = "".join(_wheel_xml(robot, physics, n) for n in WHEELS)
     # A PI wheel-speed loop: the actuator state integrates the speed command into a reference
     # angle, and the torque is kp (reference - angle) - kd speed, clipped to the motor limit.
@@ -144,29 +180,26 @@ def scene_xml(
     )
     return f"""<mujoco model="mtrmap_{robot.name}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{physics.timestep_s}" integrator="{physics.integrator}" solver="{physics.solver}"
-          cone="{physics.cone}" impratio="{physics.impratio}" iterations="{physics.iterations}"
+  <option timestep="{physics.timestep_s}" integrator="{physics.integrator}"
+          solver="{physics.solver}" cone="{physics.cone}" impratio="{physics.impratio}"
+          iterations="{physics.iterations}"
           ls_iterations="{physics.ls_iterations}" gravity="0 0 -9.81"/>
   <size memory="8M"/>
   <asset>
     <hfield name="fine" nrow="{rows}" ncol="{cols}"
             size="{fine.half_size[0]} {fine.half_size[1]} {fine.z_range} 0.5"/>
-    <hfield name="coarse" nrow="{crows}" ncol="{ccols}"
-            size="{coarse.half_size[0]} {coarse.half_size[1]} {coarse.z_range} 0.5"/>
+    {coarse_asset}
   </asset>
   <worldbody>
-    <geom name="terrain" type="hfield" hfield="fine" pos="{fine.centre[0]} {fine.centre[1]} {fine.z_min}"
-          contype="1" conaffinity="0" friction="{robot.tyre_friction} 0.005 0.0001"/>
-    <geom name="terrain_coarse" type="hfield" hfield="coarse"
-          pos="{coarse.centre[0]} {coarse.centre[1]} {coarse.z_min}" contype="2" conaffinity="0"
+    <geom name="terrain" type="hfield" hfield="fine"
+          pos="{fine.centre[0]} {fine.centre[1]} {fine.z_min}" contype="1" conaffinity="0"
           friction="{robot.tyre_friction} 0.005 0.0001"/>
+    {coarse_geom}
     <body name="base" pos="0 0 1">
       <freejoint name="root"/>
       <inertial pos="{com[0]} {com[1]} {com[2]}" mass="{mass}"
                 diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
-      <geom name="chassis" type="box" pos="0 0 {chassis_z}"
-            size="{robot.length_m / 2} {robot.chassis_width_m / 2} {chassis_h / 2}"
-            contype="0" conaffinity="2" condim="3" friction="0.5 0.005 0.0001"/>
+      {chassis}
       <site name="front" pos="{robot.length_m / 2} 0 0"/>{wheels}
     </body>
   </worldbody>
@@ -187,13 +220,17 @@ class TerrainScene:
             elevation = elevation.replace(heights=np.nan_to_num(elevation.heights, nan=0.0))
         self.elevation, self.robot, self.physics = elevation, robot, physics
         self.fine = HeightField.from_map(elevation)
-        self.coarse = HeightField.from_map(elevation, physics.chassis_pool)
-        self.coarse_map = _pooled_map(self.coarse, elevation.resolution * physics.chassis_pool)
+        pool = physics.chassis_pool
+        self.coarse = HeightField.from_map(elevation, pool) if pool > 1 else None
+        self.chassis_map = (
+            _pooled_map(self.coarse, elevation.resolution * pool) if self.coarse else elevation
+        )
         self.model = mujoco.MjModel.from_xml_string(
             scene_xml(robot, physics, self.fine, self.coarse)
         )
         self.model.hfield_data[: self.fine.heights.size] = self.fine.normalised()
-        self.model.hfield_data[self.fine.heights.size :] = self.coarse.normalised()
+        if self.coarse is not None:
+            self.model.hfield_data[self.fine.heights.size :] = self.coarse.normalised()
         self.data = mujoco.MjData(self.model)
         self.base_body = self.model.body("base").id
         self.front_site = self.model.site("front").id

@@ -1,0 +1,201 @@
+"""Batch simulation: deterministic, worker-independent, resumable after a kill, clear errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mtrmap.data import Dataset
+from mtrmap.errors import MtrmapError
+from mtrmap.labels import LabelThresholds, label_arrays
+from mtrmap.sim.batch import SimulateConfig, simulate_dataset
+from mtrmap.sim.plan import PlanConfig, assign_splits
+from mtrmap.sim.poses import read_poses
+from mtrmap.terrain.batch import write_tiles
+from mtrmap.terrain.tile import TileConfig
+
+SMALL = TileConfig(size_m=5.0)
+
+
+@pytest.fixture(scope="module")
+def tiles(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiles")
+    write_tiles(out, SMALL, 4, seed=3, workers=1)
+    return out
+
+
+def config(samples=96, **plan):
+    return SimulateConfig(
+        plan=PlanConfig(samples=samples, shard_size=16, edge_margin_m=1.2, **plan)
+    )
+
+
+def shard_digests(root):
+    manifest = json.loads((root / "manifest.json").read_text())
+    return [(s["file"], s["sha256"]) for s in manifest["shards"]]
+
+
+def test_same_seed_same_dataset_for_any_worker_count(tiles, tmp_path):
+    a = simulate_dataset(tiles, tmp_path / "a", config(), workers=1)
+    b = simulate_dataset(tiles, tmp_path / "b", config(), workers=2)
+    assert shard_digests(a) == shard_digests(b)
+    c = simulate_dataset(
+        tiles, tmp_path / "c", SimulateConfig(plan=config().plan, seed=1), workers=2
+    )
+    assert shard_digests(a) != shard_digests(c)
+
+
+def test_splits_are_by_tile_and_held_out_tiles_use_bin_headings(tiles, tmp_path):
+    ds = Dataset(simulate_dataset(tiles, tmp_path / "d", config(), workers=2))
+    by_tile = {}
+    s = ds.samples()
+    for tile, split in zip(s["tile_index"], s["split"], strict=True):
+        by_tile.setdefault(int(tile), set()).add(split)
+    assert all(len(v) == 1 for v in by_tile.values())
+    assert {"train", "val", "test"} == set().union(*by_tile.values())
+    test = ds.samples("test")
+    np.testing.assert_allclose(test["heading_rad"], test["direction"] * np.pi / 4)
+    assert len(test["label"]) % 8 == 0
+    train = ds.samples("train")
+    assert len(np.unique(np.round(train["heading_rad"], 6))) == len(train["heading_rad"])
+    emap, _, _ = ds.tile(int(test["tile_index"][0]))
+    x, y = emap.cell_to_world(test["row"], test["col"])
+    np.testing.assert_allclose(test["x"], x)
+    np.testing.assert_allclose(test["y"], y)
+    ds.verify()
+
+
+def test_labels_can_be_rederived_from_raw_outcomes(tiles, tmp_path):
+    ds = Dataset(simulate_dataset(tiles, tmp_path / "e", config(), workers=2))
+    s = ds.samples()
+    np.testing.assert_array_equal(label_arrays(s), s["label"])
+    strict = label_arrays(s, LabelThresholds(roll_deg=5, pitch_deg=5))
+    assert (strict <= s["label"]).all() and (strict < s["label"]).any()
+
+
+def test_force_split_puts_every_tile_in_one_split(tiles, tmp_path):
+    ds = Dataset(simulate_dataset(tiles, tmp_path / "f", config(64, force_split="test")))
+    assert set(ds.samples()["split"]) == {"test"}
+
+
+def test_split_fractions_follow_the_paper():
+    splits = assign_splits(100, PlanConfig(), seed=0)
+    assert (splits.count("train"), splits.count("val"), splits.count("test")) == (70, 15, 15)
+
+
+def test_killed_run_resumes_to_the_identical_dataset(tiles, tmp_path):
+    reference = simulate_dataset(tiles, tmp_path / "ref", config(192), workers=1)
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable,
+        "-m",
+        "mtrmap",
+        "simulate",
+        "--terrains",
+        str(tiles),
+        "--out",
+        str(out),
+        "--config",
+        str(reference / "plan.json"),
+        "--workers",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "shards").glob("*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(list((out / "shards").glob("*.parquet")))
+    assert 0 < done < len(shard_digests(reference)), "the kill must land half-way"
+    assert not (out / "manifest.json").exists()
+    assert not list(out.rglob("*.tmp")) or all(p.stat().st_size >= 0 for p in out.rglob("*.tmp"))
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert shard_digests(out) == shard_digests(reference)
+    with pytest.raises(MtrmapError, match="not a finished"):
+        Dataset(tmp_path / "nowhere")
+
+
+def test_rerun_with_another_config_is_refused(tiles, tmp_path):
+    simulate_dataset(tiles, tmp_path / "g", config(32), workers=1)
+    with pytest.raises(MtrmapError, match="another configuration"):
+        simulate_dataset(tiles, tmp_path / "g", config(64), workers=1)
+
+
+def test_missing_terrain_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(MtrmapError, match="does not exist"):
+        simulate_dataset(tmp_path / "nope", tmp_path / "out", config())
+
+
+def test_tiles_of_any_size_and_resolution(tmp_path):
+    write_tiles(tmp_path / "t", TileConfig(size_m=4.0, resolution_m=0.05), 1, seed=0, workers=1)
+    ds = Dataset(simulate_dataset(tmp_path / "t", tmp_path / "d", config(24, force_split="train")))
+    assert len(ds.samples()["label"]) == 24
+    assert ds.tile(0)[0].resolution == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a,b\n1,2\n", "lacks column"),
+        ("x,y,heading_deg\n1,2,north\n", "line 2"),
+        ("x,y,heading_deg\n", "no poses"),
+        ("x,y,heading_deg\n1,nan,3\n", "finite"),
+    ],
+)
+def test_malformed_poses_file(tmp_path, text, message):
+    (tmp_path / "p.csv").write_text(text)
+    with pytest.raises(MtrmapError, match=message):
+        read_poses(tmp_path / "p.csv")
+
+
+def test_pose_mode_cli_writes_labels_and_invalid_rows(tmp_path):
+    from mtrmap.io import save_elevation
+    from mtrmap.sim import scenes
+
+    save_elevation(scenes.flat(), tmp_path / "flat.npz")
+    (tmp_path / "p.csv").write_text("x,y,heading_deg\n3.22,3.22,45\n0.05,0.05,0\n")
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mtrmap",
+            "simulate",
+            "--terrain",
+            str(tmp_path / "flat.npz"),
+            "--poses",
+            str(tmp_path / "p.csv"),
+            "--out",
+            str(tmp_path / "r.csv"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "r.csv")))
+    assert rows[0]["label"] == "1" and rows[1]["label"] == ""
+    assert "edge" in rows[1]["reason"]
+
+
+def test_ray_backend_gives_the_local_result(tiles, tmp_path):
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:  # not imported here: init_ray configures it first
+        pytest.skip("ray is not installed (pip install 'mtrmap[cluster]')")
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    local = simulate_dataset(tiles, tmp_path / "local", config(64), workers=1)
+    on_ray = simulate_dataset(tiles, tmp_path / "ray", config(64), backend="ray")
+    assert shard_digests(local) == shard_digests(on_ray)
+    import ray
+
+    assert {n["NodeManagerAddress"] for n in ray.nodes()} == {"127.0.0.1"}
+    ray.shutdown()
