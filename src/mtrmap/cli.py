@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from mtrmap.errors import MtrmapError
 
 
@@ -191,6 +193,133 @@ def cmd_info(args: argparse.Namespace) -> None:
         print("  every file matches its checksum in the manifest")
 
 
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = (
+            _merge(out[key], value)
+            if isinstance(value, dict) and isinstance(out.get(key), dict)
+            else value
+        )
+    return out
+
+
+def _stage_config(cls, section: str, args: argparse.Namespace):
+    """A stage config: defaults <- preset <- --config file <- command-line options."""
+    from mtrmap.config import from_dict, to_dict
+    from mtrmap.presets import stage
+
+    values = _merge(to_dict(cls()), stage(args.preset, section))
+    if args.config:
+        import yaml
+
+        values = _merge(values, yaml.safe_load(Path(args.config).read_text()) or {})
+    train = values["train"]
+    for name in ("epochs", "batch_size", "lr", "seed", "precision", "threads"):
+        if getattr(args, name, None) is not None:
+            train[name] = getattr(args, name)
+    if getattr(args, "max_samples", None) is not None:
+        values["max_train_samples"] = args.max_samples
+    return from_dict(cls, values, where=f"{section} config")
+
+
+def cmd_train_teacher(args: argparse.Namespace) -> None:
+    from mtrmap.config import save_config
+    from mtrmap.train.teacher import TeacherConfig, train_teacher
+
+    cfg = _stage_config(TeacherConfig, "teacher", args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "teacher_config.yaml")
+    metrics = train_teacher(Path(args.data), out, cfg, device=args.device)
+    print(f"best validation: {metrics}; checkpoints in {out}/best and {out}/last")
+
+
+def cmd_distill(args: argparse.Namespace) -> None:
+    from mtrmap.config import save_config
+    from mtrmap.train.distill import StudentConfig, distill
+
+    cfg = _stage_config(StudentConfig, "student", args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "student_config.yaml")
+    metrics = distill(Path(args.data), Path(args.teacher), out, cfg, device=args.device)
+    print(f"best validation: {metrics}; checkpoints in {out}/best and {out}/last")
+
+
+def _resolve_model(name: str | None) -> Path:
+    if name in (None, "default"):
+        from mtrmap.pretrained import pretrained_student
+
+        return pretrained_student()
+    return Path(name)
+
+
+def cmd_map(args: argparse.Namespace) -> None:
+    import time
+
+    from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
+
+    emap = _load_map_from_args(args.elevation, args)
+    mapper = MTrMapper.from_checkpoint(
+        _resolve_model(args.model), args.device, args.backend, args.threads
+    )
+    start = time.perf_counter()
+    result = mapper.map(emap, fill_holes_cells=args.fill_holes)
+    seconds = time.perf_counter() - start
+    save_mtrmap(result, Path(args.out))
+    known = np.isfinite(result.mtrmap.trav[0]).mean()
+    print(
+        f"MTrMap of {emap.describe()} in {seconds * 1000:.0f} ms ({known:.0%} of cells known, "
+        f"{int(result.filled.sum())} filled) -> {args.out}"
+    )
+    if args.png:
+        from mtrmap.viz import plot_mtrmap, save_figure
+
+        save_figure(plot_mtrmap(result.mtrmap, emap, title=Path(args.elevation).name), args.png)
+        print(f"figure -> {args.png}")
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    from mtrmap.mapping.export import export_onnx
+
+    path, diff = export_onnx(_resolve_model(args.model), Path(args.out) if args.out else None)
+    print(f"ONNX model -> {path} (max |ONNX - PyTorch| logit on a random map: {diff:.2e})")
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from mtrmap.bench import format_bench, run_bench
+
+    results = run_bench(
+        _resolve_model(args.model),
+        teacher=args.teacher,
+        json_out=args.json,
+        threads=args.threads,
+        repeats=args.repeats,
+    )
+    print(format_bench(results))
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from mtrmap.evaluate import evaluate, format_table
+
+    results = evaluate(_resolve_model(args.model), args.data, args.split, args.device, args.json)
+    print(format_table(results))
+    if args.json:
+        print(f"metrics in {args.json}")
+
+
+def cmd_encoding_stats(args: argparse.Namespace) -> None:
+    from mtrmap.data.dataset import Dataset
+    from mtrmap.models.encoding import estimate_normalisation
+
+    mu, sigma = estimate_normalisation(Dataset(args.data), limit=args.samples)
+    print(
+        f"gradient encoding over {args.data} (train split): mu = {mu:.5f} m, sigma = {sigma:.5f} m"
+    )
+    print(f"use them with: model: {{grad_mu_m: {mu:.5f}, grad_sigma_m: {sigma:.5f}}}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mtrmap",
@@ -269,6 +398,116 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dataset", help="dataset folder")
     p.add_argument("--verify", action="store_true", help="also check every file's checksum")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser(
+        "train-teacher",
+        help="train the UniTraT teacher on a dataset",
+        description="Trains UniTraT on the uni-directional patches of a dataset "
+        "(mtrmap simulate). Resumes from OUT/last after an interruption; keeps the "
+        "best validation checkpoint in OUT/best. Runs under torchrun for DDP.",
+    )
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, logs)")
+    p.add_argument("--preset", default="release", help="tiny, release (default) or paper")
+    p.add_argument("--config", help="YAML/JSON overriding TeacherConfig fields")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--batch-size", dest="batch_size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--precision", choices=("fp32", "bf16"))
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--max-samples", dest="max_samples", type=int, help="cap training samples")
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:1, ...")
+    p.set_defaults(func=cmd_train_teacher)
+
+    p = sub.add_parser(
+        "distill",
+        help="distil the teacher into the MultiTCNN student",
+        description="Computes teacher soft labels for the training cells (cached, "
+        "resumable) and trains MultiTCNN with a KL loss. Refuses to start without a "
+        "trained teacher. Resumes from OUT/last; best validation in OUT/best.",
+    )
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--teacher", required=True, help="teacher checkpoint (e.g. RUN/best)")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--preset", default="release", help="tiny, release (default) or paper")
+    p.add_argument("--config", help="YAML/JSON overriding StudentConfig fields")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--batch-size", dest="batch_size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--precision", choices=("fp32", "bf16"))
+    p.add_argument("--threads", type=int)
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=cmd_distill)
+
+    p = sub.add_parser(
+        "map",
+        help="generate an MTrMap (8 directional maps) from an elevation map",
+        description="Reads any format load_elevation reads and writes OUT.npz with "
+        "trav (8, H, W) = P(traversable) per heading k*45 deg (NaN where unknown), "
+        "resolution, origin, headings_rad, model_id and the filled-cells layer.",
+    )
+    p.add_argument("elevation", help="elevation map file")
+    p.add_argument("--out", required=True, help="MTrMap .npz to write")
+    p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
+    p.add_argument("--png", help="also draw the 8-direction figure here")
+    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument(
+        "--fill-holes",
+        dest="fill_holes",
+        type=int,
+        default=0,
+        metavar="CELLS",
+        help="fill unknown regions of up to CELLS cells before inference",
+    )
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    _add_map_reading_args(p)
+    p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("export", help="export the student to ONNX (dynamic height and width)")
+    p.add_argument("--model", default="default", help="student checkpoint, or default")
+    p.add_argument("--out", help="ONNX file (default: CKPT/student.onnx)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "bench",
+        help="measure MTrMap generation and patch classification speed",
+        description="Frames per second for 10, 15 and 20 m maps (250, 375, 500 cells "
+        "at 4 cm) with PyTorch and ONNX Runtime, the sliding-window teacher (timed "
+        "on a smaller map, scaled by cell count), patch rates and peak memory.",
+    )
+    p.add_argument("--model", default="default", help="student checkpoint, or default")
+    p.add_argument("--teacher", help="teacher checkpoint (default: the student's shipped teacher)")
+    p.add_argument("--json", help="write results here")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = all cores)")
+    p.add_argument("--repeats", type=int, default=10)
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="score a teacher or student, with the geometric baseline",
+        description="Prints a table and writes accuracy, balanced accuracy, "
+        "precision/recall per class, confusion matrix, accuracy per terrain type and "
+        "heading, and patch throughput for the model and the geometric baseline.",
+    )
+    p.add_argument("--model", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--json", help="write the metrics here")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "encoding-stats",
+        help="re-estimate the gradient-encoding normalisation",
+        description="Estimates mu and sigma of the 8 neighbour differences over "
+        "the training patches of a dataset (the paper uses mu = 0, sigma = 6.41 cm).",
+    )
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--samples", type=int, default=20000, help="patches to use")
+    p.set_defaults(func=cmd_encoding_stats)
 
     p = sub.add_parser(
         "plot",

@@ -30,7 +30,7 @@ from mtrmap.data.dataset import (
     write_table,
 )
 from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.fsutil import atomic_write_bytes, remove_stale_temporaries
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.plan import PlanConfig, assign_splits, samples_per_tile, tile_plan
@@ -118,6 +118,7 @@ def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     files = find_tiles(terrains)
     (out / "tiles").mkdir(parents=True, exist_ok=True)
     (out / "shards").mkdir(exist_ok=True)
+    remove_stale_temporaries(out / "shards")
     splits = assign_splits(len(files), cfg.plan, cfg.seed)
     jobs = []
     for index, (path, split) in enumerate(zip(files, splits, strict=True)):

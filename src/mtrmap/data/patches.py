@@ -1,0 +1,84 @@
+"""Patch extraction from tiles held in memory (DESIGN §3), vectorised over samples.
+
+- Uni-directional patch (teacher input): ``size x size`` (27) cells at the map resolution in
+  the robot's heading frame (u forward, v left, origin at the target cell centre), centred at
+  u = -L/2, v = 0, sampled bilinearly. Patch column j grows with u, row i with v, so the heading
+  is always "+col" inside a patch.
+- Multi-directional patch (student input): a plain ``size x size`` (45) crop of the map centred
+  on the cell, rows = +y, cols = +x. No rotation, no interpolation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mtrmap.errors import MtrmapError
+from mtrmap.grid import ElevationMap
+
+_CHUNK = 4096  # samples per vectorised block (bounds temporary memory)
+
+
+def uni_offsets(size: int, resolution: float, centre_u_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) in metres of every patch cell centre: (size, size) each, [row=v, col=u]."""
+    idx = (np.arange(size) - (size - 1) / 2) * resolution
+    u = centre_u_m + idx[None, :]
+    v = idx[:, None]
+    return np.broadcast_to(u, (size, size)), np.broadcast_to(v, (size, size))
+
+
+def uni_patches(
+    emap: ElevationMap,
+    x: np.ndarray,
+    y: np.ndarray,
+    heading_rad: np.ndarray,
+    size: int = 27,
+    centre_u_m: float = -0.41,
+) -> np.ndarray:
+    """(N, size, size) float32 heights (m) of the uni-directional patches of N samples.
+
+    Args:
+        x, y: target cell centres, map frame (m). heading_rad: travel heading of each sample.
+        centre_u_m: patch centre along the heading, metres (DESIGN: -L/2 of the robot).
+    Cells that fall off the map or next to unknown cells are NaN.
+    """
+    x, y, heading = (np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, heading_rad))
+    u, v = uni_offsets(size, emap.resolution, centre_u_m)
+    out = np.empty((x.size, size, size), np.float32)
+    for s in range(0, x.size, _CHUNK):
+        sl = slice(s, s + _CHUNK)
+        c, sn = np.cos(heading[sl])[:, None, None], np.sin(heading[sl])[:, None, None]
+        px = x[sl, None, None] + u * c - v * sn
+        py = y[sl, None, None] + u * sn + v * c
+        out[sl] = emap.sample_bilinear(px, py)
+    return out
+
+
+def multi_patches(
+    emap: ElevationMap, rows: np.ndarray, cols: np.ndarray, size: int = 45
+) -> np.ndarray:
+    """(N, size, size) float32 plain crops centred on cells (rows, cols); NaN off the map."""
+    if size % 2 == 0:
+        raise MtrmapError(f"multi-directional patch size must be odd, got {size}")
+    half = size // 2
+    padded = np.pad(emap.heights, half, constant_values=np.nan)
+    rows, cols = np.atleast_1d(rows).astype(np.int64), np.atleast_1d(cols).astype(np.int64)
+    idx = np.arange(size)
+    return padded[(rows[:, None] + idx)[:, :, None], (cols[:, None] + idx)[:, None, :]]
+
+
+def default_centre_u(robot_length_m: float) -> float:
+    """The uni patch centre of DESIGN §3: half a robot length behind the cell centre."""
+    return -robot_length_m / 2
+
+
+def patch_span_m(size: int, resolution: float) -> float:
+    return size * resolution
+
+
+def heading_frame(heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit forward and left vectors of a heading."""
+    return np.array([math.cos(heading_rad), math.sin(heading_rad)]), np.array(
+        [-math.sin(heading_rad), math.cos(heading_rad)]
+    )

@@ -1,0 +1,1 @@
+"""Turning elevation into traversability: the geometric baseline, MTrMap generation."""

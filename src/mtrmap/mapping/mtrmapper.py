@@ -1,0 +1,180 @@
+"""MTrMap generation with the student: an elevation map in, 8 directional maps out.
+
+    mapper = MTrMapper.from_checkpoint("runs/student/best")   # or .from_pretrained()
+    mtr = mapper(elevation_map)                              # MTrMap, trav (8, H, W)
+
+Unknown in, unknown out: a cell is NaN if any input cell of its 45 x 45 receptive field is
+unknown, or if it is within 22 cells of the map edge. ``fill_holes_cells`` fills small holes
+(connected unknown regions up to that many cells) with their nearest known heights before
+inference, and the result's ``filled`` layer marks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy import ndimage
+
+from mtrmap.errors import MtrmapError
+from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.models.multitcnn import RECEPTIVE_FIELD, traversable_probability
+from mtrmap.models.registry import load_model
+from mtrmap.train.checkpoint import read_meta
+
+HALF = RECEPTIVE_FIELD // 2
+
+
+@dataclass(frozen=True)
+class MapResult:
+    """An MTrMap plus which cells had their heights filled in (bool (H, W))."""
+
+    mtrmap: MTrMap
+    filled: np.ndarray
+
+
+def fill_small_holes(heights: np.ndarray, max_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Heights with NaN regions of at most ``max_cells`` cells set to their nearest known
+    neighbour, and the (H, W) bool mask of filled cells."""
+    unknown = np.isnan(heights)
+    filled = np.zeros_like(unknown)
+    if max_cells <= 0 or not unknown.any() or unknown.all():
+        return heights, filled
+    labels, n = ndimage.label(unknown)
+    sizes = ndimage.sum(unknown, labels, index=np.arange(1, n + 1))
+    small = np.isin(labels, np.nonzero(sizes <= max_cells)[0] + 1)
+    _, (rows, cols) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    out = heights.copy()
+    out[small] = heights[rows[small], cols[small]]
+    return out, small
+
+
+def receptive_field_unknown(unknown: np.ndarray) -> np.ndarray:
+    """(H, W) bool: cells whose 45 x 45 window touches an unknown cell or the map edge."""
+    padded = np.pad(unknown.astype(np.float32), HALF, constant_values=1.0)
+    counts = ndimage.uniform_filter(padded, RECEPTIVE_FIELD, mode="constant")[
+        HALF:-HALF, HALF:-HALF
+    ]
+    return counts > 0.5 / RECEPTIVE_FIELD**2
+
+
+class MTrMapper:
+    """Load a student once, generate MTrMaps many times (PyTorch or ONNX Runtime backend)."""
+
+    def __init__(
+        self,
+        model: torch.nn.Module | None,
+        resolution: float,
+        model_id: str = "",
+        device: str = "cpu",
+        onnx_session=None,
+        threads: int = 0,
+    ):
+        self.model, self.resolution, self.model_id = model, float(resolution), model_id
+        self.device, self.session = torch.device(device), onnx_session
+        if threads:
+            torch.set_num_threads(threads)
+
+    @classmethod
+    def from_checkpoint(
+        cls, path: str | Path, device: str = "cpu", backend: str = "torch", threads: int = 0
+    ) -> MTrMapper:
+        path = Path(path)
+        meta = read_meta(path)
+        if meta.get("kind") != "student":
+            raise MtrmapError(
+                f"{path} is a {meta.get('kind')!r} checkpoint; mapping needs a student"
+            )
+        model = load_model(path, device)
+        model_id = f"{path.name}:{meta.get('teacher_sha256', '')[:8]}"
+        session = None
+        if backend == "onnx":
+            from mtrmap.mapping.export import onnx_session
+
+            session = onnx_session(path, threads=threads)
+        elif backend != "torch":
+            raise MtrmapError(f"unknown backend {backend!r}; use torch or onnx")
+        return cls(model, meta["resolution"], model_id, device, session, threads)
+
+    @classmethod
+    def from_pretrained(
+        cls, device: str = "cpu", backend: str = "torch", threads: int = 0
+    ) -> MTrMapper:
+        """The student shipped with mtrmap (see the model card)."""
+        from mtrmap.pretrained import pretrained_student
+
+        return cls.from_checkpoint(pretrained_student(), device, backend, threads)
+
+    def logits(self, heights: np.ndarray) -> np.ndarray:
+        """(16, H - 44, W - 44) logits of a NaN-free (H, W) height array."""
+        x = np.ascontiguousarray(heights[None], np.float32)
+        if self.session is not None:
+            return self.session.run(None, {"heights": x})[0][0]
+        with torch.no_grad():
+            return self.model(torch.from_numpy(x).to(self.device)).cpu().numpy()[0]
+
+    def probabilities(self, heights: np.ndarray) -> np.ndarray:
+        """(8, H - 44, W - 44) P(traversable) of a NaN-free (H, W) height array."""
+        logits = torch.from_numpy(self.logits(heights))[None]
+        return traversable_probability(logits)[0].numpy()
+
+    def check(self, emap: ElevationMap) -> None:
+        if abs(emap.resolution - self.resolution) > 1e-6 * self.resolution:
+            raise MtrmapError(
+                f"the map has {emap.resolution:g} m cells but the model was trained at "
+                f"{self.resolution:g} m: resample it first (ElevationMap.resample, --resample "
+                f"{self.resolution:g})"
+            )
+        if min(emap.shape) < RECEPTIVE_FIELD:
+            raise MtrmapError(
+                f"the map is {emap.shape[1]} x {emap.shape[0]} cells; the model needs at least "
+                f"{RECEPTIVE_FIELD} x {RECEPTIVE_FIELD} (its receptive field)"
+            )
+        if not emap.valid.any():
+            raise MtrmapError("the map has no known heights (all NaN)")
+
+    def map(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MapResult:
+        """The MTrMap of ``emap`` (same grid), NaN where unknown; see the module docstring."""
+        self.check(emap)
+        heights, filled = fill_small_holes(emap.heights, fill_holes_cells)
+        unknown = np.isnan(heights)
+        base = np.nanmedian(heights) if unknown.any() else 0.0
+        prob = self.probabilities(np.where(unknown, base, heights))
+        trav = np.full((8, *emap.shape), np.nan, np.float32)
+        trav[:, HALF:-HALF, HALF:-HALF] = prob
+        trav[:, receptive_field_unknown(unknown)] = np.nan
+        mtr = MTrMap(
+            resolution=emap.resolution,
+            origin=emap.origin,
+            frame_id=emap.frame_id,
+            trav=trav,
+            model_id=self.model_id,
+        )
+        return MapResult(mtr, filled)
+
+    def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
+        return self.map(emap, fill_holes_cells).mtrmap
+
+
+def save_mtrmap(result: MapResult, path: str | Path) -> None:
+    """Write OUT.npz: trav (8, H, W), resolution, origin, headings_rad, channel names, model_id,
+    filled (H, W)."""
+    from mtrmap.fsutil import save_npz
+    from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD
+
+    m = result.mtrmap
+    save_npz(
+        path,
+        {
+            "trav": m.trav,
+            "resolution": np.float64(m.resolution),
+            "origin": np.asarray(m.origin, np.float64),
+            "headings_rad": HEADINGS_RAD,
+            "channels": np.array(DIRECTION_NAMES),
+            "model_id": np.array(m.model_id),
+            "frame_id": np.array(m.frame_id),
+            "filled": result.filled,
+        },
+    )

@@ -1,0 +1,51 @@
+"""Gradient encoding (DESIGN §6): 8 neighbour height differences per cell, normalised.
+
+For a (B, H, W) height patch, channel k of the (B, 8, H-2, W-2) output is
+``(h(cell + step_k) - h(cell) - mu) / sigma`` with step_k the neighbour in direction k
+(k * 45 deg counter-clockwise from +col), so the encoding is invariant to the absolute height.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+# (drow, dcol) of the neighbour in direction k: +col is k = 0, +row is k = 2.
+NEIGHBOUR_STEPS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
+DEFAULT_SIGMA_M = 0.0641  # the paper's sigma: 6.41 cm
+
+
+class GradientEncoding(nn.Module):
+    """(B, H, W) metres -> (B, 8, H - 2, W - 2) normalised neighbour differences."""
+
+    def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
+        super().__init__()
+        self.register_buffer("mu", torch.tensor(float(mu_m)))
+        self.register_buffer("sigma", torch.tensor(float(sigma_m)))
+
+    def forward(self, heights: torch.Tensor) -> torch.Tensor:
+        h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
+        rows, cols = h.shape[-2] - 2, h.shape[-1] - 2
+        centre = h[..., 1 : 1 + rows, 1 : 1 + cols]
+        diffs = [
+            h[..., 1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols] - centre
+            for dr, dc in NEIGHBOUR_STEPS
+        ]
+        return (torch.cat(diffs, dim=1) - self.mu) / self.sigma
+
+
+def neighbour_differences(heights) -> torch.Tensor:
+    """Raw (unnormalised) differences, (B, 8, H-2, W-2) metres: for statistics."""
+    return GradientEncoding(0.0, 1.0)(torch.as_tensor(heights, dtype=torch.float32))
+
+
+def estimate_normalisation(ds, limit: int = 20000, size: int = 27) -> tuple[float, float]:
+    """(mu, sigma) in metres of the neighbour differences over a dataset's training patches."""
+    from mtrmap.evaluate import _robot
+    from mtrmap.train.teacher import split_patches
+
+    patches, _, _ = split_patches(ds, "train", size, _robot(ds), limit=limit)
+    g = neighbour_differences(patches).numpy()
+    g = g[np.isfinite(g)]
+    return float(g.mean()), float(g.std())

@@ -1,0 +1,100 @@
+"""UniTraT, the transformer teacher (DESIGN §6).
+
+heights (B, 27, 27)
+  -> gradient encoding (B, 8, 25, 25)
+  -> tokens: one per position (625, paper) or per k x k token patch ((25/k)^2)
+  -> linear projection to D (128) + learnable positional embedding
+  -> [traversability token] + tokens -> 3 pre-norm transformer encoder layers
+  -> MLP head on the traversability token -> logits (B, 2): (traversable, non-traversable)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from mtrmap.errors import MtrmapError
+from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding
+
+
+@dataclass(frozen=True)
+class UniTraTConfig:
+    """UniTraT hyper-parameters.
+
+    Attributes:
+        patch_cells: side of the uni-directional input patch (cells).
+        embed_dim, depth, heads, mlp_dim: transformer width, layers, attention heads, MLP width.
+        token_patch: 1 = one token per position (paper); k > 1 = non-overlapping k x k token
+            patches of the 25 x 25 encoding, a cheaper tokenisation for CPU training.
+        dropout: dropout in the encoder layers.
+        grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
+    """
+
+    patch_cells: int = 27
+    embed_dim: int = 128
+    depth: int = 3
+    heads: int = 4
+    mlp_dim: int = 256
+    token_patch: int = 1
+    dropout: float = 0.0
+    grad_mu_m: float = 0.0
+    grad_sigma_m: float = DEFAULT_SIGMA_M
+
+    def __post_init__(self) -> None:
+        if (self.patch_cells - 2) % self.token_patch:
+            raise MtrmapError(
+                f"token_patch {self.token_patch} must divide the "
+                f"{self.patch_cells - 2}-cell encoding"
+            )
+        if self.embed_dim % self.heads:
+            raise MtrmapError("embed_dim must be a multiple of heads")
+
+    @property
+    def tokens(self) -> int:
+        return ((self.patch_cells - 2) // self.token_patch) ** 2
+
+
+class UniTraT(nn.Module):
+    """Uni-directional traversability transformer: (B, 27, 27) heights -> (B, 2) logits."""
+
+    def __init__(self, cfg: UniTraTConfig = UniTraTConfig()):
+        super().__init__()
+        self.cfg = cfg
+        k = cfg.token_patch
+        self.encode = GradientEncoding(cfg.grad_mu_m, cfg.grad_sigma_m)
+        self.project = nn.Linear(8 * k * k, cfg.embed_dim)
+        self.trav_token = nn.Parameter(torch.zeros(1, 1, cfg.embed_dim))
+        self.position = nn.Parameter(torch.zeros(1, cfg.tokens + 1, cfg.embed_dim))
+        layer = nn.TransformerEncoderLayer(
+            cfg.embed_dim,
+            cfg.heads,
+            cfg.mlp_dim,
+            cfg.dropout,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
+        self.encoder = nn.TransformerEncoder(layer, cfg.depth, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(cfg.embed_dim)
+        self.head = nn.Sequential(
+            nn.Linear(cfg.embed_dim, cfg.embed_dim), nn.GELU(), nn.Linear(cfg.embed_dim, 2)
+        )
+        nn.init.trunc_normal_(self.position, std=0.02)
+        nn.init.trunc_normal_(self.trav_token, std=0.02)
+
+    def tokens(self, heights: torch.Tensor) -> torch.Tensor:
+        """(B, 27, 27) -> (B, T, 8 k^2) token features."""
+        g = self.encode(heights)  # (B, 8, 25, 25)
+        k = self.cfg.token_patch
+        if k == 1:
+            return g.flatten(2).transpose(1, 2)
+        patches = nn.functional.unfold(g, kernel_size=k, stride=k)  # (B, 8 k^2, T)
+        return patches.transpose(1, 2)
+
+    def forward(self, heights: torch.Tensor) -> torch.Tensor:
+        x = self.project(self.tokens(heights))
+        x = torch.cat([self.trav_token.expand(x.shape[0], -1, -1), x], dim=1) + self.position
+        x = self.encoder(x)
+        return self.head(self.norm(x[:, 0]))

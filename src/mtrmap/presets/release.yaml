@@ -1,0 +1,10 @@
+# What trains the shipped model on one 2-core CPU machine (see README for measured costs).
+terrain: {count: 40}
+simulate: {plan: {samples: 100000}}
+teacher:
+  model: {token_patch: 5}
+  train: {epochs: 15, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
+student:
+  model: {width: 16}
+  train: {epochs: 30, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
+  extra_cells_per_tile: 2000

@@ -1,0 +1,1 @@
+"""Training: a generic loop with exact resume and DDP, the teacher task, distillation."""

@@ -1,0 +1,273 @@
+"""A generic training loop: Adam + cosine schedule, progress, CSV logs, exact resume, DDP.
+
+The loop does not know which model it trains: a :class:`Task` supplies batches, the loss and
+validation metrics. Resume is exact: the batch order of epoch e is a permutation seeded by
+(seed, e) and the augmentation of step s is seeded by (seed, s), so a run killed after any
+checkpoint and restarted reproduces the uninterrupted run's weights.
+
+Multi-GPU / multi-node: run the same command under ``torchrun``; each rank takes its share of
+every global batch and DistributedDataParallel averages the gradients. Only rank 0 writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import torch
+from tqdm import tqdm
+
+from mtrmap.config import to_dict
+from mtrmap.errors import MtrmapError
+from mtrmap.train.checkpoint import load_state, load_weights, read_meta, save_checkpoint
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation recipe (paper teacher: batch 540, 80 epochs, cosine 5e-4 -> 5e-6, Adam 0.9).
+
+    Attributes:
+        precision: "fp32" or "bf16" (autocast; this CPU has AMX, a GPU has tensor cores).
+        checkpoint_every_steps: also checkpoint inside an epoch (for long epochs).
+        threads: torch CPU threads (0 = leave torch's default).
+    """
+
+    epochs: int = 10
+    batch_size: int = 256
+    lr: float = 5e-4
+    lr_min: float = 5e-6
+    beta1: float = 0.9
+    beta2: float = 0.999
+    weight_decay: float = 0.0
+    seed: int = 0
+    precision: str = "fp32"
+    checkpoint_every_steps: int = 1000
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if self.precision not in ("fp32", "bf16"):
+            raise MtrmapError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise MtrmapError("epochs and batch_size must be positive")
+
+
+class Task(Protocol):
+    """What the loop needs from a training problem."""
+
+    n_train: int
+
+    def batch(self, indices: torch.Tensor, step_seed: int, device: torch.device): ...
+
+    def loss(self, outputs: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, float]: ...
+
+    def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]: ...
+
+
+def distributed() -> tuple[int, int]:
+    """(rank, world size), initialising torch.distributed when launched by torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world
+
+
+class Trainer:
+    """Trains ``model`` on ``task`` into the run folder ``out`` (``last/`` and ``best/``)."""
+
+    def __init__(
+        self,
+        model,
+        task: Task,
+        cfg: TrainConfig,
+        out: Path,
+        meta: dict,
+        device: str = "cpu",
+        select_metric: str = "balanced_accuracy",
+    ):
+        self.cfg, self.task, self.out, self.meta = cfg, task, Path(out), meta
+        self.device = torch.device(device)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.rank, self.world = distributed()
+        self.model = model.to(self.device)
+        self.net = self.model
+        if self.world > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.net = DistributedDataParallel(self.model)
+        self.opt = torch.optim.Adam(
+            self.model.parameters(),
+            lr=cfg.lr,
+            betas=(cfg.beta1, cfg.beta2),
+            weight_decay=cfg.weight_decay,
+        )
+        self.steps_per_epoch = math.ceil(task.n_train / cfg.batch_size)
+        total = cfg.epochs * self.steps_per_epoch
+        ratio = cfg.lr_min / cfg.lr
+
+        def cosine(step: int) -> float:
+            return ratio + (1 - ratio) * 0.5 * (1 + math.cos(math.pi * min(step, total) / total))
+
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, cosine)
+        self.step, self.best = 0, -math.inf
+        self.select_metric = select_metric
+        self._resume()
+
+    # --- checkpoints ----------------------------------------------------------------------
+
+    def _meta(self, metrics: dict) -> dict:
+        return {
+            **self.meta,
+            "train": to_dict(self.cfg),
+            "step": self.step,
+            "epoch": self.step / self.steps_per_epoch,
+            "metrics": metrics,
+            "best": self.best,
+        }
+
+    def _save(self, name: str, metrics: dict) -> None:
+        if self.rank != 0:
+            return
+        state = {
+            "optimizer": self.opt.state_dict(),
+            "scheduler": self.sched.state_dict(),
+            "step": self.step,
+            "best": self.best,
+        }
+        save_checkpoint(self.out / name, self.model, self._meta(metrics), state)
+
+    def _resume(self) -> None:
+        last = self.out / "last"
+        if not last.exists():
+            return
+        meta = read_meta(last)
+        for key in ("kind", "model", "dataset_sha256"):
+            if meta.get(key) != self.meta.get(key):
+                raise MtrmapError(f"{last} was trained with another {key}; use another --out")
+        if meta.get("train") != to_dict(self.cfg):
+            raise MtrmapError(f"{last} was trained with another training config; use another --out")
+        load_weights(last, self.model)
+        state = load_state(last)
+        if state is None:
+            raise MtrmapError(f"{last} has no training state to resume from")
+        self.opt.load_state_dict(state["optimizer"])
+        self.sched.load_state_dict(state["scheduler"])
+        self.step, self.best = int(state["step"]), float(state["best"])
+        _truncate_log(self.out / "log.csv", self.step)  # drop rows the killed run wrote later
+
+    # --- the loop -------------------------------------------------------------------------
+
+    def _epoch_order(self, epoch: int) -> torch.Tensor:
+        gen = torch.Generator().manual_seed(self.cfg.seed * 100_003 + epoch)
+        return torch.randperm(self.task.n_train, generator=gen)
+
+    def _train_step(self, indices: torch.Tensor) -> tuple[float, float]:
+        inputs, targets = self.task.batch(
+            indices, self.cfg.seed * 1_000_003 + self.step, self.device
+        )
+        self.net.train()
+        with torch.autocast(
+            self.device.type, dtype=torch.bfloat16, enabled=self.cfg.precision == "bf16"
+        ):
+            outputs = self.net(inputs)
+        loss, accuracy = self.task.loss(outputs.float(), targets)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.sched.step()
+        self.step += 1
+        return float(loss.detach()), accuracy
+
+    def fit(self) -> dict:
+        """Train to the configured number of epochs; returns the best validation metrics."""
+        total = self.cfg.epochs * self.steps_per_epoch
+        bar = tqdm(
+            total=total,
+            initial=self.step,
+            desc=self.meta.get("kind", "train"),
+            unit="step",
+            disable=self.rank != 0,
+        )
+        metrics: dict = {}
+        log = _CsvLog(self.out / "log.csv", enabled=self.rank == 0)
+        window = time.perf_counter()
+        with bar:
+            while self.step < total:
+                epoch, offset = divmod(self.step, self.steps_per_epoch)
+                order = self._epoch_order(epoch)
+                start = offset * self.cfg.batch_size
+                batch = order[start : start + self.cfg.batch_size][self.rank :: self.world]
+                loss, accuracy = self._train_step(batch)
+                elapsed, window = time.perf_counter() - window, time.perf_counter()
+                rate = len(batch) * self.world / max(elapsed, 1e-9)
+                bar.update()
+                bar.set_postfix(loss=f"{loss:.3f}", acc=f"{accuracy:.3f}", samples_s=f"{rate:.0f}")
+                log.write(
+                    step=self.step,
+                    epoch=epoch,
+                    loss=loss,
+                    accuracy=accuracy,
+                    lr=self.sched.get_last_lr()[0],
+                    samples_per_s=rate,
+                )
+                end_of_epoch = self.step % self.steps_per_epoch == 0
+                if end_of_epoch:
+                    metrics = self._end_epoch(epoch)
+                elif self.step % self.cfg.checkpoint_every_steps == 0:
+                    self._save("last", metrics)
+        return read_meta(self.out / "best")["metrics"] if (self.out / "best").exists() else metrics
+
+    def _end_epoch(self, epoch: int) -> dict:
+        metrics = self.task.validate(self.model, self.device) if self.rank == 0 else {}
+        if self.rank == 0:
+            _CsvLog(self.out / "metrics.csv").write(epoch=epoch + 1, step=self.step, **metrics)
+            score = metrics.get(self.select_metric, -math.inf)
+            if score > self.best:
+                self.best = score
+                self._save("best", metrics)
+            self._save("last", metrics)
+        return metrics
+
+
+class _CsvLog:
+    """Append rows to a CSV file, writing the header once."""
+
+    def __init__(self, path: Path, enabled: bool = True):
+        self.path, self.enabled = path, enabled
+
+    def write(self, **row) -> None:
+        if not self.enabled:
+            return
+        new = not self.path.exists()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(
+                {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+            )
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Keep only the log rows up to ``step`` (a killed run may have logged past its checkpoint)."""
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return
+    keep = [r for r in rows if int(r["step"]) <= step]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(keep)

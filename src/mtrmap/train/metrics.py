@@ -1,0 +1,43 @@
+"""Classification metrics shared by training, evaluation and reports."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def binary_metrics(truth: np.ndarray, pred: np.ndarray) -> dict:
+    """Metrics for bool arrays (True = traversable): accuracy, balanced accuracy, precision and
+    recall per class, confusion matrix [[TT, TN], [NT, NN]] (rows = truth), n_samples."""
+    truth, pred = np.asarray(truth, bool), np.asarray(pred, bool)
+    out: dict = {"n_samples": int(truth.size)}
+    if truth.size == 0:
+        return out
+    out["accuracy"] = float((truth == pred).mean())
+    per_class = {}
+    for name, c in (("traversable", True), ("non_traversable", False)):
+        tp = int(((pred == c) & (truth == c)).sum())
+        predicted, actual = int((pred == c).sum()), int((truth == c).sum())
+        per_class[name] = {
+            "precision": tp / predicted if predicted else float("nan"),
+            "recall": tp / actual if actual else float("nan"),
+            "support": actual,
+        }
+    recalls = [v["recall"] for v in per_class.values() if v["support"]]
+    out["balanced_accuracy"] = float(np.mean(recalls))
+    out["per_class"] = per_class
+    out["confusion"] = [
+        [int((truth & pred).sum()), int((truth & ~pred).sum())],
+        [int((~truth & pred).sum()), int((~truth & ~pred).sum())],
+    ]
+    out["traversable_fraction"] = float(truth.mean())
+    return out
+
+
+def grouped_accuracy(truth, pred, groups) -> dict[str, dict]:
+    """{group: {accuracy, balanced_accuracy, n_samples}} per distinct value of ``groups``."""
+    out = {}
+    for g in sorted(set(np.asarray(groups).tolist())):
+        sel = np.asarray(groups) == g
+        m = binary_metrics(truth[sel], pred[sel])
+        out[str(g)] = {k: m[k] for k in ("accuracy", "balanced_accuracy", "n_samples") if k in m}
+    return out

@@ -1,0 +1,141 @@
+"""Training UniTraT on the uni-directional dataset (DESIGN §7, step 1).
+
+Patches are cut once from the tiles in memory (27 x 27, rotated to each sample's heading).
+Augmentation: mirroring across the heading axis (patch rows flipped, v -> -v), which keeps the
+label for a left-right symmetric robot (DESIGN §2). Rotating terrain and heading together
+leaves a uni-directional patch unchanged, so rotations add nothing here; continuous training
+headings already cover every orientation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from mtrmap.config import to_dict
+from mtrmap.data.dataset import Dataset
+from mtrmap.data.patches import uni_patches
+from mtrmap.errors import MtrmapError
+from mtrmap.models.unitrat import UniTraT, UniTraTConfig
+from mtrmap.robot import RobotSpec, check_patch_sizes
+from mtrmap.train.loop import TrainConfig, Trainer
+from mtrmap.train.metrics import binary_metrics
+
+TRAVERSABLE_CLASS = 0  # logits are (traversable, non-traversable)
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """A teacher run: the network, the recipe, and which samples to use."""
+
+    model: UniTraTConfig = field(default_factory=UniTraTConfig)
+    train: TrainConfig = field(
+        default_factory=lambda: TrainConfig(epochs=80, batch_size=540, lr=5e-4, lr_min=5e-6)
+    )
+    max_train_samples: int = 0  # 0 = all
+    max_val_samples: int = 20_000
+
+
+def manifest_sha256(root: Path) -> str:
+    return hashlib.sha256((Path(root) / "manifest.json").read_bytes()).hexdigest()
+
+
+def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: int = 0):
+    """(patches (N, size, size) float32, traversable (N,) bool, columns) of a split's
+    valid samples."""
+    s = ds.samples(split)
+    keep = np.nonzero(s["label"] >= 0)[0]
+    if limit and keep.size > limit:
+        keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
+    cols = {k: v[keep] for k, v in s.items()}
+    patches = np.empty((keep.size, size, size), np.float32)
+    for tile in np.unique(cols["tile_index"]):
+        sel = cols["tile_index"] == tile
+        emap, _, _ = ds.tile(int(tile))
+        patches[sel] = uni_patches(
+            emap,
+            cols["x"][sel],
+            cols["y"][sel],
+            cols["heading_rad"][sel],
+            size,
+            -robot.length_m / 2,
+        )
+    return patches, cols["label"] == 1, cols
+
+
+def predict_traversable(
+    model: nn.Module, patches: np.ndarray, device, batch: int = 1024
+) -> np.ndarray:
+    """P(traversable) for (N, 27, 27) patches, batched, no grad."""
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for s in range(0, len(patches), batch):
+            x = torch.as_tensor(patches[s : s + batch], device=device)
+            out.append(torch.softmax(model(x).float(), dim=1)[:, TRAVERSABLE_CLASS].cpu().numpy())
+    return np.concatenate(out) if out else np.zeros(0, np.float32)
+
+
+class TeacherTask:
+    """Patches and labels in memory; mirror augmentation; cross-entropy."""
+
+    def __init__(self, ds: Dataset, cfg: TeacherConfig, robot: RobotSpec):
+        size = cfg.model.patch_cells
+        res = ds.tile(0)[0].resolution
+        check_patch_sizes(robot, res, uni=size)
+        patches, trav, _ = split_patches(ds, "train", size, robot, cfg.max_train_samples)
+        if len(trav) == 0:
+            raise MtrmapError(f"{ds.root} has no valid training samples")
+        self.x = torch.from_numpy(patches)
+        self.y = torch.from_numpy(np.where(trav, TRAVERSABLE_CLASS, 1 - TRAVERSABLE_CLASS)).long()
+        self.n_train = len(self.y)
+        self.val_x, self.val_trav, _ = split_patches(ds, "val", size, robot, cfg.max_val_samples)
+
+    def batch(self, indices, step_seed, device):
+        x = self.x[indices]
+        flip = torch.rand(len(indices), generator=torch.Generator().manual_seed(step_seed)) < 0.5
+        x = torch.where(flip[:, None, None], x.flip(1), x)
+        return x.to(device), self.y[indices].to(device)
+
+    def loss(self, outputs, targets):
+        loss = nn.functional.cross_entropy(outputs, targets)
+        accuracy = float((outputs.argmax(1) == targets).float().mean())
+        return loss, accuracy
+
+    def validate(self, model, device) -> dict:
+        if len(self.val_trav) == 0:
+            return {}
+        p = predict_traversable(model, self.val_x, device)
+        m = binary_metrics(self.val_trav, p >= 0.5)
+        return {"accuracy": m["accuracy"], "balanced_accuracy": m["balanced_accuracy"]}
+
+
+def train_teacher(
+    data: Path, out: Path, cfg: TeacherConfig, device: str = "cpu", robot: RobotSpec | None = None
+) -> dict:
+    """Train (or resume) a teacher run in ``out``; returns the best validation metrics."""
+    ds = Dataset(data)
+    robot = robot or _dataset_robot(ds)
+    torch.manual_seed(cfg.train.seed)
+    model = UniTraT(cfg.model)
+    meta = {
+        "kind": "teacher",
+        "model": to_dict(cfg.model),
+        "dataset": str(data),
+        "dataset_sha256": manifest_sha256(data),
+        "robot": to_dict(robot),
+        "resolution": ds.tile(0)[0].resolution,
+    }
+    task = TeacherTask(ds, cfg, robot)
+    return Trainer(model, task, cfg.train, out, meta, device).fit()
+
+
+def _dataset_robot(ds: Dataset) -> RobotSpec:
+    from mtrmap.config import from_dict
+
+    return from_dict(RobotSpec, ds.manifest["config"]["sim"]["robot"], where="dataset robot")
