@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import platform
 
 
@@ -10,12 +9,6 @@ def machine_summary() -> str:
     """CPU model, core count, Python and numpy versions, on one line."""
     import numpy as np
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
-    )
+    from mtrmap.bench import machine
+
+    return f"{machine()}, Python {platform.python_version()}, numpy {np.__version__}"

@@ -80,3 +80,38 @@ def test_fill_small_holes_and_unknown_propagation():
     unknown = receptive_field_unknown(np.isnan(filled))
     assert unknown[:22].all() and unknown[:, -22:].all()  # border
     assert unknown[30, 30] and unknown[35, 45] and not unknown[70, 30]
+
+
+def directional_feature_map(crops: torch.Tensor, outputs: int) -> torch.Tensor:
+    """(B, 8, S, S): the directional feature at every output cell of a crop."""
+    half = RECEPTIVE_FIELD // 2
+    maps = []
+    for dr, dc in NEIGHBOUR_STEPS:
+        a = crops[
+            :, half + 5 * dr : half + 5 * dr + outputs, half + 5 * dc : half + 5 * dc + outputs
+        ]
+        maps.append(a - crops[:, half : half + outputs, half : half + outputs])
+    return torch.stack(maps, dim=1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_augmentation_moves_soft_label_grids_with_the_terrain(seed):
+    s = 16
+    crops = torch.randn(3, RECEPTIVE_FIELD + s - 1, RECEPTIVE_FIELD + s - 1)
+    x, soft = augment(crops, directional_feature_map(crops, s), torch.Generator().manual_seed(seed))
+    torch.testing.assert_close(soft, directional_feature_map(x, s))
+
+
+def test_kl_loss_is_zero_when_the_student_matches_and_ignores_unsupervised_cells():
+    from mtrmap.train.distill import kl_loss
+
+    p = torch.rand(2, 8, 4, 4) * 0.8 + 0.1
+    logits = torch.stack([p.log(), (1 - p).log()], dim=2).reshape(2, 16, 4, 4)
+    loss, agree = kl_loss(logits, p)
+    assert float(loss) < 1e-5 and agree == 1.0
+    masked = p.clone()
+    masked[:, :, 0, 0] = float("nan")
+    wrong = logits.clone()
+    wrong[:, :, 0, 0] = 5.0
+    assert float(kl_loss(wrong, masked)[0]) < 1e-5
+    assert float(kl_loss(wrong, p)[0]) > 0.01

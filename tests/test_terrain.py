@@ -129,5 +129,7 @@ def test_showcase_scene_has_its_features():
         "large_step",
         "rough_ground",
     }
-    step = emap.crop_world(*[b for b in features if b.name == "large_step"][0].box)
-    assert np.ptp(step.heights) == pytest.approx(0.35, abs=1e-6)
+    x0, x1, y0, y1 = [f for f in features if f.name == "large_step"][0].box
+    before = emap.crop_world(x0, x1, y0, y1)
+    beyond = emap.crop_world(x1 + 0.05, x1 + 0.3, y0, y1)
+    assert np.ptp(before.heights) == 0 and beyond.heights.min() == pytest.approx(0.35)

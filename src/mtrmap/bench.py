@@ -95,7 +95,10 @@ def run_bench(
         "model": str(student),
         "maps": {},
     }
-    mappers = {"torch": MTrMapper.from_checkpoint(student, backend="torch", threads=threads)}
+    mappers = {
+        "torch": MTrMapper.from_checkpoint(student, threads=threads, precision="fp32"),
+        "torch-bf16": MTrMapper.from_checkpoint(student, threads=threads, precision="bf16"),
+    }
     try:
         mappers["onnx"] = MTrMapper.from_checkpoint(student, backend="onnx", threads=threads)
     except MtrmapError as err:

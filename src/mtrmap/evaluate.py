@@ -59,8 +59,12 @@ def evaluate(
     split: str = "test",
     device: str = "cpu",
     json_out: str | Path | None = None,
+    precision: str = "fp32",
 ) -> dict:
-    """Metrics of the model at ``model_path`` and of the geometric baseline on ``split``."""
+    """Metrics of the model at ``model_path`` and of the geometric baseline on ``split``.
+
+    ``precision`` "bf16" scores a student with bf16 convolutions (the fast mapping path).
+    """
     from mtrmap.train.teacher import split_patches
 
     ds = Dataset(data)
@@ -69,9 +73,8 @@ def evaluate(
     if len(trav) == 0:
         raise MtrmapError(f"{data} has no valid {split} samples")
     results: dict = {"split": split, "dataset": str(data)}
-    for name, (prob, rate) in _model_predictions(
-        Path(model_path), ds, patches, cols, device
-    ).items():
+    predictions = _model_predictions(Path(model_path), ds, patches, cols, device, precision)
+    for name, (prob, rate) in predictions.items():
         results[name] = score(trav, prob >= 0.5, cols)
         results[name]["patches_per_s"] = rate
     geo = fit_geometric(ds, robot)
@@ -83,7 +86,7 @@ def evaluate(
     return results
 
 
-def _model_predictions(path: Path, ds, patches, cols, device) -> dict:
+def _model_predictions(path: Path, ds, patches, cols, device, precision="fp32") -> dict:
     """{name: (P(traversable) per sample, patches per second)} for a checkpoint."""
     from mtrmap.models.registry import load_model
 
@@ -99,7 +102,7 @@ def _model_predictions(path: Path, ds, patches, cols, device) -> dict:
         from mtrmap.train.distill import student_predictions
 
         start = time.perf_counter()
-        prob = student_predictions(model, ds, cols, device)
+        prob = student_predictions(model, ds, cols, device, precision)
         return {"student": (prob, len(prob) / (time.perf_counter() - start))}
     raise MtrmapError(f"{path} is a {meta['kind']!r} checkpoint, not a teacher or student")
 

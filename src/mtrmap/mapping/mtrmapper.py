@@ -60,6 +60,19 @@ def receptive_field_unknown(unknown: np.ndarray) -> np.ndarray:
     return counts > 0.5 / RECEPTIVE_FIELD**2
 
 
+def bf16_is_fast(device: str | torch.device) -> bool:
+    """Whether bf16 convolutions run natively on ``device`` (not emulated, which is slower)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = f.read()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
 class MTrMapper:
     """Load a student once, generate MTrMaps many times (PyTorch or ONNX Runtime backend)."""
 
@@ -71,16 +84,34 @@ class MTrMapper:
         device: str = "cpu",
         onnx_session=None,
         threads: int = 0,
+        precision: str = "auto",
     ):
+        if precision not in ("auto", "fp32", "bf16"):
+            raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
+        if precision == "auto":
+            precision = "bf16" if onnx_session is None and bf16_is_fast(device) else "fp32"
         self.model, self.resolution, self.model_id = model, float(resolution), model_id
-        self.device, self.session = torch.device(device), onnx_session
+        self.device, self.session, self.precision = torch.device(device), onnx_session, precision
         if threads:
             torch.set_num_threads(threads)
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, device: str = "cpu", backend: str = "torch", threads: int = 0
+        cls,
+        path: str | Path,
+        device: str = "cpu",
+        backend: str = "torch",
+        threads: int = 0,
+        precision: str = "auto",
     ) -> MTrMapper:
+        """A mapper for a student checkpoint.
+
+        Args:
+            backend: "torch" or "onnx" (ONNX Runtime, fp32).
+            precision: "fp32", "bf16" (torch backend: bf16 convolutions, fp32 encoding) or
+                "auto": bf16 where the hardware runs it natively (AMX / AVX-512 BF16 CPUs,
+                CUDA), else fp32. bf16 scored the same test accuracy as fp32 (README).
+        """
         path = Path(path)
         meta = read_meta(path)
         if meta.get("kind") != "student":
@@ -96,24 +127,25 @@ class MTrMapper:
             session = onnx_session(path, threads=threads)
         elif backend != "torch":
             raise MtrmapError(f"unknown backend {backend!r}; use torch or onnx")
-        return cls(model, meta["resolution"], model_id, device, session, threads)
+        return cls(model, meta["resolution"], model_id, device, session, threads, precision)
 
     @classmethod
     def from_pretrained(
-        cls, device: str = "cpu", backend: str = "torch", threads: int = 0
+        cls, device: str = "cpu", backend: str = "torch", threads: int = 0, precision: str = "auto"
     ) -> MTrMapper:
         """The student shipped with mtrmap (see the model card)."""
         from mtrmap.pretrained import pretrained_student
 
-        return cls.from_checkpoint(pretrained_student(), device, backend, threads)
+        return cls.from_checkpoint(pretrained_student(), device, backend, threads, precision)
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
         """(16, H - 44, W - 44) logits of a NaN-free (H, W) height array."""
         x = np.ascontiguousarray(heights[None], np.float32)
         if self.session is not None:
             return self.session.run(None, {"heights": x})[0][0]
-        with torch.no_grad():
-            return self.model(torch.from_numpy(x).to(self.device)).cpu().numpy()[0]
+        bf16 = self.precision == "bf16"
+        with torch.no_grad(), torch.autocast(self.device.type, torch.bfloat16, enabled=bf16):
+            return self.model(torch.from_numpy(x).to(self.device)).float().cpu().numpy()[0]
 
     def probabilities(self, heights: np.ndarray) -> np.ndarray:
         """(8, H - 44, W - 44) P(traversable) of a NaN-free (H, W) height array."""
@@ -144,7 +176,8 @@ class MTrMapper:
         prob = self.probabilities(np.where(unknown, base, heights))
         trav = np.full((8, *emap.shape), np.nan, np.float32)
         trav[:, HALF:-HALF, HALF:-HALF] = prob
-        trav[:, receptive_field_unknown(unknown)] = np.nan
+        if unknown.any():
+            trav[:, receptive_field_unknown(unknown)] = np.nan
         mtr = MTrMap(
             resolution=emap.resolution,
             origin=emap.origin,

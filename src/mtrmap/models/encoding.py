@@ -16,23 +16,33 @@ NEIGHBOUR_STEPS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), 
 DEFAULT_SIGMA_M = 0.0641  # the paper's sigma: 6.41 cm
 
 
+def difference_kernels() -> torch.Tensor:
+    """(8, 1, 3, 3) kernels with +1 at neighbour k and -1 at the centre."""
+    kernels = torch.zeros(8, 1, 3, 3)
+    for k, (dr, dc) in enumerate(NEIGHBOUR_STEPS):
+        kernels[k, 0, 1 + dr, 1 + dc] = 1.0
+        kernels[k, 0, 1, 1] = -1.0
+    return kernels
+
+
 class GradientEncoding(nn.Module):
-    """(B, H, W) metres -> (B, 8, H - 2, W - 2) normalised neighbour differences."""
+    """(B, H, W) metres -> (B, 8, H - 2, W - 2) normalised neighbour differences.
+
+    Computed as one fixed 3 x 3 convolution (each output is 1 * h_n - 1 * h_c, exact) and
+    always in fp32, even under bf16 autocast: heights need more than bf16's 8 mantissa bits.
+    """
 
     def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
         super().__init__()
         self.register_buffer("mu", torch.tensor(float(mu_m)))
         self.register_buffer("sigma", torch.tensor(float(sigma_m)))
+        self.register_buffer("kernels", difference_kernels(), persistent=False)
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
-        rows, cols = h.shape[-2] - 2, h.shape[-1] - 2
-        centre = h[..., 1 : 1 + rows, 1 : 1 + cols]
-        diffs = [
-            h[..., 1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols] - centre
-            for dr, dc in NEIGHBOUR_STEPS
-        ]
-        return (torch.cat(diffs, dim=1) - self.mu) / self.sigma
+        with torch.autocast(h.device.type, enabled=False):
+            diffs = nn.functional.conv2d(h.float(), self.kernels)
+            return (diffs - self.mu) / self.sigma
 
 
 def neighbour_differences(heights) -> torch.Tensor:

@@ -90,8 +90,10 @@ class MultiTCNN(nn.Module):
         self.out = nn.Conv2d(w, 2 * NUM_DIRECTIONS, 1)
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
-        x = self.stem(self.encode(heights))
-        return self.out(self.hdc(self.blocks(x)))
+        g = self.encode(heights)
+        if not torch.onnx.is_in_onnx_export():
+            g = g.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU
+        return self.out(self.hdc(self.blocks(self.stem(g))))
 
 
 def traversable_probability(logits: torch.Tensor) -> torch.Tensor:

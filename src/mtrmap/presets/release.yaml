@@ -6,5 +6,6 @@ teacher:
   train: {epochs: 15, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
 student:
   model: {width: 16}
-  train: {epochs: 30, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
-  extra_cells_per_tile: 2000
+  train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
+  crops_per_tile: 500
+  feature_crop_fraction: 0.5

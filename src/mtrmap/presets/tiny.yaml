@@ -7,4 +7,5 @@ teacher:
 student:
   model: {width: 16}
   train: {epochs: 3, batch_size: 64, lr: 1.0e-3, lr_min: 1.0e-5}
-  extra_cells_per_tile: 50
+  crops_per_tile: 40
+bench_repeats: 1

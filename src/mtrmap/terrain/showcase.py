@@ -47,14 +47,27 @@ def showcase_scene(
     h = np.where(sw & (x > half / 2), 0.35, h)
     se = (x >= half) & (y < half)
     noise = fractal_noise(np.random.default_rng(7), (n, n), resolution, 2.0, 0.1, 3.0)
-    h = np.where(se, 0.06 * (noise - noise[se].min() / 1), h)
+    h = np.where(se, 0.06 * (noise - noise[se].min()), h)
     h = h - min(h.min(), 0.0)
-    features = [
-        Feature("steep_slope", (0.0, half, half, side_m), "25° slope rising to the north"),
+    top = slope_y0 + 1.2 / np.tan(np.radians(25))
+    features = [  # boxes hold the cells where each feature decides traversability
         Feature(
-            "narrow_path", (half, side_m, half, side_m), "0.7 m wide path, 0.4 m high, along x"
+            "steep_slope",
+            (1.0, half - 1.0, slope_y0 + 0.4, top - 0.4),
+            "25° slope rising to the north",
         ),
-        Feature("large_step", (0.0, half, 0.0, half), "0.35 m step up toward the east"),
-        Feature("rough_ground", (half, side_m, 0.0, half), "rough ground, 6 cm std"),
+        Feature(
+            "narrow_path",
+            (half + 1.5, side_m - 1.5, 1.5 * half - 0.1, 1.5 * half + 0.1),
+            "0.7 m wide path, 0.4 m high, along x",
+        ),
+        Feature(
+            "large_step",
+            (half / 2 - 0.3, half / 2, 1.0, half - 1.0),
+            "0.35 m step up toward the east (cells just before it)",
+        ),
+        Feature(
+            "rough_ground", (half + 1.0, side_m - 1.0, 1.0, half - 1.0), "rough ground, 6 cm std"
+        ),
     ]
     return ElevationMap.from_array(h.astype(np.float32), resolution), features

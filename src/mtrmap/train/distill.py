@@ -1,14 +1,17 @@
 """UMTraDistill: teacher soft labels -> MultiTCNN student (DESIGN §7, steps 2-3).
 
-1. Soft labels: for every distillation cell (the training split's simulated cells, plus
-   optional unlabelled extra cells per tile), the teacher classifies the 8 uni-directional
-   patches at headings k * 45 deg, giving P(traversable) per direction. They are computed once,
-   in chunks, and cached beside the run with the teacher's and dataset's checksums, so an
-   interrupted run resumes and a different teacher is never mixed in.
-2. The student is trained on the 45 x 45 crop around each cell against those 8 probabilities
-   with a KL-divergence loss summed over directions. Augmentation: quarter turns of the crop
+1. Soft labels: the teacher classifies the 8 uni-directional patches (headings k * 45 deg) of
+   every distillation cell, giving P(traversable) per direction. Soft labels exist for any
+   cell of any terrain, so distillation cells need not be simulated ones. They are computed
+   once, in chunks, and cached beside the run with the teacher's and dataset's checksums, so
+   an interrupted run resumes and a different teacher is never mixed in.
+2. The student is trained with a KL-divergence loss summed over directions. Because it is
+   fully convolutional, it trains on crops of (45 + S - 1) cells that give S x S outputs at
+   once, supervised on a stride-``supervise_stride`` grid of cells inside each crop (the paper
+   trains on single 45 x 45 patches: S = 1). With S = 16 and stride 4, one crop carries 16
+   supervised cells for ~1.6x the compute of one patch. Augmentation: quarter turns
    (direction k -> k + 2q) and mirroring (k -> -k), exact symmetries for a left-right symmetric
-   robot (DESIGN §2).
+   robot (DESIGN §2), applied to crops and label grids together.
 
 The distillation runner is the training loop plus one invariant: a trained teacher must exist.
 """
@@ -51,18 +54,30 @@ class StudentConfig:
     """A distillation run: student network, recipe, and the distillation cells.
 
     Attributes:
-        extra_cells_per_tile: unlabelled random cells per training tile added to the
-            simulated ones (soft labels exist for any cell of any terrain).
-        soft_label_chunk: cells per cached soft-label chunk.
+        crops_per_tile: random training crops per training tile.
+        feature_crop_fraction: share of those crops centred with probability proportional to
+            the local height variation (edges of steps, paths, slopes), where the directions
+            differ most; the rest are uniform. Importance sampling of distillation inputs.
+        crop_outputs: S, the side of a crop's output (crop side 45 + S - 1; 1 = the paper's
+            single patches).
+        supervise_stride: supervised output cells are every ``stride``-th cell of the crop.
+        soft_label_chunk: crops per cached soft-label chunk.
     """
 
     model: MultiTCNNConfig = field(default_factory=MultiTCNNConfig)
     train: TrainConfig = field(
         default_factory=lambda: TrainConfig(epochs=96, batch_size=120, lr=1e-3, lr_min=1e-5)
     )
-    extra_cells_per_tile: int = 0
-    soft_label_chunk: int = 4096
+    crops_per_tile: int = 200
+    feature_crop_fraction: float = 0.0
+    crop_outputs: int = 16
+    supervise_stride: int = 4
+    soft_label_chunk: int = 256
     max_val_samples: int = 20_000
+
+    @property
+    def crop_cells(self) -> int:
+        return RECEPTIVE_FIELD + self.crop_outputs - 1
 
 
 def teacher_sha256(teacher: Path) -> str:
@@ -86,43 +101,62 @@ def require_teacher(teacher: Path) -> dict:
 # --- distillation cells and soft labels -------------------------------------------------------
 
 
-def distillation_cells(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, np.ndarray]:
-    """Unique (tile_index, row, col) of the training split's cells plus extra random cells."""
-    s = ds.samples("train")
-    keep = s["label"] >= 0
-    cells = np.stack([s["tile_index"][keep], s["row"][keep], s["col"][keep]], axis=1)
-    if cfg.extra_cells_per_tile:
-        margin = int(
-            np.ceil(ds.manifest["config"]["plan"]["edge_margin_m"] / ds.tile(0)[0].resolution)
-        )
-        rng = np.random.default_rng(seed)
-        for tile in np.unique(cells[:, 0]):
-            rows, cols = ds.tile(int(tile))[0].shape
-            n = cfg.extra_cells_per_tile
-            extra = np.stack(
-                [
-                    np.full(n, tile),
-                    rng.integers(margin, rows - margin, n),
-                    rng.integers(margin, cols - margin, n),
-                ],
-                axis=1,
-            )
-            cells = np.concatenate([cells, extra])
-    cells = np.unique(cells, axis=0)
-    return {"tile_index": cells[:, 0], "row": cells[:, 1], "col": cells[:, 2]}
+def supervised_positions(cfg: StudentConfig) -> np.ndarray:
+    """Output indices (along each axis of a crop's S x S output) that carry soft labels."""
+    stride = cfg.supervise_stride
+    return np.arange(stride // 2, cfg.crop_outputs, stride)
+
+
+def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, np.ndarray]:
+    """Top-left (row0, col0) of ``crops_per_tile`` crops in every training tile: a share
+    ``feature_crop_fraction`` centred on terrain features, the rest uniform."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
+    tiles = sorted({t.index for t in ds.tiles if t.split == "train"})
+    if not tiles:
+        raise MtrmapError(f"{ds.root} has no training tiles to distil on")
+    out = {"tile_index": [], "row0": [], "col0": []}
+    c = cfg.crop_cells
+    for tile in tiles:
+        heights = ds.tile(tile)[0].heights
+        rows, cols = heights.shape[0] - c + 1, heights.shape[1] - c + 1
+        if min(rows, cols) < 1:
+            raise MtrmapError(f"tile {tile} is smaller than a {c}-cell crop")
+        n_feature = int(round(cfg.crops_per_tile * cfg.feature_crop_fraction))
+        n_uniform = cfg.crops_per_tile - n_feature
+        flat = rng.integers(0, rows * cols, n_uniform)
+        if n_feature:
+            w = _feature_weights(heights)[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].ravel()
+            flat = np.concatenate([flat, rng.choice(w.size, n_feature, p=w / w.sum())])
+        out["tile_index"].append(np.full(flat.size, tile))
+        out["row0"].append(flat // cols)
+        out["col0"].append(flat % cols)
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def _feature_weights(heights: np.ndarray) -> np.ndarray:
+    """(H, W) sampling weight: the largest neighbour height difference within 0.2 m (5 cells),
+    capped at 0.3 m, plus a floor so that no cell is impossible."""
+    from scipy.ndimage import maximum_filter
+
+    h = np.nan_to_num(heights.astype(np.float64))
+    step = np.zeros_like(h)
+    step[:, 1:] = np.abs(np.diff(h, axis=1))
+    step[1:, :] = np.maximum(step[1:, :], np.abs(np.diff(h, axis=0)))
+    return np.minimum(maximum_filter(step, size=5), 0.3) + 0.01
 
 
 def soft_labels(
     ds: Dataset,
-    cells: dict,
+    crops: dict,
     teacher: nn.Module,
     cache: Path,
     key: dict,
     robot: RobotSpec,
-    chunk: int,
+    cfg: StudentConfig,
     device,
 ) -> np.ndarray:
-    """(N, 8) teacher P(traversable) per cell and direction, cached in chunks under ``cache``."""
+    """(N, 8, g, g) teacher P(traversable) on each crop's supervised grid (NaN where the
+    teacher's patch leaves the tile), cached in chunks under ``cache``."""
     cache.mkdir(parents=True, exist_ok=True)
     key_path = cache / "key.json"
     key_text = json.dumps(key, sort_keys=True)
@@ -131,17 +165,15 @@ def soft_labels(
             f"{cache} holds soft labels of another teacher or dataset; use another --out"
         )
     atomic_write_bytes(key_path, key_text.encode())
-    n = len(cells["row"])
-    out = np.empty((n, NUM_DIRECTIONS), np.float32)
-    starts = range(0, n, chunk)
-    for start in tqdm(starts, desc="soft labels", unit="chunk"):
+    g, n, chunk = len(supervised_positions(cfg)), len(crops["row0"]), cfg.soft_label_chunk
+    out = np.empty((n, NUM_DIRECTIONS, g, g), np.float32)
+    for start in tqdm(range(0, n, chunk), desc="soft labels", unit="chunk"):
         path = cache / f"chunk_{start // chunk:05d}.npy"
         if path.is_file():
             out[start : start + chunk] = np.load(path)
             continue
-        block = _teacher_block(
-            ds, {k: v[start : start + chunk] for k, v in cells.items()}, teacher, robot, device
-        )
+        part = {k: v[start : start + chunk] for k, v in crops.items()}
+        block = _teacher_grid(ds, part, teacher, robot, cfg, device)
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as f:
                 np.save(f, block)
@@ -149,26 +181,38 @@ def soft_labels(
     return out
 
 
-def _teacher_block(ds, cells, teacher, robot, device) -> np.ndarray:
-    n = len(cells["row"])
-    out = np.empty((n, NUM_DIRECTIONS), np.float32)
-    for tile in np.unique(cells["tile_index"]):
-        sel = np.nonzero(cells["tile_index"] == tile)[0]
+def _teacher_grid(ds, crops, teacher, robot, cfg, device) -> np.ndarray:
+    pos = supervised_positions(cfg) + RECEPTIVE_FIELD // 2  # output cell -> input cell
+    g = len(pos)
+    out = np.empty((len(crops["row0"]), NUM_DIRECTIONS, g, g), np.float32)
+    for tile in np.unique(crops["tile_index"]):
+        sel = np.nonzero(crops["tile_index"] == tile)[0]
         emap = ds.tile(int(tile))[0]
-        x, y = emap.cell_to_world(cells["row"][sel], cells["col"][sel])
+        rows = (crops["row0"][sel, None, None] + pos[None, :, None]).repeat(g, axis=2)
+        cols = (crops["col0"][sel, None, None] + pos[None, None, :]).repeat(g, axis=1)
+        x, y = emap.cell_to_world(rows.ravel(), cols.ravel())
         for k in range(NUM_DIRECTIONS):
             patches = uni_patches(
-                emap, x, y, np.full(len(sel), HEADINGS_RAD[k]), 27, -robot.length_m / 2
+                emap, x, y, np.full(x.size, HEADINGS_RAD[k]), 27, -robot.length_m / 2
             )
-            out[sel, k] = predict_traversable(teacher, patches, device)
+            p = predict_traversable(teacher, patches, device)
+            p[np.isnan(patches).any(axis=(1, 2))] = np.nan
+            out[sel, k] = p.reshape(len(sel), g, g)
     return out
 
 
-# --- student training -------------------------------------------------------------------------
+def dense_labels(grid: np.ndarray, cfg: StudentConfig) -> np.ndarray:
+    """(N, 8, S, S) soft labels with NaN at unsupervised output cells."""
+    pos = supervised_positions(cfg)
+    dense = np.full(
+        (len(grid), NUM_DIRECTIONS, cfg.crop_outputs, cfg.crop_outputs), np.nan, np.float32
+    )
+    dense[:, :, pos[:, None], pos[None, :]] = grid
+    return dense
 
 
 def crops_for(ds: Dataset, cells: dict, size: int = RECEPTIVE_FIELD) -> np.ndarray:
-    """(N, size, size) multi-directional crops around cells."""
+    """(N, size, size) multi-directional crops centred on cells (row, col)."""
     out = np.empty((len(cells["row"]), size, size), np.float32)
     for tile in np.unique(cells["tile_index"]):
         sel = cells["tile_index"] == tile
@@ -176,25 +220,61 @@ def crops_for(ds: Dataset, cells: dict, size: int = RECEPTIVE_FIELD) -> np.ndarr
     return out
 
 
+def training_crops(ds: Dataset, crops: dict, cfg: StudentConfig) -> np.ndarray:
+    """(N, C, C) crops given by their top-left corners."""
+    c = cfg.crop_cells
+    out = np.empty((len(crops["row0"]), c, c), np.float32)
+    idx = np.arange(c)
+    for tile in np.unique(crops["tile_index"]):
+        sel = np.nonzero(crops["tile_index"] == tile)[0]
+        h = ds.tile(int(tile))[0].heights
+        r = crops["row0"][sel, None] + idx
+        q = crops["col0"][sel, None] + idx
+        out[sel] = h[r[:, :, None], q[:, None, :]]
+    return out
+
+
 def augment(x: torch.Tensor, soft: torch.Tensor, gen: torch.Generator):
     """Random quarter turns (CCW in the map frame) and mirrors of crops and their soft labels.
 
-    x: (B, S, S) crops (row = +y); soft: (B, 8) P(traversable) per direction.
+    x: (B, C, C) crops (row = +y); soft: (B, 8) or (B, 8, S, S) P(traversable) per direction.
     """
     turns = int(torch.randint(0, 4, (1,), generator=gen))
     mirror = bool(torch.randint(0, 2, (1,), generator=gen))
     k = torch.arange(NUM_DIRECTIONS)
+    spatial = soft.dim() == 4
     if turns:
         x = torch.rot90(x, -turns, dims=(1, 2))  # rows grow north: -q is counter-clockwise
         soft = soft[:, (k - 2 * turns) % NUM_DIRECTIONS]
+        if spatial:
+            soft = torch.rot90(soft, -turns, dims=(2, 3))
     if mirror:
         x = x.flip(1)
         soft = soft[:, (-k) % NUM_DIRECTIONS]
+        if spatial:
+            soft = soft.flip(2)
     return x, soft
 
 
+def kl_loss(logits: torch.Tensor, soft: torch.Tensor) -> tuple[torch.Tensor, float]:
+    """Sum over directions of KL(teacher || student), averaged over supervised cells.
+
+    logits: (B, 16, S, S); soft: (B, 8, S, S) teacher P(traversable), NaN = unsupervised.
+    Returns the loss and the share of (cell, direction) pairs where both agree on the class.
+    """
+    log_q = direction_log_probs(logits)  # (B, 8, 2, S, S)
+    mask = torch.isfinite(soft)
+    p = torch.nan_to_num(soft, nan=0.5).clamp(1e-6, 1 - 1e-6)
+    p2 = torch.stack([p, 1 - p], dim=2)
+    kl = (p2 * (p2.log() - log_q)).sum(dim=2)  # (B, 8, S, S)
+    cells = mask.all(dim=1)  # (B, S, S)
+    loss = (kl.sum(dim=1) * cells).sum() / cells.sum().clamp(min=1)
+    agree = ((log_q[:, :, 0].exp() >= 0.5) == (p >= 0.5))[mask].float().mean()
+    return loss, float(agree)
+
+
 class DistillTask:
-    """45 x 45 crops with 8 soft labels each; KL divergence summed over directions."""
+    """Training crops with soft-label grids; KL divergence summed over directions."""
 
     def __init__(self, crops: np.ndarray, soft: np.ndarray, val: tuple | None):
         self.x, self.soft = torch.from_numpy(crops), torch.from_numpy(soft)
@@ -208,11 +288,7 @@ class DistillTask:
         return x.to(device), soft.to(device)
 
     def loss(self, outputs, targets):
-        log_q = direction_log_probs(outputs)[..., 0, 0]  # (B, 8, 2)
-        p = torch.stack([targets, 1 - targets], dim=2).clamp(1e-6, 1 - 1e-6)
-        kl = (p * (p.log() - log_q)).sum(dim=2).sum(dim=1).mean()
-        agree = ((log_q[..., 0].exp() >= 0.5) == (targets >= 0.5)).float().mean()
-        return kl, float(agree)
+        return kl_loss(outputs, targets)
 
     def validate(self, model, device) -> dict:
         if self.val is None:
@@ -224,24 +300,26 @@ class DistillTask:
 
 
 def student_probabilities(
-    model: nn.Module, crops: np.ndarray, device, batch: int = 2048
+    model: nn.Module, crops: np.ndarray, device, batch: int = 2048, precision: str = "fp32"
 ) -> np.ndarray:
-    """(N, 8) P(traversable) of (N, 45, 45) crops."""
+    """(N, 8) P(traversable) of (N, 45, 45) crops (``precision`` bf16: bf16 convolutions)."""
     model.eval()
     out = []
-    with torch.no_grad():
+    device = torch.device(device)
+    with torch.no_grad(), torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16"):
         for s in range(0, len(crops), batch):
             logits = model(torch.as_tensor(crops[s : s + batch], device=device))
             out.append(traversable_probability(logits.float())[:, :, 0, 0].cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, NUM_DIRECTIONS), np.float32)
 
 
-def student_predictions(model: nn.Module, ds: Dataset, cols: dict, device) -> np.ndarray:
+def student_predictions(
+    model: nn.Module, ds: Dataset, cols: dict, device, precision: str = "fp32"
+) -> np.ndarray:
     """P(traversable) of each sample (its cell's crop, its heading bin)."""
     crops = crops_for(ds, cols)
-    return student_probabilities(model, crops, device)[
-        np.arange(len(crops)), cols["direction"].astype(int)
-    ]
+    probs = student_probabilities(model, crops, device, precision=precision)
+    return probs[np.arange(len(crops)), cols["direction"].astype(int)]
 
 
 def _val_set(ds: Dataset, limit: int):
@@ -259,23 +337,24 @@ def distill(
     data: Path, teacher_path: Path, out: Path, cfg: StudentConfig, device: str = "cpu"
 ) -> dict:
     """Compute (or reuse) soft labels and train (or resume) the student in ``out``."""
-    teacher_meta = require_teacher(teacher_path)
-    ds = Dataset(data)
     from mtrmap.config import from_dict
 
+    teacher_meta = require_teacher(teacher_path)
+    ds = Dataset(data)
     robot = from_dict(RobotSpec, teacher_meta["robot"], where="teacher robot")
     teacher = load_model(teacher_path, device)
-    cells = distillation_cells(ds, cfg, cfg.train.seed)
+    crops = distillation_crops(ds, cfg, cfg.train.seed)
     key = {
         "teacher_sha256": teacher_sha256(teacher_path),
         "dataset_sha256": manifest_sha256(data),
-        "extra_cells_per_tile": cfg.extra_cells_per_tile,
-        "chunk": cfg.soft_label_chunk,
+        "crops": [cfg.crops_per_tile, cfg.feature_crop_fraction, cfg.crop_outputs,
+                  cfg.supervise_stride, cfg.soft_label_chunk],
+        "seed": cfg.train.seed,
     }
-    soft = soft_labels(
-        ds, cells, teacher, Path(out) / "soft_labels", key, robot, cfg.soft_label_chunk, device
+    grid = soft_labels(ds, crops, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
+    task = DistillTask(
+        training_crops(ds, crops, cfg), dense_labels(grid, cfg), _val_set(ds, cfg.max_val_samples)
     )
-    task = DistillTask(crops_for(ds, cells), soft, _val_set(ds, cfg.max_val_samples))
     torch.manual_seed(cfg.train.seed)
     model = MultiTCNN(cfg.model)
     meta = {

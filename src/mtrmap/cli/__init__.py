@@ -1,0 +1,40 @@
+"""The ``mtrmap`` command line: thin wrappers that parse arguments into configs and call the
+library. Every command prints one line and exits 2 on bad input (:class:`MtrmapError`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from mtrmap.cli import data, learn, maps
+from mtrmap.errors import MtrmapError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mtrmap",
+        description="Multi-directional traversability maps for ground robots, learned from "
+        "physics simulation. Each command explains itself with --help.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    for module in (maps, data, learn):
+        module.add_parsers(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except MtrmapError as err:
+        print(f"mtrmap {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mtrmap {args.command}: interrupted; finished outputs are kept", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

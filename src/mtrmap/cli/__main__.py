@@ -1,0 +1,5 @@
+import sys
+
+from mtrmap.cli import main
+
+sys.exit(main())

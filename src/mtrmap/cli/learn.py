@@ -1,0 +1,198 @@
+"""Commands that train and measure: train-teacher, distill, evaluate, encoding-stats, bench,
+pipeline, ship."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from mtrmap.cli.common import (
+    MtrmapError,
+    add_training_args,
+    resolve_model,
+    stage_config,
+)
+
+
+def cmd_train_teacher(args: argparse.Namespace) -> None:
+    from mtrmap.config import save_config
+    from mtrmap.train.teacher import TeacherConfig, train_teacher
+
+    cfg = stage_config(TeacherConfig, "teacher", args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "teacher_config.yaml")
+    metrics = train_teacher(Path(args.data), out, cfg, device=args.device)
+    print(f"best validation: {metrics}; checkpoints in {out}/best and {out}/last")
+
+
+def cmd_distill(args: argparse.Namespace) -> None:
+    from mtrmap.config import save_config
+    from mtrmap.train.distill import StudentConfig, distill
+
+    cfg = stage_config(StudentConfig, "student", args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "student_config.yaml")
+    metrics = distill(Path(args.data), Path(args.teacher), out, cfg, device=args.device)
+    print(f"best validation: {metrics}; checkpoints in {out}/best and {out}/last")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from mtrmap.evaluate import evaluate, format_table
+
+    results = evaluate(
+        resolve_model(args.model), args.data, args.split, args.device, args.json, args.precision
+    )
+    print(format_table(results))
+    if args.json:
+        print(f"metrics in {args.json}")
+
+
+def cmd_encoding_stats(args: argparse.Namespace) -> None:
+    from mtrmap.data.dataset import Dataset
+    from mtrmap.models.encoding import estimate_normalisation
+
+    mu, sigma = estimate_normalisation(Dataset(args.data), limit=args.samples)
+    print(
+        f"gradient encoding over {args.data} (train split): mu = {mu:.5f} m, sigma = {sigma:.5f} m"
+    )
+    print(f"use them with: model: {{grad_mu_m: {mu:.5f}, grad_sigma_m: {sigma:.5f}}}")
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from mtrmap.bench import format_bench, run_bench
+
+    results = run_bench(
+        resolve_model(args.model),
+        teacher=args.teacher,
+        json_out=args.json,
+        threads=args.threads,
+        repeats=args.repeats,
+    )
+    print(format_bench(results))
+
+
+def cmd_pipeline(args: argparse.Namespace) -> None:
+    import yaml
+
+    from mtrmap.pipeline import pipeline_config, run_pipeline
+
+    overrides = yaml.safe_load(Path(args.config).read_text()) if args.config else None
+    if args.config and not Path(args.config).is_file():
+        raise MtrmapError(f"config file {args.config} does not exist")
+    cfg = pipeline_config(args.preset, overrides, args.seed)
+    report = run_pipeline(Path(args.out), cfg, device=args.device, workers=args.workers)
+    test = report["test"]
+    for name in ("teacher", "student", "geometric"):
+        print(
+            f"{name:<10} test accuracy {test[name]['accuracy']:.2%}, "
+            f"balanced {test[name]['balanced_accuracy']:.2%}"
+        )
+
+
+def cmd_ship(args: argparse.Namespace) -> None:
+    from mtrmap.release import ship
+
+    target = ship(Path(args.run), Path(args.to) if args.to else None)
+    print(f"models and MODEL_CARD.md -> {target}")
+
+
+def add_parsers(sub) -> None:
+    """Register this module's commands."""
+    p = sub.add_parser(
+        "train-teacher",
+        help="train the UniTraT teacher on a dataset",
+        description="Trains UniTraT on the uni-directional patches of a dataset "
+        "(mtrmap simulate). Resumes from OUT/last after an interruption; keeps the "
+        "best validation checkpoint in OUT/best. Runs under torchrun for DDP.",
+    )
+    p.add_argument("--out", required=True, help="run folder (checkpoints, logs)")
+    add_training_args(p, "TeacherConfig")
+    p.add_argument("--max-samples", dest="max_samples", type=int, help="cap training samples")
+    p.set_defaults(func=cmd_train_teacher)
+
+    p = sub.add_parser(
+        "distill",
+        help="distil the teacher into the MultiTCNN student",
+        description="Computes teacher soft labels for the training cells (cached, "
+        "resumable) and trains MultiTCNN with a KL loss. Refuses to start without a "
+        "trained teacher. Resumes from OUT/last; best validation in OUT/best.",
+    )
+    p.add_argument("--teacher", required=True, help="teacher checkpoint (e.g. RUN/best)")
+    p.add_argument("--out", required=True, help="run folder")
+    add_training_args(p, "StudentConfig")
+    p.set_defaults(func=cmd_distill)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="score a teacher or student, with the geometric baseline",
+        description="Prints a table and writes accuracy, balanced accuracy, "
+        "precision/recall per class, confusion matrix, accuracy per terrain type and "
+        "heading, and patch throughput for the model and the geometric baseline.",
+    )
+    p.add_argument("--model", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--json", help="write the metrics here")
+    p.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default="fp32",
+        help="student: score with bf16 convolutions (the fast mapping path)",
+    )
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "encoding-stats",
+        help="re-estimate the gradient-encoding normalisation",
+        description="Estimates mu and sigma of the 8 neighbour differences over "
+        "the training patches of a dataset (the paper uses mu = 0, sigma = 6.41 cm).",
+    )
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--samples", type=int, default=20000, help="patches to use")
+    p.set_defaults(func=cmd_encoding_stats)
+
+    p = sub.add_parser(
+        "bench",
+        help="measure MTrMap generation and patch classification speed",
+        description="Frames per second for 10, 15 and 20 m maps (250, 375, 500 cells "
+        "at 4 cm) with PyTorch and ONNX Runtime, the sliding-window teacher (timed "
+        "on a smaller map, scaled by cell count), patch rates and peak memory.",
+    )
+    p.add_argument("--model", default="default", help="student checkpoint, or default")
+    p.add_argument("--teacher", help="teacher checkpoint (default: the student's shipped teacher)")
+    p.add_argument("--json", help="write results here")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = all cores)")
+    p.add_argument("--repeats", type=int, default=10)
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "pipeline",
+        help="terrain -> simulate -> teacher -> distill -> evaluate -> bench -> report",
+        description="Runs every stage into --out, skipping stages whose output exists and "
+        "matches the config, so a killed run continues where it stopped. Writes OUT/report.md "
+        "and OUT/report.json. Presets: tiny (minutes), release (the shipped model, one 2-core "
+        "machine), paper (the paper's sizes, for a GPU or a Ray cluster).",
+    )
+    p.add_argument("--preset", default="tiny", help="tiny (default), release or paper")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument(
+        "--config",
+        help="YAML overriding any stage's fields, e.g. a robot: {simulate: {sim: {robot: {...}}}}",
+    )
+    p.add_argument("--seed", type=int, help="root seed of every stage (default 0)")
+    p.add_argument("--workers", type=int, default=0, help="processes for terrain and simulation")
+    p.add_argument("--device", default="cpu", help="training device (cpu, cuda, ...)")
+    p.set_defaults(func=cmd_pipeline)
+
+    p = sub.add_parser(
+        "ship",
+        help="package a pipeline run's models with a model card",
+        description="Copies RUN/teacher/best and RUN/student/best (weights and metadata, no "
+        "optimiser state) and writes MODEL_CARD.md from RUN/report.json.",
+    )
+    p.add_argument("--run", required=True, help="pipeline run folder")
+    p.add_argument("--to", help="target folder (default: the package's pretrained/)")
+    p.set_defaults(func=cmd_ship)

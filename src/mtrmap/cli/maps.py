@@ -1,0 +1,132 @@
+"""Commands on maps: demo, map, export, plot."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from mtrmap.cli.common import (
+    add_map_reading_args,
+    load_map_from_args,
+    resolve_model,
+)
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    from mtrmap.demo import run_demo
+
+    model = None if args.model in (None, "default") else Path(args.model)
+    run_demo(Path(args.out), args.input, lambda p: load_map_from_args(p, args), model)
+
+
+def cmd_map(args: argparse.Namespace) -> None:
+    import time
+
+    from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
+
+    emap = load_map_from_args(args.elevation, args)
+    mapper = MTrMapper.from_checkpoint(
+        resolve_model(args.model), args.device, args.backend, args.threads, args.precision
+    )
+    start = time.perf_counter()
+    result = mapper.map(emap, fill_holes_cells=args.fill_holes)
+    seconds = time.perf_counter() - start
+    save_mtrmap(result, Path(args.out))
+    known = np.isfinite(result.mtrmap.trav[0]).mean()
+    print(
+        f"MTrMap of {emap.describe()} in {seconds * 1000:.0f} ms ({known:.0%} of cells known, "
+        f"{int(result.filled.sum())} filled) -> {args.out}"
+    )
+    if args.png:
+        from mtrmap.viz import plot_mtrmap, save_figure
+
+        save_figure(plot_mtrmap(result.mtrmap, emap, title=Path(args.elevation).name), args.png)
+        print(f"figure -> {args.png}")
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    from mtrmap.mapping.export import export_onnx
+
+    path, diff = export_onnx(resolve_model(args.model), Path(args.out) if args.out else None)
+    print(f"ONNX model -> {path} (max |ONNX - PyTorch| logit on a random map: {diff:.2e})")
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    from mtrmap.io import is_mtrmap_file, load_mtrmap
+    from mtrmap.viz import plot_elevation, plot_mtrmap, save_figure
+
+    out = Path(args.output or Path(args.file).with_suffix(".png").name)
+    if is_mtrmap_file(args.file):
+        fig = plot_mtrmap(load_mtrmap(args.file), title=Path(args.file).name)
+    else:
+        emap = load_map_from_args(args.file, args)
+        fig = plot_elevation(emap, title=f"{Path(args.file).name}: {emap.describe()}")
+    save_figure(fig, out)
+    print(f"wrote {out}")
+
+
+def add_parsers(sub) -> None:
+    """Register this module's commands."""
+    p = sub.add_parser(
+        "demo",
+        help="map the showcase scene (or --input FILE) with the shipped model and plot it",
+        description="Builds a scene with a steep slope, a narrow path, a large step and rough "
+        "ground (or reads --input), generates its MTrMap with the shipped model (or --model), "
+        "and writes the elevation and 8-direction figures, the MTrMap and a per-feature summary "
+        "of traversable headings to --out.",
+    )
+    p.add_argument("--out", default="mtrmap_demo", help="output folder (default mtrmap_demo)")
+    p.add_argument("--input", help="use this elevation map file instead of the showcase scene")
+    p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "map",
+        help="generate an MTrMap (8 directional maps) from an elevation map",
+        description="Reads any format load_elevation reads and writes OUT.npz with "
+        "trav (8, H, W) = P(traversable) per heading k*45 deg (NaN where unknown), "
+        "resolution, origin, headings_rad, model_id and the filled-cells layer.",
+    )
+    p.add_argument("elevation", help="elevation map file")
+    p.add_argument("--out", required=True, help="MTrMap .npz to write")
+    p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
+    p.add_argument("--png", help="also draw the 8-direction figure here")
+    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default="auto",
+        help="torch backend: bf16 convolutions; auto (default) uses them where the CPU or GPU "
+        "runs bf16 natively (AMX / AVX-512 BF16, CUDA)",
+    )
+    p.add_argument(
+        "--fill-holes",
+        dest="fill_holes",
+        type=int,
+        default=0,
+        metavar="CELLS",
+        help="fill unknown regions of up to CELLS cells before inference",
+    )
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("export", help="export the student to ONNX (dynamic height and width)")
+    p.add_argument("--model", default="default", help="student checkpoint, or default")
+    p.add_argument("--out", help="ONNX file (default: CKPT/student.onnx)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "plot",
+        help="plot an elevation map or an MTrMap",
+        description="Draws a hillshaded elevation view, or the 8-direction figure "
+        "for an MTrMap .npz. Reads every format load_elevation reads.",
+    )
+    p.add_argument("file", help="elevation map or MTrMap file")
+    p.add_argument("-o", "--output", help="figure path (.png, .pdf, .svg); default FILE.png here")
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_plot)

@@ -1,0 +1,184 @@
+"""``mtrmap pipeline``: terrain -> simulate -> teacher -> soft labels + distill -> evaluate ->
+benchmark -> report, each stage skipped when its output exists and matches its config.
+
+Run folder::
+
+    DIR/pipeline.yaml       the resolved configuration of every stage
+    DIR/tiles/              terrain tiles             (mtrmap terrain)
+    DIR/data/               the simulated dataset     (mtrmap simulate)
+    DIR/teacher/best        the UniTraT teacher       (mtrmap train-teacher)
+    DIR/student/best        the MultiTCNN student     (mtrmap distill)
+    DIR/eval_{val,test}.json, DIR/bench.json, DIR/report.md, DIR/report.json, DIR/figures/
+
+A killed run continues where it stopped: finished tiles and shards are kept, training resumes
+from its last checkpoint, and finished evaluations are not repeated.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mtrmap.config import from_dict, save_config, to_dict
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.presets import load_preset
+from mtrmap.sim.batch import SimulateConfig
+from mtrmap.terrain.tile import TileConfig
+from mtrmap.train.distill import StudentConfig
+from mtrmap.train.teacher import TeacherConfig
+
+
+@dataclass(frozen=True)
+class TerrainStage:
+    """How many tiles of which kind."""
+
+    count: int = 299
+    tile: TileConfig = field(default_factory=TileConfig)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every stage's config; ``seed`` is the root seed of terrain, simulation and training."""
+
+    seed: int = 0
+    terrain: TerrainStage = field(default_factory=TerrainStage)
+    simulate: SimulateConfig = field(default_factory=SimulateConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    student: StudentConfig = field(default_factory=StudentConfig)
+    bench_repeats: int = 5
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merge(out[key], value) if nested else value
+    return out
+
+
+def pipeline_config(
+    preset: str, overrides: dict | None = None, seed: int | None = None
+) -> PipelineConfig:
+    """Defaults <- preset <- overrides (a user file), with the root seed applied to every stage."""
+    values = _merge(to_dict(PipelineConfig()), load_preset(preset))
+    values = _merge(values, overrides or {})
+    if seed is not None:
+        values["seed"] = seed
+    s = values["seed"]
+    values["simulate"]["seed"] = s
+    values["teacher"]["train"]["seed"] = s
+    values["student"]["train"]["seed"] = s
+    return from_dict(PipelineConfig, values, where=f"pipeline preset {preset!r}")
+
+
+STAGES = ("terrain", "simulate", "teacher", "distill", "evaluate", "bench", "report")
+
+
+def run_pipeline(out: Path, cfg: PipelineConfig, device: str = "cpu", workers: int = 0) -> dict:
+    """Run every stage not yet done; returns the report dict."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / "pipeline.yaml"
+    if cfg_path.is_file():
+        from mtrmap.config import load_config
+
+        if to_dict(load_config(PipelineConfig, cfg_path)) != to_dict(cfg):
+            raise MtrmapError(f"{out} was made with another pipeline config; use another --out")
+    save_config(cfg, cfg_path)
+    timings = {}
+    for i, stage in enumerate(STAGES, start=1):
+        print(f"[{i}/{len(STAGES)}] {stage}", flush=True)
+        start = time.perf_counter()
+        _STAGE_FUNCS[stage](out, cfg, device, workers)
+        timings[stage] = time.perf_counter() - start
+    report = json.loads((out / "report.json").read_text())
+    print(f"report: {out / 'report.md'}")
+    return report
+
+
+def _terrain(out, cfg, device, workers):
+    from mtrmap.terrain.batch import write_tiles
+
+    write_tiles(out / "tiles", cfg.terrain.tile, cfg.terrain.count, cfg.seed, workers=workers)
+
+
+def _simulate(out, cfg, device, workers):
+    from mtrmap.data.dataset import MANIFEST
+    from mtrmap.sim.batch import simulate_dataset
+
+    if not (out / "data" / MANIFEST).is_file():
+        simulate_dataset(out / "tiles", out / "data", cfg.simulate, workers=workers)
+
+
+def _finished(run: Path, stage_cfg) -> bool:
+    """Whether a training run is complete, refusing one trained with another config."""
+    from mtrmap.train.checkpoint import read_meta
+
+    last = run / "last"
+    if not last.exists():
+        return False
+    meta = read_meta(last)
+    if meta.get("model") != to_dict(stage_cfg.model) or meta.get("train") != to_dict(
+        stage_cfg.train
+    ):
+        raise MtrmapError(f"{run} was trained with another config; use another --out")
+    return (run / "best").exists() and meta["epoch"] >= stage_cfg.train.epochs - 1e-9
+
+
+def _teacher(out, cfg, device, workers):
+    from mtrmap.train.teacher import train_teacher
+
+    if not _finished(out / "teacher", cfg.teacher):
+        train_teacher(out / "data", out / "teacher", cfg.teacher, device)
+
+
+def _distill(out, cfg, device, workers):
+    from mtrmap.train.distill import distill
+
+    if not _finished(out / "student", cfg.student):
+        distill(out / "data", out / "teacher" / "best", out / "student", cfg.student, device)
+
+
+def _evaluate(out, cfg, device, workers):
+    from mtrmap.evaluate import evaluate
+
+    for split in ("val", "test"):
+        path = out / f"eval_{split}.json"
+        if path.is_file():
+            continue
+        teacher = evaluate(out / "teacher" / "best", out / "data", split, device)
+        student = evaluate(out / "student" / "best", out / "data", split, device)
+        merged = {**teacher, "student": student["student"]}
+        atomic_write_bytes(path, (json.dumps(merged, indent=2) + "\n").encode())
+
+
+def _bench(out, cfg, device, workers):
+    from mtrmap.bench import run_bench
+
+    if not (out / "bench.json").is_file():
+        run_bench(
+            out / "student" / "best",
+            teacher=out / "teacher" / "best",
+            json_out=out / "bench.json",
+            repeats=cfg.bench_repeats,
+        )
+
+
+def _report(out, cfg, device, workers):
+    from mtrmap.report import write_report
+
+    write_report(out)
+
+
+_STAGE_FUNCS = {
+    "terrain": _terrain,
+    "simulate": _simulate,
+    "teacher": _teacher,
+    "distill": _distill,
+    "evaluate": _evaluate,
+    "bench": _bench,
+    "report": _report,
+}

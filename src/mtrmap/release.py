@@ -1,0 +1,106 @@
+"""Packaging a pipeline run's models with a model card (``mtrmap ship``).
+
+Copies the run's best teacher and student checkpoints (weights and metadata, no optimiser
+state) into a folder -- by default the package's own ``pretrained/`` -- and writes
+``MODEL_CARD.md`` from the run's report: data, recipe, seeds, test accuracy of teacher,
+student and geometric baseline, speed, and known limits.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from importlib import resources
+from pathlib import Path
+
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.train.checkpoint import META, WEIGHTS
+
+
+def default_target() -> Path:
+    return Path(str(resources.files("mtrmap").joinpath("pretrained")))
+
+
+def ship(run: Path, target: Path | None = None) -> Path:
+    """Copy ``run``'s models into ``target`` and write the model card; returns ``target``."""
+    run, target = Path(run), Path(target or default_target())
+    report_path = run / "report.json"
+    if not report_path.is_file():
+        raise MtrmapError(f"{run} has no report.json: finish the pipeline first (mtrmap pipeline)")
+    target.mkdir(parents=True, exist_ok=True)
+    for name in ("teacher", "student"):
+        src, dst = run / name / "best", target / name
+        if not (src / WEIGHTS).is_file():
+            raise MtrmapError(f"{src} has no weights")
+        shutil.rmtree(dst, ignore_errors=True)
+        dst.mkdir(parents=True)
+        for file in (WEIGHTS, META):
+            shutil.copyfile(src / file, dst / file)
+    report = json.loads(report_path.read_text())
+    cfg = (run / "pipeline.yaml").read_text()
+    atomic_write_bytes(target / "MODEL_CARD.md", model_card(report, cfg).encode())
+    shutil.copyfile(report_path, target / "report.json")
+    return target
+
+
+def _acc(report: dict, split: str, name: str) -> str:
+    m = report[split][name]
+    return f"{100 * m['accuracy']:.2f} % ({100 * m['balanced_accuracy']:.2f} % balanced)"
+
+
+def model_card(report: dict, pipeline_yaml: str) -> str:
+    test, bench, counts = report["test"], report["bench"], report["counts"]
+    lines = [
+        "# mtrmap shipped model: MultiTCNN student distilled from a UniTraT teacher",
+        "",
+        "Robot: AgileX Hunter SE (mtrmap.robot.RobotSpec defaults). Input: elevation maps at "
+        "0.04 m. Output: P(traversable) for 8 headings per cell.",
+        "",
+        "## Data",
+        "",
+        f"Procedural tiles (21 m x 21 m, 4 cm), simulated in MuJoCo with the paper's label rules. "
+        f"Samples: {json.dumps(counts)}. Splits are by tile.",
+        "",
+        "## Recipe and seeds",
+        "",
+        "```yaml",
+        pipeline_yaml.strip(),
+        "```",
+        "",
+        "## Test accuracy (held-out tiles)",
+        "",
+        "| model | test accuracy |",
+        "|---|---|",
+        f"| teacher (UniTraT) | {_acc(report, 'test', 'teacher')} |",
+        f"| student (MultiTCNN, shipped) | {_acc(report, 'test', 'student')} |",
+        f"| geometric baseline | {_acc(report, 'test', 'geometric')} |",
+        "",
+        f"Test label balance: {100 * test['teacher']['traversable_fraction']:.1f} % traversable.",
+        "",
+        "## Speed",
+        "",
+        f"{bench['machine']}, {bench['threads']} threads, backend {bench['backend']}: "
+        + ", ".join(f"{s} m map {bench['student_fps'][s]:.1f} fps" for s in ("10", "15", "20")),
+        "",
+        "## Reproduce",
+        "",
+        "The whole run: `mtrmap pipeline --preset release --out runs/release`. The test figures "
+        "alone, on a dataset regenerated from the preset's seed:",
+        "",
+        "```bash",
+        "mtrmap terrain  --out tiles --count 40 --seed 0",
+        "mtrmap simulate --terrains tiles --out data --samples 100000 --seed 0",
+        "mtrmap evaluate --model default --data data --split test",
+        "```",
+        "",
+        "## Known limits",
+        "",
+        "- Trained on procedural terrain only; real sensor noise, vegetation and soft soil are "
+        "not modelled.",
+        "- One robot (Hunter SE). Another robot needs its own RobotSpec and a retrain.",
+        "- Downhill labels follow the paper's rules: a rear-braked robot that slides slowly down a "
+        "steep slope counts as descending it (README, 'What makes downhill traversable').",
+        "- Resolution fixed at 0.04 m: resample other maps first.",
+    ]
+    return "\n".join(lines) + "\n"

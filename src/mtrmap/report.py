@@ -1,0 +1,95 @@
+"""The pipeline's final report: dataset statistics, Table I-style accuracy and speed, figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from mtrmap.fsutil import atomic_write_bytes
+
+PAPER = {"teacher": (89.24, 89.29), "student": (87.42, 87.53)}
+
+
+def _row(name: str, val: dict, test: dict) -> str:
+    v, t = val[name], test[name]
+    paper = PAPER.get(name)
+    ref = f"{paper[0]:.2f} / {paper[1]:.2f}" if paper else "–"
+    return (
+        f"| {name} | {100 * v['accuracy']:.2f} / {100 * t['accuracy']:.2f} | "
+        f"{100 * v['balanced_accuracy']:.2f} / {100 * t['balanced_accuracy']:.2f} | {ref} |"
+    )
+
+
+def write_report(out: Path) -> dict:
+    """Write report.md, report.json and figures/ from a pipeline run folder."""
+    from mtrmap.data.dataset import Dataset, describe
+
+    out = Path(out)
+    val = json.loads((out / "eval_val.json").read_text())
+    test = json.loads((out / "eval_test.json").read_text())
+    bench = json.loads((out / "bench.json").read_text())
+    ds = Dataset(out / "data")
+    figures = _figures(out)
+    lines = [
+        f"# mtrmap pipeline report: {out.name}",
+        "",
+        "## Dataset",
+        "",
+        "```",
+        describe(ds),
+        "```",
+        "",
+        "## Accuracy (Table I style; val / test, %)",
+        "",
+        "| model | accuracy | balanced accuracy | paper accuracy |",
+        "|---|---|---|---|",
+        *[_row(n, val, test) for n in ("teacher", "student", "geometric")],
+        "",
+        f"Teacher -> student drop on test: "
+        f"{100 * (test['teacher']['accuracy'] - test['student']['accuracy']):.2f} points "
+        f"(paper: 1.76). Test label balance: {100 * test['teacher']['traversable_fraction']:.1f} % "
+        "traversable.",
+        "",
+        "## Speed",
+        "",
+        f"Machine: {bench['machine']}, {bench['threads']} threads, backend {bench['backend']}.",
+        "",
+        "| map | student fps | sliding-window teacher fps |",
+        "|---|---|---|",
+        *[
+            f"| {s} m | {bench['student_fps'][s]:.1f} | "
+            f"{bench.get('teacher_fps', {}).get(s, float('nan')):.2e} |"
+            for s in ("10", "15", "20")
+        ],
+        "",
+        f"Patch classification: teacher {bench.get('teacher_patches_per_s', 0):.0f}/s, student "
+        f"{bench['student_patches_per_s']:.0f}/s. Teacher timed on a small map and scaled by cell "
+        "count.",
+        "",
+        "## Figures",
+        "",
+        *[f"![{p.stem}](figures/{p.name})" for p in figures],
+        "",
+    ]
+    report = {
+        "val": val,
+        "test": test,
+        "bench": bench,
+        "counts": ds.manifest["counts"],
+        "figures": [f"figures/{p.name}" for p in figures],
+    }
+    atomic_write_bytes(out / "report.md", "\n".join(lines).encode())
+    atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
+    return report
+
+
+def _figures(out: Path) -> list[Path]:
+    from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.terrain.showcase import showcase_scene
+    from mtrmap.viz import plot_mtrmap, save_figure
+
+    emap, _ = showcase_scene()
+    mapper = MTrMapper.from_checkpoint(out / "student" / "best")
+    path = out / "figures" / "showcase_mtrmap.png"
+    save_figure(plot_mtrmap(mapper(emap), emap, title="showcase scene"), path)
+    return [path]

@@ -1,0 +1,116 @@
+"""MTrMap generation: grid, unknown propagation, clear errors, real files, ONNX agreement."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REAL_FILES
+from mtrmap.config import to_dict
+from mtrmap.errors import MtrmapError
+from mtrmap.grid import ElevationMap
+from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
+from mtrmap.train.checkpoint import save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def student(tmp_path_factory):
+    """A student checkpoint with random weights (mapping mechanics do not need training)."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "student"
+    cfg = MultiTCNNConfig(width=8)
+    save_checkpoint(
+        path, MultiTCNN(cfg), {"kind": "student", "model": to_dict(cfg), "resolution": 0.04}
+    )
+    return path
+
+
+def flat_map(rows=80, cols=90, res=0.04):
+    return ElevationMap.from_array(np.zeros((rows, cols), np.float32), res, origin=(3.0, -2.0))
+
+
+def test_output_has_the_input_grid_and_nan_border(student):
+    mtr = MTrMapper.from_checkpoint(student)(flat_map())
+    assert mtr.trav.shape == (8, 80, 90) and mtr.origin == (3.0, -2.0)
+    assert np.isnan(mtr.trav[:, :22]).all() and np.isnan(mtr.trav[:, :, -22:]).all()
+    assert np.isfinite(mtr.trav[:, 22:-22, 22:-22]).all()
+
+
+def test_unknown_input_makes_its_receptive_field_unknown(student):
+    emap = flat_map(100, 100)
+    h = emap.heights.copy()
+    h[50, 50] = np.nan
+    mtr = MTrMapper.from_checkpoint(student)(emap.replace(heights=h))
+    assert np.isnan(mtr.trav[:, 28:73, 28:73]).all()
+    assert np.isfinite(mtr.trav[:, 22:28, 22:28]).all()
+    filled = MTrMapper.from_checkpoint(student).map(emap.replace(heights=h), fill_holes_cells=4)
+    assert filled.filled[50, 50] and np.isfinite(filled.mtrmap.trav[:, 50, 50]).all()
+
+
+def test_map_values_match_the_network_on_a_patch(student):
+    rng = np.random.default_rng(0)
+    emap = ElevationMap.from_array(rng.normal(size=(60, 70)).astype(np.float32) * 0.05, 0.04)
+    mapper = MTrMapper.from_checkpoint(student)
+    mtr = mapper(emap)
+    patch = emap.heights[10 - 22 + 22 : 10 + 23 + 22, 30 - 22 : 30 + 23]
+    single = mapper.probabilities(patch)[:, 0, 0]
+    np.testing.assert_allclose(mtr.trav[:, 32, 30], single, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "emap, message",
+    [
+        (flat_map(30, 90), "at least 45"),
+        (flat_map(res=0.03), "resample"),
+        (ElevationMap.from_array(np.full((60, 60), np.nan), 0.04), "no known heights"),
+    ],
+)
+def test_bad_maps_get_clear_errors(student, emap, message):
+    with pytest.raises(MtrmapError, match=message):
+        MTrMapper.from_checkpoint(student)(emap)
+
+
+def test_onnx_backend_gives_the_pytorch_map(student):
+    pytest.importorskip("onnxruntime")
+    rng = np.random.default_rng(1)
+    emap = ElevationMap.from_array(rng.normal(size=(120, 140)).astype(np.float32) * 0.05, 0.04)
+    a = MTrMapper.from_checkpoint(student)(emap).trav
+    b = MTrMapper.from_checkpoint(student, backend="onnx")(emap).trav
+    assert np.nanmax(np.abs(a - b)) < 1e-4
+
+
+@pytest.mark.parametrize("name", sorted(REAL_FILES))
+def test_map_command_on_every_real_file(real_data, student, tmp_path, name):
+    opts = REAL_FILES[name]
+    args = [
+        sys.executable,
+        "-m",
+        "mtrmap",
+        "map",
+        str(real_data / name),
+        "--out",
+        str(tmp_path / "m.npz"),
+        "--model",
+        str(student),
+        "--resample",
+        "0.04",
+    ]
+    if "height_range" in opts:
+        args += [
+            "--resolution",
+            str(opts["resolution"]),
+            "--height-range",
+            *map(str, opts["height_range"]),
+            "--png-layout",
+            opts["png_layout"],
+        ]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    if "hinwil" in name:  # a 2 m landscape DEM: far too coarse, and far too large at 4 cm
+        assert result.returncode == 2 and "cells" in result.stderr
+        return
+    assert result.returncode == 0, result.stderr
+    with np.load(tmp_path / "m.npz") as data:
+        assert data["trav"].shape[0] == 8 and np.isfinite(data["trav"]).any()

@@ -1,0 +1,66 @@
+"""Behaviour of the shipped model on purpose-built scenes (none of them from its training set).
+
+The paper's qualitative findings (Fig. 5, 6) must hold for the model we ship: a steep slope is
+traversable down but not up, a narrow path only lengthwise, a large step not going up, flat
+ground everywhere, a wall nowhere.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mtrmap.errors import MtrmapError
+from mtrmap.sim import scenes
+
+try:
+    from mtrmap.mapping.mtrmapper import MTrMapper
+
+    MAPPER = MTrMapper.from_pretrained()
+except MtrmapError:  # pragma: no cover - only without a shipped model
+    MAPPER = None
+
+pytestmark = pytest.mark.skipif(MAPPER is None, reason="no shipped model in this installation")
+
+
+def centre_probabilities(emap, cell=None):
+    mtr = MAPPER(emap)
+    row, col = cell or scenes.centre_cell(emap)
+    return mtr.trav[:, row, col]
+
+
+def test_flat_ground_is_traversable_everywhere():
+    mtr = MAPPER(scenes.flat())
+    known = np.isfinite(mtr.trav)
+    assert known.any() and (mtr.trav[known] > 0.5).all()
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_a_wall_is_traversable_in_no_direction(k):
+    heading = k * math.pi / 4
+    p = centre_probabilities(scenes.wall(heading, height_m=0.5))
+    assert p[k] < 0.5
+
+
+def test_steep_slope_is_traversable_down_but_not_up():
+    p = centre_probabilities(scenes.slope(32.0, rising_heading_rad=0.0))  # rises toward +x (k=0)
+    assert p[0] < 0.5 < p[4]
+
+
+def test_narrow_path_is_traversable_only_lengthwise():
+    p = centre_probabilities(scenes.narrow_path(width_cells=17, height_m=0.3, axis_rad=0.0))
+    assert p[0] > 0.5 and p[4] > 0.5
+    assert (p[[1, 2, 3, 5, 6, 7]] < 0.5).all()
+
+
+def test_large_step_is_not_traversable_going_up():
+    emap = scenes.step(0.35, offset_m=0.0)
+    p = centre_probabilities(emap)
+    assert p[0] < 0.5
+
+
+def test_the_model_card_is_shipped_with_the_weights():
+    from mtrmap.pretrained import pretrained_student
+
+    card = pretrained_student().parent / "MODEL_CARD.md"
+    assert card.is_file() and "test accuracy" in card.read_text().lower()
