@@ -77,9 +77,26 @@ def test_onnx_backend_gives_the_pytorch_map(student):
     pytest.importorskip("onnxruntime")
     rng = np.random.default_rng(1)
     emap = ElevationMap.from_array(rng.normal(size=(120, 140)).astype(np.float32) * 0.05, 0.04)
-    a = MTrMapper.from_checkpoint(student)(emap).trav
+    a = MTrMapper.from_checkpoint(student, precision="fp32")(emap).trav
     b = MTrMapper.from_checkpoint(student, backend="onnx")(emap).trav
     assert np.nanmax(np.abs(a - b)) < 1e-4
+
+
+def test_bf16_maps_stay_close_to_fp32(student):
+    rng = np.random.default_rng(2)
+    emap = ElevationMap.from_array(rng.normal(size=(100, 100)).astype(np.float32) * 0.05, 0.04)
+    a = MTrMapper.from_checkpoint(student, precision="fp32")(emap).trav
+    b = MTrMapper.from_checkpoint(student, precision="bf16")(emap).trav
+    assert 0 < np.nanmax(np.abs(a - b)) < 0.02
+
+
+# Real files too small for the 45-cell receptive field (the grid_map demo is 1.2 m wide) or far
+# too coarse (a 2 m landscape DEM) must be refused with a message; every other one is mapped.
+REFUSED = {
+    "grid_map/grid_map.bag": "at least 45",
+    "grid_map/grid_map_bag_ros2": "at least 45",
+    "terrain_navigation/hinwil.tif": "cells",
+}
 
 
 @pytest.mark.parametrize("name", sorted(REAL_FILES))
@@ -97,6 +114,8 @@ def test_map_command_on_every_real_file(real_data, student, tmp_path, name):
         str(student),
         "--resample",
         "0.04",
+        "--fill-holes",
+        "400",
     ]
     if "height_range" in opts:
         args += [
@@ -108,9 +127,14 @@ def test_map_command_on_every_real_file(real_data, student, tmp_path, name):
             opts["png_layout"],
         ]
     result = subprocess.run(args, capture_output=True, text=True, timeout=300)
-    if "hinwil" in name:  # a 2 m landscape DEM: far too coarse, and far too large at 4 cm
-        assert result.returncode == 2 and "cells" in result.stderr
+    if name in REFUSED:
+        assert result.returncode == 2 and REFUSED[name] in result.stderr
+        assert not (tmp_path / "m.npz").exists()
         return
     assert result.returncode == 0, result.stderr
     with np.load(tmp_path / "m.npz") as data:
-        assert data["trav"].shape[0] == 8 and np.isfinite(data["trav"]).any()
+        trav, filled = data["trav"], data["filled"]
+        assert trav.shape[0] == 8 and trav.shape[1:] == filled.shape
+        known = np.isfinite(trav)
+        assert (known == known[0]).all()  # a cell is known in all 8 directions or in none
+        assert ((trav[known] >= 0) & (trav[known] <= 1)).all()

@@ -8,4 +8,3 @@ student:
   model: {width: 16}
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
   crops_per_tile: 500
-  feature_crop_fraction: 0.5

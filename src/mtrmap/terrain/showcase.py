@@ -63,8 +63,8 @@ def showcase_scene(
         ),
         Feature(
             "large_step",
-            (half / 2 - 0.3, half / 2, 1.0, half - 1.0),
-            "0.35 m step up toward the east (cells just before it)",
+            (half / 2 - 0.06, half / 2 - 0.001, 1.0, half - 1.0),
+            "0.35 m step up toward the east (the cells at its foot)",
         ),
         Feature(
             "rough_ground", (half + 1.0, side_m - 1.0, 1.0, half - 1.0), "rough ground, 6 cm std"

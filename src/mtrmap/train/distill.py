@@ -347,8 +347,13 @@ def distill(
     key = {
         "teacher_sha256": teacher_sha256(teacher_path),
         "dataset_sha256": manifest_sha256(data),
-        "crops": [cfg.crops_per_tile, cfg.feature_crop_fraction, cfg.crop_outputs,
-                  cfg.supervise_stride, cfg.soft_label_chunk],
+        "crops": [
+            cfg.crops_per_tile,
+            cfg.feature_crop_fraction,
+            cfg.crop_outputs,
+            cfg.supervise_stride,
+            cfg.soft_label_chunk,
+        ],
         "seed": cfg.train.seed,
     }
     grid = soft_labels(ds, crops, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
