@@ -60,6 +60,15 @@ def _coerce(hint: Any, value: Any, where: str) -> Any:
     return value
 
 
+def merge_dicts(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` applied, recursing into nested dicts (presets, user files)."""
+    out = dict(base)
+    for key, value in override.items():
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = merge_dicts(out[key], value) if nested else value
+    return out
+
+
 def save_config(config: Any, path: str | Path) -> None:
     """Write a config as JSON (or YAML for a ``.yaml`` / ``.yml`` suffix), atomically."""
     from mtrmap.fsutil import atomic_write_bytes

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mtrmap.config import from_dict, save_config, to_dict
+from mtrmap.config import from_dict, merge_dicts, save_config, to_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.presets import load_preset
@@ -51,20 +51,12 @@ class PipelineConfig:
     bench_repeats: int = 5
 
 
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
-        out[key] = _merge(out[key], value) if nested else value
-    return out
-
-
 def pipeline_config(
     preset: str, overrides: dict | None = None, seed: int | None = None
 ) -> PipelineConfig:
     """Defaults <- preset <- overrides (a user file), with the root seed applied to every stage."""
-    values = _merge(to_dict(PipelineConfig()), load_preset(preset))
-    values = _merge(values, overrides or {})
+    values = merge_dicts(to_dict(PipelineConfig()), load_preset(preset))
+    values = merge_dicts(values, overrides or {})
     if seed is not None:
         values["seed"] = seed
     s = values["seed"]

@@ -73,27 +73,16 @@ def load_map_from_args(path: str, args: argparse.Namespace):
     return emap.resample(args.resample)
 
 
-def merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = (
-            merge(out[key], value)
-            if isinstance(value, dict) and isinstance(out.get(key), dict)
-            else value
-        )
-    return out
-
-
 def stage_config(cls, section: str, args: argparse.Namespace):
     """A stage config: defaults <- preset <- --config file <- command-line options."""
-    from mtrmap.config import from_dict, to_dict
+    from mtrmap.config import from_dict, merge_dicts, to_dict
     from mtrmap.presets import stage
 
-    values = merge(to_dict(cls()), stage(args.preset, section))
+    values = merge_dicts(to_dict(cls()), stage(args.preset, section))
     if args.config:
         import yaml
 
-        values = merge(values, yaml.safe_load(Path(args.config).read_text()) or {})
+        values = merge_dicts(values, yaml.safe_load(Path(args.config).read_text()) or {})
     train = values["train"]
     for name in ("epochs", "batch_size", "lr", "seed", "precision", "threads"):
         if getattr(args, name, None) is not None:

@@ -123,13 +123,14 @@ def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, 
             raise MtrmapError(f"tile {tile} is smaller than a {c}-cell crop")
         n_feature = int(round(cfg.crops_per_tile * cfg.feature_crop_fraction))
         n_uniform = cfg.crops_per_tile - n_feature
-        flat = rng.integers(0, rows * cols, n_uniform)
+        row0, col0 = rng.integers(0, rows, n_uniform), rng.integers(0, cols, n_uniform)
         if n_feature:
             w = _feature_weights(heights)[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].ravel()
-            flat = np.concatenate([flat, rng.choice(w.size, n_feature, p=w / w.sum())])
-        out["tile_index"].append(np.full(flat.size, tile))
-        out["row0"].append(flat // cols)
-        out["col0"].append(flat % cols)
+            flat = rng.choice(w.size, n_feature, p=w / w.sum())
+            row0, col0 = np.concatenate([row0, flat // cols]), np.concatenate([col0, flat % cols])
+        out["tile_index"].append(np.full(row0.size, tile))
+        out["row0"].append(row0)
+        out["col0"].append(col0)
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
@@ -347,13 +348,8 @@ def distill(
     key = {
         "teacher_sha256": teacher_sha256(teacher_path),
         "dataset_sha256": manifest_sha256(data),
-        "crops": [
-            cfg.crops_per_tile,
-            cfg.feature_crop_fraction,
-            cfg.crop_outputs,
-            cfg.supervise_stride,
-            cfg.soft_label_chunk,
-        ],
+        "crops": [cfg.crops_per_tile, cfg.crop_outputs, cfg.supervise_stride, cfg.soft_label_chunk]
+        + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else []),
         "seed": cfg.train.seed,
     }
     grid = soft_labels(ds, crops, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
