@@ -10,8 +10,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from mtrmap.errors import MtrmapError
@@ -66,19 +64,3 @@ def multi_patches(
     rows, cols = np.atleast_1d(rows).astype(np.int64), np.atleast_1d(cols).astype(np.int64)
     idx = np.arange(size)
     return padded[(rows[:, None] + idx)[:, :, None], (cols[:, None] + idx)[:, None, :]]
-
-
-def default_centre_u(robot_length_m: float) -> float:
-    """The uni patch centre of DESIGN §3: half a robot length behind the cell centre."""
-    return -robot_length_m / 2
-
-
-def patch_span_m(size: int, resolution: float) -> float:
-    return size * resolution
-
-
-def heading_frame(heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit forward and left vectors of a heading."""
-    return np.array([math.cos(heading_rad), math.sin(heading_rad)]), np.array(
-        [-math.sin(heading_rad), math.cos(heading_rad)]
-    )

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -303,8 +302,3 @@ def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict
     }
     atomic_write_bytes(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
-
-
-def clear(out: Path) -> None:
-    """Remove a dataset folder (used by tests and --overwrite)."""
-    shutil.rmtree(out)
