@@ -23,12 +23,6 @@ from mtrmap.train.checkpoint import read_meta
 from mtrmap.train.metrics import binary_metrics, grouped_accuracy
 
 
-def _robot(ds: Dataset) -> RobotSpec:
-    from mtrmap.config import from_dict
-
-    return from_dict(RobotSpec, ds.manifest["config"]["sim"]["robot"], where="dataset robot")
-
-
 def score(truth: np.ndarray, pred: np.ndarray, cols: dict) -> dict:
     """Overall metrics plus accuracy per terrain type and per heading bin."""
     m = binary_metrics(truth, pred)
@@ -68,7 +62,7 @@ def evaluate(
     from mtrmap.train.teacher import split_patches
 
     ds = Dataset(data)
-    robot = _robot(ds)
+    robot = ds.robot()
     patches, trav, cols = split_patches(ds, split, 27, robot)
     if len(trav) == 0:
         raise MtrmapError(f"{data} has no valid {split} samples")

@@ -75,13 +75,8 @@ class RobotSpec:
             raise MtrmapError("robot track + wheel width must fit in its overall width")
 
     @property
-    def front_overhang_m(self) -> float:
-        """Distance from the front axle to the front end (m)."""
-        return (self.length_m - self.wheelbase_m) / 2
-
-    @property
     def body_mass_kg(self) -> float:
-        """Chassis mass without wheels (m)."""
+        """Chassis mass without wheels (kg)."""
         return self.mass_kg - 2 * (self.rear_wheel_mass_kg + self.front_wheel_mass_kg)
 
 

@@ -91,6 +91,13 @@ class Dataset:
         ]
         self._cache: dict[int, tuple[ElevationMap, np.ndarray, tuple[str, ...]]] = {}
 
+    def robot(self):
+        """The :class:`~mtrmap.robot.RobotSpec` the dataset was simulated with."""
+        from mtrmap.config import from_dict
+        from mtrmap.robot import RobotSpec
+
+        return from_dict(RobotSpec, self.manifest["config"]["sim"]["robot"], where="dataset robot")
+
     def samples(self, split: str | None = None) -> dict[str, np.ndarray]:
         """All samples (of one split), columns concatenated over shards in manifest order."""
         shards = [s for s in self.manifest["shards"] if split is None or s["split"] == split]

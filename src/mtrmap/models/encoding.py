@@ -52,10 +52,9 @@ def neighbour_differences(heights) -> torch.Tensor:
 
 def estimate_normalisation(ds, limit: int = 20000, size: int = 27) -> tuple[float, float]:
     """(mu, sigma) in metres of the neighbour differences over a dataset's training patches."""
-    from mtrmap.evaluate import _robot
     from mtrmap.train.teacher import split_patches
 
-    patches, _, _ = split_patches(ds, "train", size, _robot(ds), limit=limit)
+    patches, _, _ = split_patches(ds, "train", size, ds.robot(), limit=limit)
     g = neighbour_differences(patches).numpy()
     g = g[np.isfinite(g)]
     return float(g.mean()), float(g.std())

@@ -66,6 +66,15 @@ def tilt(xmat: np.ndarray) -> tuple[float, float]:
     return abs(roll), abs(pitch)
 
 
+def front_progress(front_xyz: np.ndarray, placement: Placement) -> tuple[float, float]:
+    """(progress from the near end along the heading, signed offset to its left) of the
+    front-end centre, metres, map frame."""
+    d = placement.direction
+    rel = front_xyz[:2] - placement.centre
+    progress = float(np.dot(front_xyz[:2] - placement.near_end, d))
+    return progress, float(d[0] * rel[1] - d[1] * rel[0])
+
+
 class Rollout:
     """Runs samples on one terrain. Build once per terrain, call :meth:`run` per sample."""
 
@@ -153,11 +162,8 @@ class Rollout:
             t += self.record_dt
             if not self._ok():
                 return None
-            rel = d.site_xpos[site][:2] - placement.centre
-            progress = float(
-                np.dot(d.site_xpos[site][:2] - placement.near_end, placement.direction)
-            )
-            lateral = abs(placement.direction[0] * rel[1] - placement.direction[1] * rel[0])
+            progress, lateral = front_progress(d.site_xpos[site], placement)
+            lateral = abs(lateral)
             roll, pitch = tilt(d.xmat[body])
             max_roll, max_pitch, max_lat = (
                 max(max_roll, roll),
@@ -183,10 +189,7 @@ class Rollout:
     def _pose_row(self, t: float, placement: Placement) -> tuple:
         d = self.scene.data
         body, site = self.scene.base_body, self.scene.front_site
-        front = d.site_xpos[site][:2]
-        rel = front - placement.centre
-        progress = float(np.dot(front - placement.near_end, placement.direction))
-        lateral = float(placement.direction[0] * rel[1] - placement.direction[1] * rel[0])
+        progress, lateral = front_progress(d.site_xpos[site], placement)
         roll, pitch = tilt(d.xmat[body])
         x, y, z = d.xpos[body]
         return (t, float(x), float(y), float(z), roll, pitch, progress, lateral)

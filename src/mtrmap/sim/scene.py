@@ -234,7 +234,6 @@ class TerrainScene:
         self.data = mujoco.MjData(self.model)
         self.base_body = self.model.body("base").id
         self.front_site = self.model.site("front").id
-        self.rear_actuators = np.arange(self.model.nu)
 
 
 def _pooled_map(field: HeightField, resolution: float) -> ElevationMap:

@@ -120,7 +120,7 @@ def train_teacher(
 ) -> dict:
     """Train (or resume) a teacher run in ``out``; returns the best validation metrics."""
     ds = Dataset(data)
-    robot = robot or _dataset_robot(ds)
+    robot = robot or ds.robot()
     torch.manual_seed(cfg.train.seed)
     model = UniTraT(cfg.model)
     meta = {
@@ -133,9 +133,3 @@ def train_teacher(
     }
     task = TeacherTask(ds, cfg, robot)
     return Trainer(model, task, cfg.train, out, meta, device).fit()
-
-
-def _dataset_robot(ds: Dataset) -> RobotSpec:
-    from mtrmap.config import from_dict
-
-    return from_dict(RobotSpec, ds.manifest["config"]["sim"]["robot"], where="dataset robot")
