@@ -60,12 +60,40 @@ def test_narrow_path_width_is_respected():
     from mtrmap.terrain.generators import NarrowPathConfig
 
     cfg = NarrowPathConfig(
-        width_m=(0.6, 0.6), height_m=(0.5, 0.5), curve_m=(0, 0), modes=("path",), texture_m=0.0
+        width_m=(0.6, 0.6),
+        height_m=(0.5, 0.5),
+        count=(1, 1),
+        curve_m=(0, 0),
+        modes=("path",),
+        texture_m=0.0,
     )
     h = generate("narrow_path", np.random.default_rng(0), (200, 200), RES, cfg)
     raised = (h > 0.25).sum() * RES**2
     assert raised == pytest.approx(0.6 * 200 * RES * 1.0, rel=0.5)  # width x length (rotated)
     assert h.max() == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_narrow_path_block_holds_count_separate_paths(seed):
+    from scipy.ndimage import label
+
+    from mtrmap.terrain.generators import NarrowPathConfig
+
+    cfg = NarrowPathConfig(
+        width_m=(0.6, 0.6),
+        height_m=(0.5, 0.5),
+        count=(3, 3),
+        spacing_m=(2.0, 2.0),
+        curve_m=(0, 0),
+        modes=("path",),
+        texture_m=0.0,
+    )
+    h = generate("narrow_path", np.random.default_rng(seed), (300, 300), RES, cfg)
+    raised = h > 0.25
+    _, n_paths = label(raised)
+    assert n_paths == 3  # 1.4 m of ground between neighbours, so they never touch
+    # each path keeps its own 0.6 m width: total raised area = 3 x width x length (+-50 %)
+    assert raised.sum() * RES**2 == pytest.approx(3 * 0.6 * 300 * RES, rel=0.5)
 
 
 def test_tile_is_21m_at_4cm_within_bounds_and_reproducible():
@@ -84,6 +112,43 @@ def test_tile_kinds_restrict_the_mix():
     cfg = TileConfig(size_m=6.0, kinds=("stairs", "step"))
     tile = generate_tile(cfg, seed=1)
     assert set(tile.kind_at(*np.nonzero(np.ones_like(tile.kind_map)))) <= {"stairs", "step"}
+
+
+def test_kind_weights_change_the_mix_and_zero_excludes():
+    weights = {name: 0.0 for name in GENERATORS} | {"step": 1}
+    only_steps = TileConfig(size_m=6.0, kind_weights=weights)
+    tile = generate_tile(only_steps, seed=2)
+    assert set(np.asarray(tile.kind_names)[np.unique(tile.kind_map)]) == {"step"}
+    heavy = TileConfig(kind_weights={"narrow_path": 9.0})  # 9 / 18 of the draws
+    rng = np.random.default_rng(0)
+    drawn = [heavy.kind_names[heavy.draw_kind(rng)] for _ in range(2000)]
+    assert drawn.count("narrow_path") / 2000 == pytest.approx(0.5, abs=0.05)
+
+
+def test_unweighted_draw_is_the_uniform_one_tiles_always_used():
+    cfg = TileConfig()
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    assert [cfg.draw_kind(a) for _ in range(50)] == [int(b.integers(10)) for _ in range(50)]
+
+
+@pytest.mark.parametrize(
+    ("weights", "match"),
+    [
+        ({"lava": 1.0}, "known kinds"),
+        ({"step": -1.0}, ">= 0"),
+        ({"step": "lots"}, ">= 0"),
+        ({"step": float("nan")}, ">= 0"),
+        ({name: 0.0 for name in EXPECTED_KINDS}, "not all zero"),
+    ],
+)
+def test_bad_kind_weights_are_clear_errors(weights, match):
+    with pytest.raises(MtrmapError, match=match):
+        TileConfig(kind_weights=weights)
+
+
+def test_kind_weights_must_name_drawn_kinds():
+    with pytest.raises(MtrmapError, match="not in kinds"):
+        TileConfig(kinds=("flat", "step"), kind_weights={"stairs": 2.0})
 
 
 def test_unknown_kind_is_a_clear_error():

@@ -1,5 +1,7 @@
 # What trains the shipped model on one 2-core CPU machine (see README for measured costs).
-terrain: {count: 40}
+# Narrow paths weigh double: the lengthwise-only cells on a path's centre line are the rarest
+# pattern of a uniform tile, and the shipped model must get them right (tests/test_pretrained.py).
+terrain: {count: 40, tile: {kind_weights: {narrow_path: 2.0}}}
 simulate: {plan: {samples: 100000}}
 teacher:
   model: {token_patch: 5}

@@ -212,14 +212,20 @@ def steep_slope(cfg: SteepSlopeConfig, rng, shape: Shape, res: float) -> np.ndar
 
 @dataclass(frozen=True)
 class NarrowPathConfig:
-    """A path of ``width_m``: raised with vertical sides, a ridge with sloped sides, or a trench.
+    """Parallel paths: raised with vertical sides, ridges with sloped sides, or trenches.
 
-    ``curve_m`` is the amplitude of a gentle sideways wander of the path's centre line.
+    Each of the ``count`` paths has its own ``width_m`` (so one block holds paths the robot fits
+    on beside ones it does not); their centre lines are ``spacing_m`` apart. ``curve_m`` is the
+    amplitude of a gentle sideways wander shared by all centre lines. Several paths per block
+    matter for learning: the cells where a robot fits lengthwise only are a thin band along each
+    path's centre line, the rarest pattern in a uniformly sampled tile.
     """
 
     width_m: Range = (0.4, 1.2)
     height_m: Range = (0.15, 1.0)
     side_slope_deg: Range = (50.0, 75.0)
+    count: IntRange = (1, 3)
+    spacing_m: Range = (1.6, 3.0)
     curve_m: Range = (0.0, 1.0)
     curve_wavelength_m: Range = (5.0, 12.0)
     modes: tuple[str, ...] = ("path", "ridge", "trench")
@@ -228,18 +234,23 @@ class NarrowPathConfig:
 
 @register("narrow_path", NarrowPathConfig)
 def narrow_path(cfg: NarrowPathConfig, rng, shape: Shape, res: float) -> np.ndarray:
-    """A narrow raised path, ridge or trench, passable only along its axis."""
+    """Narrow raised paths, ridges or trenches, passable only along their axis."""
     s, t = _random_axis(rng, shape, res)
-    width, height = uniform(rng, cfg.width_m), uniform(rng, cfg.height_m)
+    height = uniform(rng, cfg.height_m)
     wavelength = uniform(rng, cfg.curve_wavelength_m)
-    centre = uniform(rng, cfg.curve_m) * np.sin(2 * np.pi * s / wavelength + rng.uniform(0, 6.3))
-    off_axis = np.abs(t - centre) - width / 2  # > 0 outside the path, metres
+    wander = uniform(rng, cfg.curve_m) * np.sin(2 * np.pi * s / wavelength + rng.uniform(0, 6.3))
     mode = cfg.modes[int(rng.integers(len(cfg.modes)))]
-    if mode == "ridge":
-        side = np.tan(np.radians(uniform(rng, cfg.side_slope_deg)))
-        profile = np.clip(1 - np.maximum(off_axis, 0) * side / height, 0, 1)
-    else:
-        profile = (off_axis <= 0).astype(np.float32)
+    side = np.tan(np.radians(uniform(rng, cfg.side_slope_deg)))
+    count, spacing = integer(rng, cfg.count), uniform(rng, cfg.spacing_m)
+    profile = np.zeros(shape, np.float32)
+    for i in range(count):
+        width = uniform(rng, cfg.width_m)
+        off_axis = np.abs(t - wander - (i - (count - 1) / 2) * spacing) - width / 2  # metres
+        if mode == "ridge":
+            one = np.clip(1 - np.maximum(off_axis, 0) * side / height, 0, 1)
+        else:
+            one = (off_axis <= 0).astype(np.float32)
+        profile = np.maximum(profile, one)
     h = height * (1 - profile) if mode == "trench" else height * profile
     return h + _texture(rng, shape, res, cfg.texture_m)
 

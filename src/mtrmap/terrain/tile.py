@@ -35,6 +35,8 @@ class TileConfig:
         max_height_m: heights are clipped to [0, max_height_m] (paper: 2).
         base_jitter_m: each block's base level is drawn from [0, base_jitter_m].
         kinds: terrain types to draw from (names in the registry); empty = all.
+        kind_weights: relative probability of drawing each type for a block, e.g.
+            {"narrow_path": 2.0}; types not named weigh 1. Empty = all equally likely.
         generator_overrides: per-type config overrides, e.g. {"stairs": {"riser_m": [0.1, 0.2]}}.
     """
 
@@ -45,6 +47,7 @@ class TileConfig:
     max_height_m: float = 2.0
     base_jitter_m: float = 0.3
     kinds: tuple[str, ...] = ()
+    kind_weights: dict = field(default_factory=dict)
     generator_overrides: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -52,8 +55,20 @@ class TileConfig:
             raise MtrmapError("tile size_m, resolution_m and blocks must be positive")
         if self.size_m / self.resolution_m < 8:
             raise MtrmapError(f"a {self.size_m} m tile at {self.resolution_m} m is too small")
-        for name in (*self.kinds, *self.generator_overrides):
+        for name in (*self.kinds, *self.generator_overrides, *self.kind_weights):
             get_generator(name)
+        unused = set(self.kind_weights) - set(self.kind_names)
+        if unused:
+            raise MtrmapError(f"kind_weights names {sorted(unused)}, which are not in kinds")
+        bad = {
+            k: w
+            for k, w in self.kind_weights.items()
+            if isinstance(w, bool) or not isinstance(w, int | float) or not 0 <= w < float("inf")
+        }
+        if bad or (self.kind_weights and not sum(self.kind_probabilities)):
+            raise MtrmapError(
+                f"kind_weights must be numbers >= 0, not all zero; got {self.kind_weights}"
+            )
 
     @property
     def cells(self) -> int:
@@ -63,6 +78,19 @@ class TileConfig:
     @property
     def kind_names(self) -> tuple[str, ...]:
         return self.kinds or tuple(GENERATORS)
+
+    @property
+    def kind_probabilities(self) -> list[float]:
+        """Probability of each of ``kind_names`` being drawn for a block."""
+        w = [float(self.kind_weights.get(name, 1.0)) for name in self.kind_names]
+        total = sum(w)
+        return [x / total for x in w] if total > 0 else w
+
+    def draw_kind(self, rng: np.random.Generator) -> int:
+        """Index into ``kind_names`` of one block's terrain type."""
+        if not self.kind_weights:  # the uniform draw, kept so unweighted tiles stay identical
+            return int(rng.integers(len(self.kind_names)))
+        return int(rng.choice(len(self.kind_names), p=self.kind_probabilities))
 
     def generator_config(self, name: str):
         """The typed config of generator ``name`` with this tile's overrides applied."""
@@ -119,7 +147,7 @@ def generate_tile(cfg: TileConfig, seed: int, index: int = 0) -> TerrainTile:
     best = np.zeros((n, n), np.float32)
     kind_map = np.zeros((n, n), np.uint8)
     for (r0, r1), (c0, c1), block_rng in _blocks(edges, rng):
-        kind = int(block_rng.integers(len(names)))
+        kind = cfg.draw_kind(block_rng)
         shape = (r1 - r0 + 2 * margin, c1 - c0 + 2 * margin)
         gen_cfg = cfg.generator_config(names[kind])
         h = get_generator(names[kind])(gen_cfg, block_rng, shape, res)
