@@ -31,6 +31,21 @@ def test_terrain_command_same_seed_same_bytes(tmp_path):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
+def test_terrain_kind_weights_flag(tmp_path, capsys):
+    import json
+
+    from mtrmap.terrain.tile import load_tile
+
+    args = ["terrain", "--count", "1", "--size-m", "3", "--workers", "1"]
+    assert main([*args, "--out", str(tmp_path / "a"), "--kind-weights", "step=1,flat=0"]) == 0
+    saved = json.loads((tmp_path / "a" / "terrain_config.json").read_text())
+    assert saved["tile"]["kind_weights"] == {"step": 1.0, "flat": 0.0}
+    assert load_tile(tmp_path / "a" / "tile_00000.npz").config.kind_weights["step"] == 1.0
+    assert main([*args, "--out", str(tmp_path / "b"), "--kind-weights", "step:2"]) != 0
+    assert "NAME=NUMBER" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists() or not list((tmp_path / "b").glob("*.npz"))
+
+
 def real_args(opts: dict) -> list[str]:
     args = []
     if "resolution" in opts:

@@ -21,6 +21,8 @@ def cmd_terrain(args: argparse.Namespace) -> None:
     overrides = {}
     if args.kinds:
         overrides["kinds"] = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    if args.kind_weights:
+        overrides["kind_weights"] = _kind_weights(args.kind_weights)
     if args.size_m:
         overrides["size_m"] = args.size_m
     if args.resolution:
@@ -28,6 +30,23 @@ def cmd_terrain(args: argparse.Namespace) -> None:
     cfg = from_dict(TileConfig, {**to_dict(cfg), **overrides})
     paths = write_tiles(Path(args.out), cfg, args.count, args.seed, workers=args.workers)
     print(f"{len(paths)} tiles in {args.out} (config: {Path(args.out) / 'terrain_config.json'})")
+
+
+def _kind_weights(text: str) -> dict[str, float]:
+    """``narrow_path=2,flat=0.5`` -> {"narrow_path": 2.0, "flat": 0.5}."""
+    weights = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        try:
+            weights[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise MtrmapError(
+                f"--kind-weights expects NAME=NUMBER pairs like narrow_path=2,flat=0.5; "
+                f"got {item!r}"
+            )
+    return weights
 
 
 def _simulate_config(args: argparse.Namespace):
@@ -146,6 +165,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--count", type=int, default=299, help="number of tiles (paper: 299)")
     p.add_argument("--seed", type=int, default=0, help="root random seed")
     p.add_argument("--kinds", help="comma-separated terrain types (default: all registered)")
+    p.add_argument(
+        "--kind-weights",
+        help="relative frequency of terrain types, e.g. narrow_path=2,flat=0.5 (others weigh 1)",
+    )
     p.add_argument("--size-m", type=float, help="tile side in metres (default 21)")
     p.add_argument("--resolution", type=float, help="cell size in metres (default 0.04)")
     p.add_argument("--config", help="TileConfig JSON/YAML file (command-line options override it)")
