@@ -21,6 +21,22 @@ def test_demo_writes_figure_and_summary(tmp_path):
     summary = (tmp_path / "summary.txt").read_text()
     for feature in ("steep_slope", "narrow_path", "large_step", "rough_ground"):
         assert feature in summary
+    assert summary.count("simulation: traversable toward") == 4
+    agree = int(summary.split("simulation agree on ")[1].split(" of 32")[0])
+    assert 0 <= agree <= 32
+
+
+def test_demo_simulation_check_sees_the_showcase_physics():
+    from mtrmap.demo import simulated_verdict
+    from mtrmap.robot import RobotSpec
+    from mtrmap.terrain.showcase import showcase_scene
+
+    emap, features = showcase_scene()
+    by_name = {f.name: f for f in features}
+    path = simulated_verdict(emap, by_name["narrow_path"], RobotSpec())
+    assert path.tolist() == [True, False, False, False, True, False, False, False]  # along x only
+    slope = simulated_verdict(emap, by_name["steep_slope"], RobotSpec())
+    assert not slope[2] and slope[6]  # 32 deg: not up (north), down (south)
 
 
 def test_terrain_command_same_seed_same_bytes(tmp_path):

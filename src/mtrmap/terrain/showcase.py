@@ -2,7 +2,8 @@
 
 Four features on flat ground, each in its own 6 m x 6 m quadrant of a 12 m x 12 m map:
 
-- ``steep_slope`` (north-west): a 25 deg incline rising toward +y, 1.2 m high.
+- ``steep_slope`` (north-west): a 32 deg incline rising toward +y, 1.5 m high: steeper than
+  the simulated robot climbs (26 deg), gentler than it can descend (41 deg).
 - ``narrow_path`` (north-east): a 0.7 m wide path raised 0.4 m, running along x.
 - ``large_step`` (south-west): a 0.35 m step up toward +x.
 - ``rough_ground`` (south-east): fractal noise, 6 cm std.
@@ -18,6 +19,8 @@ import numpy as np
 
 from mtrmap.grid import ElevationMap
 from mtrmap.terrain.noise import fractal_noise
+
+SLOPE_DEG, SLOPE_M = 32.0, 1.5
 
 
 @dataclass(frozen=True)
@@ -39,7 +42,7 @@ def showcase_scene(
     h = np.zeros((n, n), np.float64)
     nw = (x < half) & (y >= half)
     slope_y0 = half + 1.5
-    h = np.where(nw, np.clip(np.tan(np.radians(25)) * (y - slope_y0), 0, 1.2), h)
+    h = np.where(nw, np.clip(np.tan(np.radians(SLOPE_DEG)) * (y - slope_y0), 0, SLOPE_M), h)
     ne = (x >= half) & (y >= half)
     path = ne & (np.abs(y - 1.5 * half) < 0.35) & (x > half + 0.5) & (x < side_m - 0.5)
     h = np.where(path, 0.4, h)
@@ -49,12 +52,12 @@ def showcase_scene(
     noise = fractal_noise(np.random.default_rng(7), (n, n), resolution, 2.0, 0.1, 3.0)
     h = np.where(se, 0.06 * (noise - noise[se].min()), h)
     h = h - min(h.min(), 0.0)
-    top = slope_y0 + 1.2 / np.tan(np.radians(25))
+    top = slope_y0 + SLOPE_M / np.tan(np.radians(SLOPE_DEG))
     features = [  # boxes hold the cells where each feature decides traversability
         Feature(
             "steep_slope",
             (1.0, half - 1.0, slope_y0 + 0.4, top - 0.4),
-            "25° slope rising to the north",
+            f"{SLOPE_DEG:.0f}° slope rising to the north",
         ),
         Feature(
             "narrow_path",
