@@ -115,3 +115,87 @@ def test_kl_loss_is_zero_when_the_student_matches_and_ignores_unsupervised_cells
     wrong[:, :, 0, 0] = 5.0
     assert float(kl_loss(wrong, masked)[0]) < 1e-5
     assert float(kl_loss(wrong, p)[0]) > 0.01
+
+
+def test_augmentation_turns_loss_weights_with_the_label_grids():
+    s, half = 16, RECEPTIVE_FIELD // 2
+    crops = torch.randn(3, RECEPTIVE_FIELD + s - 1, RECEPTIVE_FIELD + s - 1)
+    centre = crops[:, half : half + s, half : half + s]  # a per-cell scalar: turns with the crop
+    for seed in range(6):
+        gen = torch.Generator().manual_seed(seed)
+        x, _, w = augment(crops, directional_feature_map(crops, s), gen, centre.clone())
+        torch.testing.assert_close(w, x[:, half : half + s, half : half + s])
+
+
+def lengthwise_grid(pairs: list[tuple[int, int]]) -> np.ndarray:
+    """(1, 8, 1, n) soft labels: cell i traversable exactly toward the headings pairs[i]."""
+    grid = np.full((1, NUM_DIRECTIONS, 1, len(pairs)), 0.1, np.float32)
+    for i, pair in enumerate(pairs):
+        grid[0, list(pair), 0, i] = 0.9
+    return grid
+
+
+def test_pattern_codes_are_the_same_up_to_turns_and_mirrors():
+    from mtrmap.train.distill import pattern_codes
+
+    grid = lengthwise_grid([(0, 4), (2, 6), (1, 5), (3, 7), (0, 1)])
+    grid[0, 3, 0, 4] = np.nan
+    code = pattern_codes(grid)[0, 0]
+    assert code[0] == code[1]  # along x and along y: one quarter turn apart
+    assert code[2] == code[3] != code[0]  # the diagonals are another pattern on a grid
+    assert code[4] == -1  # unsupervised
+
+
+def test_pattern_weights_lift_rare_patterns_with_mean_one_and_a_cap():
+    from mtrmap.train.distill import pattern_weights
+
+    grid = lengthwise_grid([(0, 4)] * 99 + [(1, 5)])  # one rare diagonal cell
+    w = pattern_weights(grid, balance=0.5, cap=5.0)[0, 0]
+    assert w[-1] > w[0] and np.isclose(w.mean(), 1.0, atol=0.05) and w.max() <= 5.0
+    assert np.allclose(pattern_weights(grid, balance=0.0, cap=5.0), 1.0)
+
+
+def test_kl_loss_weights_cells():
+    from mtrmap.train.distill import kl_loss
+
+    p = torch.full((1, 8, 2, 2), 0.8)
+    logits = torch.stack([p.log(), (1 - p).log()], dim=2).reshape(1, 16, 2, 2)
+    logits[:, :, 0, 0] = -5.0  # wrong at one cell
+    weight = torch.ones(1, 2, 2)
+    assert float(kl_loss(logits, p, weight)[0]) > 0.01
+    weight[0, 0, 0] = 0.0
+    assert float(kl_loss(logits, p, weight)[0]) < 1e-5
+
+
+class KindTiles:
+    """A dataset stand-in for crop sampling: two training tiles, left half 'flat', right
+    half 'narrow_path'."""
+
+    root = "kind-tiles"
+
+    def __init__(self, side: int = 120):
+        from types import SimpleNamespace
+
+        from mtrmap.grid import ElevationMap
+
+        self.tiles = [SimpleNamespace(index=i, split="train") for i in range(2)]
+        self.kind_map = np.zeros((side, side), np.uint8)
+        self.kind_map[:, side // 2 :] = 1
+        self.emap = ElevationMap(0.04, (0.0, 0.0), heights=np.zeros((side, side), np.float32))
+
+    def tile(self, index):
+        return self.emap, self.kind_map, ("flat", "narrow_path")
+
+
+def test_crop_kind_weights_choose_crop_centres_by_terrain_type():
+    from mtrmap.train.distill import StudentConfig, distillation_crops
+
+    ds = KindTiles()
+    cfg = StudentConfig(crops_per_tile=300, crop_kind_weights={"flat": 0.0})
+    crops = distillation_crops(ds, cfg, seed=0)
+    centre_cols = crops["col0"] + cfg.crop_cells // 2
+    assert len(centre_cols) == 600 and (ds.kind_map[0, centre_cols] == 1).all()
+    uniform = distillation_crops(ds, StudentConfig(crops_per_tile=300), seed=0)
+    assert (ds.kind_map[0, uniform["col0"] + cfg.crop_cells // 2] == 0).mean() > 0.3
+    with pytest.raises(MtrmapError, match="not terrain types of this dataset"):
+        distillation_crops(ds, StudentConfig(crop_kind_weights={"lava": 2.0}), seed=0)

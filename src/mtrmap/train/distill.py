@@ -58,6 +58,15 @@ class StudentConfig:
         feature_crop_fraction: share of those crops centred with probability proportional to
             the local height variation (edges of steps, paths, slopes), where the directions
             differ most; the rest are uniform. Importance sampling of distillation inputs.
+        crop_kind_weights: relative weight of a crop by the terrain type of its centre cell,
+            e.g. ``{narrow_path: 4}`` (unlisted types weigh 1; empty = uniform). Importance
+            sampling of the rare directional patterns a uniform draw almost never shows.
+        pattern_balance: exponent b of pattern-balanced distillation: a supervised cell weighs
+            (share of its 8-direction pattern)^-b in the loss, up to ``pattern_weight_max``
+            times the mean; the pattern is the teacher's traversable/not per heading, up to
+            turns and mirrors. 0 = plain KL (the paper). It lifts rare directional patterns
+            (a path the robot fits on lengthwise only) that the mean loss otherwise ignores.
+        pattern_weight_max: cap of a cell's weight relative to the mean cell.
         crop_outputs: S, the side of a crop's output (crop side 45 + S - 1; 1 = the paper's
             single patches).
         supervise_stride: supervised output cells are every ``stride``-th cell of the crop.
@@ -70,6 +79,9 @@ class StudentConfig:
     )
     crops_per_tile: int = 200
     feature_crop_fraction: float = 0.0
+    crop_kind_weights: dict = field(default_factory=dict)
+    pattern_balance: float = 0.0
+    pattern_weight_max: float = 20.0
     crop_outputs: int = 16
     supervise_stride: int = 4
     soft_label_chunk: int = 256
@@ -109,7 +121,8 @@ def supervised_positions(cfg: StudentConfig) -> np.ndarray:
 
 def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, np.ndarray]:
     """Top-left (row0, col0) of ``crops_per_tile`` crops in every training tile: a share
-    ``feature_crop_fraction`` centred on terrain features, the rest uniform."""
+    ``feature_crop_fraction`` centred on terrain features, the rest uniform (or weighted by
+    the terrain type of their centre cell, ``crop_kind_weights``)."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
     tiles = sorted({t.index for t in ds.tiles if t.split == "train"})
     if not tiles:
@@ -117,21 +130,56 @@ def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, 
     out = {"tile_index": [], "row0": [], "col0": []}
     c = cfg.crop_cells
     for tile in tiles:
-        heights = ds.tile(tile)[0].heights
+        emap, kind_map, kind_names = ds.tile(tile)
+        heights = emap.heights
         rows, cols = heights.shape[0] - c + 1, heights.shape[1] - c + 1
         if min(rows, cols) < 1:
             raise MtrmapError(f"tile {tile} is smaller than a {c}-cell crop")
         n_feature = int(round(cfg.crops_per_tile * cfg.feature_crop_fraction))
         n_uniform = cfg.crops_per_tile - n_feature
-        row0, col0 = rng.integers(0, rows, n_uniform), rng.integers(0, cols, n_uniform)
+        if cfg.crop_kind_weights:
+            w = _kind_weights(kind_map, kind_names, cfg.crop_kind_weights)
+            flat = rng.choice(rows * cols, n_uniform, p=_centres(w, c, rows, cols))
+            row0, col0 = flat // cols, flat % cols
+        else:
+            row0, col0 = rng.integers(0, rows, n_uniform), rng.integers(0, cols, n_uniform)
         if n_feature:
-            w = _feature_weights(heights)[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].ravel()
-            flat = rng.choice(w.size, n_feature, p=w / w.sum())
+            flat = rng.choice(
+                rows * cols, n_feature, p=_centres(_feature_weights(heights), c, rows, cols)
+            )
             row0, col0 = np.concatenate([row0, flat // cols]), np.concatenate([col0, flat % cols])
         out["tile_index"].append(np.full(row0.size, tile))
         out["row0"].append(row0)
         out["col0"].append(col0)
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def _centres(weights: np.ndarray, c: int, rows: int, cols: int) -> np.ndarray:
+    """(rows * cols,) probabilities of the crop top-left corners whose centre cell has
+    ``weights`` (H, W), normalised."""
+    w = weights[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].ravel().astype(np.float64)
+    if not w.sum():
+        raise MtrmapError(
+            "a training tile has no crop centre of non-zero weight; raise the weights"
+        )
+    return w / w.sum()
+
+
+def _kind_weights(kind_map: np.ndarray, kind_names: tuple, weights: dict) -> np.ndarray:
+    """(H, W) crop weight of each cell by its terrain type (1 for types not in ``weights``)."""
+    unknown = sorted(set(weights) - set(kind_names))
+    if unknown:
+        raise MtrmapError(
+            f"crop_kind_weights names {unknown}, which are not terrain types of this dataset "
+            f"({', '.join(kind_names)})"
+        )
+    bad = {k: v for k, v in weights.items() if not isinstance(v, (int, float)) or v < 0}
+    if bad:
+        raise MtrmapError(f"crop_kind_weights must be numbers >= 0, got {bad}")
+    table = np.array([float(weights.get(name, 1.0)) for name in kind_names])
+    if not table.any():
+        raise MtrmapError(f"crop_kind_weights {weights} give every terrain type weight 0")
+    return table[kind_map]
 
 
 def _feature_weights(heights: np.ndarray) -> np.ndarray:
@@ -202,14 +250,40 @@ def _teacher_grid(ds, crops, teacher, robot, cfg, device) -> np.ndarray:
     return out
 
 
-def dense_labels(grid: np.ndarray, cfg: StudentConfig) -> np.ndarray:
-    """(N, 8, S, S) soft labels with NaN at unsupervised output cells."""
+def dense_labels(grid: np.ndarray, cfg: StudentConfig, fill: float = np.nan) -> np.ndarray:
+    """(N, ..., S, S) soft labels (or weights) of a (N, ..., g, g) grid, ``fill`` at
+    unsupervised output cells."""
     pos = supervised_positions(cfg)
-    dense = np.full(
-        (len(grid), NUM_DIRECTIONS, cfg.crop_outputs, cfg.crop_outputs), np.nan, np.float32
-    )
-    dense[:, :, pos[:, None], pos[None, :]] = grid
+    dense = np.full((*grid.shape[:-2], cfg.crop_outputs, cfg.crop_outputs), fill, np.float32)
+    dense[..., pos[:, None], pos[None, :]] = grid
     return dense
+
+
+def pattern_codes(grid: np.ndarray) -> np.ndarray:
+    """(N, g, g) canonical 8-bit code of each cell's teacher pattern (bit k: P_k > 0.5) under
+    the 8 symmetries the augmentation applies (k -> k + 2q, k -> -k); -1 where unsupervised."""
+    bits = grid > 0.5  # (N, 8, g, g)
+    k = np.arange(NUM_DIRECTIONS)
+    codes = []
+    for mirror in (1, -1):
+        for q in range(4):
+            perm = (mirror * k + 2 * q) % NUM_DIRECTIONS
+            codes.append(np.tensordot(1 << k, bits[:, perm], axes=(0, 1)))
+    code = np.min(codes, axis=0)
+    return np.where(np.isfinite(grid).all(axis=1), code, -1)
+
+
+def pattern_weights(grid: np.ndarray, balance: float, cap: float) -> np.ndarray:
+    """(N, g, g) loss weight per supervised cell, (pattern share)^-balance with mean 1 over
+    supervised cells and at most ``cap``; 0 where unsupervised."""
+    code = pattern_codes(grid)
+    known = code >= 0
+    share = np.bincount(code[known], minlength=256) / max(int(known.sum()), 1)
+    w = np.zeros(code.shape, np.float64)
+    w[known] = share[code[known]] ** -balance
+    for _ in range(3):  # normalise, cap, renormalise: converges in a few rounds
+        w[known] = np.minimum(w[known] / w[known].mean(), cap)
+    return w.astype(np.float32)
 
 
 def crops_for(ds: Dataset, cells: dict, size: int = RECEPTIVE_FIELD) -> np.ndarray:
@@ -235,10 +309,12 @@ def training_crops(ds: Dataset, crops: dict, cfg: StudentConfig) -> np.ndarray:
     return out
 
 
-def augment(x: torch.Tensor, soft: torch.Tensor, gen: torch.Generator):
+def augment(x: torch.Tensor, soft: torch.Tensor, gen: torch.Generator, weight=None):
     """Random quarter turns (CCW in the map frame) and mirrors of crops and their soft labels.
 
-    x: (B, C, C) crops (row = +y); soft: (B, 8) or (B, 8, S, S) P(traversable) per direction.
+    x: (B, C, C) crops (row = +y); soft: (B, 8) or (B, 8, S, S) P(traversable) per direction;
+    weight: optional (B, S, S) per-cell loss weight, turned with the labels.
+    Returns (x, soft), or (x, soft, weight) when a weight is given.
     """
     turns = int(torch.randint(0, 4, (1,), generator=gen))
     mirror = bool(torch.randint(0, 2, (1,), generator=gen))
@@ -249,18 +325,25 @@ def augment(x: torch.Tensor, soft: torch.Tensor, gen: torch.Generator):
         soft = soft[:, (k - 2 * turns) % NUM_DIRECTIONS]
         if spatial:
             soft = torch.rot90(soft, -turns, dims=(2, 3))
+        if weight is not None:
+            weight = torch.rot90(weight, -turns, dims=(1, 2))
     if mirror:
         x = x.flip(1)
         soft = soft[:, (-k) % NUM_DIRECTIONS]
         if spatial:
             soft = soft.flip(2)
-    return x, soft
+        if weight is not None:
+            weight = weight.flip(1)
+    return (x, soft) if weight is None else (x, soft, weight)
 
 
-def kl_loss(logits: torch.Tensor, soft: torch.Tensor) -> tuple[torch.Tensor, float]:
+def kl_loss(
+    logits: torch.Tensor, soft: torch.Tensor, weight: torch.Tensor | None = None
+) -> tuple[torch.Tensor, float]:
     """Sum over directions of KL(teacher || student), averaged over supervised cells.
 
-    logits: (B, 16, S, S); soft: (B, 8, S, S) teacher P(traversable), NaN = unsupervised.
+    logits: (B, 16, S, S); soft: (B, 8, S, S) teacher P(traversable), NaN = unsupervised;
+    weight: optional (B, S, S) per-cell weight of the average (pattern balancing).
     Returns the loss and the share of (cell, direction) pairs where both agree on the class.
     """
     log_q = direction_log_probs(logits)  # (B, 8, 2, S, S)
@@ -268,8 +351,10 @@ def kl_loss(logits: torch.Tensor, soft: torch.Tensor) -> tuple[torch.Tensor, flo
     p = torch.nan_to_num(soft, nan=0.5).clamp(1e-6, 1 - 1e-6)
     p2 = torch.stack([p, 1 - p], dim=2)
     kl = (p2 * (p2.log() - log_q)).sum(dim=2)  # (B, 8, S, S)
-    cells = mask.all(dim=1)  # (B, S, S)
-    loss = (kl.sum(dim=1) * cells).sum() / cells.sum().clamp(min=1)
+    cells = mask.all(dim=1).float()  # (B, S, S)
+    if weight is not None:
+        cells = cells * weight
+    loss = (kl.sum(dim=1) * cells).sum() / cells.sum().clamp(min=1e-6)
     agree = ((log_q[:, :, 0].exp() >= 0.5) == (p >= 0.5))[mask].float().mean()
     return loss, float(agree)
 
@@ -277,18 +362,24 @@ def kl_loss(logits: torch.Tensor, soft: torch.Tensor) -> tuple[torch.Tensor, flo
 class DistillTask:
     """Training crops with soft-label grids; KL divergence summed over directions."""
 
-    def __init__(self, crops: np.ndarray, soft: np.ndarray, val: tuple | None):
+    def __init__(self, crops: np.ndarray, soft: np.ndarray, val: tuple | None, weight=None):
+        """crops (N, C, C); soft (N, 8, S, S); weight: optional (N, S, S) per-cell loss weight."""
         self.x, self.soft = torch.from_numpy(crops), torch.from_numpy(soft)
+        self.weight = None if weight is None else torch.from_numpy(weight)
         self.n_train = len(self.soft)
         self.val = val
 
     def batch(self, indices, step_seed, device):
-        x, soft = augment(
-            self.x[indices], self.soft[indices], torch.Generator().manual_seed(step_seed)
-        )
-        return x.to(device), soft.to(device)
+        gen = torch.Generator().manual_seed(step_seed)
+        if self.weight is None:
+            x, soft = augment(self.x[indices], self.soft[indices], gen)
+            return x.to(device), soft.to(device)
+        x, soft, w = augment(self.x[indices], self.soft[indices], gen, self.weight[indices])
+        return x.to(device), (soft.to(device), w.to(device))
 
     def loss(self, outputs, targets):
+        if isinstance(targets, tuple):
+            return kl_loss(outputs, *targets)
         return kl_loss(outputs, targets)
 
     def validate(self, model, device) -> dict:
@@ -349,12 +440,20 @@ def distill(
         "teacher_sha256": teacher_sha256(teacher_path),
         "dataset_sha256": manifest_sha256(data),
         "crops": [cfg.crops_per_tile, cfg.crop_outputs, cfg.supervise_stride, cfg.soft_label_chunk]
-        + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else []),
+        + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else [])
+        + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else []),
         "seed": cfg.train.seed,
     }
     grid = soft_labels(ds, crops, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
+    weight = None
+    if cfg.pattern_balance:
+        w = pattern_weights(grid, cfg.pattern_balance, cfg.pattern_weight_max)
+        weight = dense_labels(w, cfg, fill=0.0)
     task = DistillTask(
-        training_crops(ds, crops, cfg), dense_labels(grid, cfg), _val_set(ds, cfg.max_val_samples)
+        training_crops(ds, crops, cfg),
+        dense_labels(grid, cfg),
+        _val_set(ds, cfg.max_val_samples),
+        weight,
     )
     torch.manual_seed(cfg.train.seed)
     model = MultiTCNN(cfg.model)
