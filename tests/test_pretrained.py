@@ -47,35 +47,43 @@ def test_steep_slope_is_traversable_down_but_not_up():
     assert p[0] < 0.5 < p[4]
 
 
-@pytest.mark.xfail(
+def assert_lengthwise_only(p: np.ndarray, along: int) -> None:
+    """P(traversable) > 0.5 toward the path's two headings ``along``, ``along + 4``, < 0.5 else."""
+    ends = [along, along + 4]
+    assert (p[ends] > 0.5).all(), p
+    assert (np.delete(p, ends) < 0.5).all(), p
+
+
+# Raised 0.3 m paths from 0.68 m (1 cm to spare each side of the 0.67 m wheel span) to 1.0 m.
+# The simulation labels the centre cell of each [1, 0, 0, 0, 1, 0, 0, 0] for k = 0..7 along x
+# (benchmarks/behaviour.py prints it).
+@pytest.mark.parametrize("width_cells", [17, 19, 21, 25])
+def test_narrow_path_is_traversable_only_lengthwise(width_cells):
+    p = centre_probabilities(scenes.narrow_path(width_cells, height_m=0.3, axis_rad=0.0))
+    assert_lengthwise_only(p, along=0)
+
+
+DIAGONAL_GAP = pytest.mark.xfail(
     strict=True,
-    reason="known gap of the shipped student (README, Limitations): on the centre line of a "
-    "0.68 m path it gives ~0.3 for driving along the path, where its teacher gives 1.0 and the "
-    "simulation says traversable; strict, so a fixed model turns this into a failure to remove",
+    reason="known gap of the shipped student (README, Limitations): on a diagonal path under "
+    "0.8 m wide it gives ~0.4 for one of the two lengthwise headings, where the teacher and the "
+    "simulation say traversable; strict, so a fixed model turns this into a failure to remove",
 )
-def test_narrow_path_is_traversable_only_lengthwise():
-    p = centre_probabilities(scenes.narrow_path(width_cells=17, height_m=0.3, axis_rad=0.0))
-    assert p[0] > 0.5 and p[4] > 0.5
-    assert (p[[1, 2, 3, 5, 6, 7]] < 0.5).all()
+
+
+@pytest.mark.parametrize(
+    "width_cells",
+    [pytest.param(17, marks=DIAGONAL_GAP), pytest.param(19, marks=DIAGONAL_GAP), 21, 25],
+)
+def test_diagonal_narrow_path_is_traversable_only_lengthwise(width_cells):
+    p = centre_probabilities(scenes.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4))
+    assert_lengthwise_only(p, along=1)
 
 
 def test_large_step_is_not_traversable_going_up():
     emap = scenes.step(0.35, offset_m=0.0)
     p = centre_probabilities(emap)
     assert p[0] < 0.5
-
-
-def test_one_metre_path_is_traversable_only_lengthwise():
-    # 1.0 m wide, 0.3 m high: 15 cm to spare each side of the 0.69 m robot; the simulation
-    # labels this centre cell [1, 0, 0, 0, 1, 0, 0, 0] for k = 0..7.
-    p = centre_probabilities(scenes.narrow_path(width_cells=25, height_m=0.3, axis_rad=0.0))
-    assert p[0] > 0.5 and p[4] > 0.5
-    assert (p[[1, 2, 3, 5, 6, 7]] < 0.5).all()
-
-
-def test_narrow_path_is_not_traversable_across():
-    p = centre_probabilities(scenes.narrow_path(width_cells=17, height_m=0.3, axis_rad=0.0))
-    assert (p[[1, 2, 3, 5, 6, 7]] < 0.5).all()
 
 
 def test_the_model_card_is_shipped_with_the_weights():

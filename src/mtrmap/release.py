@@ -13,6 +13,8 @@ import shutil
 from importlib import resources
 from pathlib import Path
 
+import yaml
+
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.train.checkpoint import META, WEIGHTS
@@ -47,6 +49,21 @@ def ship(run: Path, target: Path | None = None) -> Path:
 def _acc(report: dict, split: str, name: str) -> str:
     m = report[split][name]
     return f"{100 * m['accuracy']:.2f} % ({100 * m['balanced_accuracy']:.2f} % balanced)"
+
+
+def dataset_commands(cfg: dict) -> list[str]:
+    """The `mtrmap terrain` and `mtrmap simulate` lines that regenerate a run's dataset from
+    its resolved pipeline config (the options the release preset sets; others are defaults)."""
+    terrain, plan = cfg["terrain"], cfg["simulate"]["plan"]
+    weights = terrain["tile"].get("kind_weights") or {}
+    extra = (
+        " --kind-weights " + ",".join(f"{k}={v:g}" for k, v in weights.items()) if weights else ""
+    )
+    return [
+        f"mtrmap terrain  --out tiles --count {terrain['count']} --seed {cfg['seed']}{extra}",
+        f"mtrmap simulate --terrains tiles --out data --samples {plan['samples']} "
+        f"--seed {cfg['seed']}",
+    ]
 
 
 def model_card(report: dict, pipeline_yaml: str) -> str:
@@ -89,8 +106,7 @@ def model_card(report: dict, pipeline_yaml: str) -> str:
         "alone, on a dataset regenerated from the preset's seed:",
         "",
         "```bash",
-        "mtrmap terrain  --out tiles --count 40 --seed 0",
-        "mtrmap simulate --terrains tiles --out data --samples 100000 --seed 0",
+        *dataset_commands(yaml.safe_load(pipeline_yaml)),
         "mtrmap evaluate --model default --data data --split test",
         "```",
         "",

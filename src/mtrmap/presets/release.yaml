@@ -1,6 +1,8 @@
 # What trains the shipped model on one 2-core CPU machine (see README for measured costs).
-# Narrow paths weigh double: the lengthwise-only cells on a path's centre line are the rarest
-# pattern of a uniform tile, and the shipped model must get them right (tests/test_pretrained.py).
+# The cells where the robot fits on a path lengthwise only are the rarest pattern of a uniform
+# tile, and the shipped model must get them right (tests/test_pretrained.py): narrow paths weigh
+# double among terrain blocks and four times among distillation crops, and the distillation loss
+# balances the teacher's 8-direction patterns (README, "Student").
 terrain: {count: 40, tile: {kind_weights: {narrow_path: 2.0}}}
 simulate: {plan: {samples: 100000}}
 teacher:
@@ -10,3 +12,5 @@ student:
   model: {width: 16}
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
   crops_per_tile: 500
+  crop_kind_weights: {narrow_path: 4.0}
+  pattern_balance: 0.5
