@@ -63,14 +63,12 @@ def main() -> None:
     pattern = known & lengthwise_only(np.nan_to_num(flat))
     print(f"{known.sum()} supervised cells, {pattern.sum()} with the lengthwise-only pattern")
 
-    per_crop = len(supervised_positions(cfg)) ** 2
-    chosen = np.unique(np.nonzero(pattern)[0] // per_crop)[: args.crops]
+    pos = supervised_positions(cfg)
+    chosen = np.unique(np.nonzero(pattern)[0] // len(pos) ** 2)[: args.crops]
     x = training_crops(ds, {k: v[chosen] for k, v in crops.items()}, cfg)
     with torch.no_grad():
         out = traversable_probability(load_model(student)(torch.from_numpy(x))).numpy()
-    pos = supervised_positions(cfg)
-    s, t = cells(out[:, :, pos[:, None], pos[None, :]]), flat.reshape(len(grid), -1, 8)[chosen]
-    t = t.reshape(-1, NUM_DIRECTIONS)
+    s, t = cells(out[:, :, pos[:, None], pos[None, :]]), cells(grid[chosen])
     sel = np.isfinite(t).all(axis=1) & lengthwise_only(np.nan_to_num(t))
     matched = ((s[sel] > 0.5) == (t[sel] > 0.5)).all(axis=1).mean()
     along = s[sel][t[sel] > 0.5].mean()

@@ -23,6 +23,30 @@ from mtrmap.terrain.registry import GENERATORS, get_generator
 TILE_FORMAT = "mtrmap.tile/1"
 
 
+def kind_weight_table(
+    weights: dict, kind_names: tuple[str, ...], name: str, known_as: str
+) -> list[float]:
+    """Weight of each of ``kind_names`` (1 for types ``weights`` does not name).
+
+    Shared by the terrain mix (``TileConfig.kind_weights``) and the distillation crops
+    (``StudentConfig.crop_kind_weights``). Raises MtrmapError, naming the option ``name``, when
+    ``weights`` names a type outside ``kind_names`` (the message says they are not
+    ``known_as``), holds anything but finite numbers >= 0, or makes every type weigh 0.
+    """
+    unused = set(weights) - set(kind_names)
+    if unused:
+        raise MtrmapError(f"{name} names {sorted(unused)}, which are not {known_as}")
+    bad = {
+        k: w
+        for k, w in weights.items()
+        if isinstance(w, bool) or not isinstance(w, int | float) or not 0 <= w < float("inf")
+    }
+    table = [] if bad else [float(weights.get(kind, 1.0)) for kind in kind_names]
+    if not sum(table):
+        raise MtrmapError(f"{name} must be numbers >= 0, not all zero; got {weights}")
+    return table
+
+
 @dataclass(frozen=True)
 class TileConfig:
     """How tiles are composed.
@@ -57,18 +81,7 @@ class TileConfig:
             raise MtrmapError(f"a {self.size_m} m tile at {self.resolution_m} m is too small")
         for name in (*self.kinds, *self.generator_overrides, *self.kind_weights):
             get_generator(name)
-        unused = set(self.kind_weights) - set(self.kind_names)
-        if unused:
-            raise MtrmapError(f"kind_weights names {sorted(unused)}, which are not in kinds")
-        bad = {
-            k: w
-            for k, w in self.kind_weights.items()
-            if isinstance(w, bool) or not isinstance(w, int | float) or not 0 <= w < float("inf")
-        }
-        if bad or (self.kind_weights and not sum(self.kind_probabilities)):
-            raise MtrmapError(
-                f"kind_weights must be numbers >= 0, not all zero; got {self.kind_weights}"
-            )
+        kind_weight_table(self.kind_weights, self.kind_names, "kind_weights", "in kinds")
 
     @property
     def cells(self) -> int:
@@ -82,9 +95,8 @@ class TileConfig:
     @property
     def kind_probabilities(self) -> list[float]:
         """Probability of each of ``kind_names`` being drawn for a block."""
-        w = [float(self.kind_weights.get(name, 1.0)) for name in self.kind_names]
-        total = sum(w)
-        return [x / total for x in w] if total > 0 else w
+        w = kind_weight_table(self.kind_weights, self.kind_names, "kind_weights", "in kinds")
+        return [x / sum(w) for x in w]
 
     def draw_kind(self, rng: np.random.Generator) -> int:
         """Index into ``kind_names`` of one block's terrain type."""

@@ -43,6 +43,7 @@ from mtrmap.models.multitcnn import (
 )
 from mtrmap.models.registry import load_model
 from mtrmap.robot import RobotSpec
+from mtrmap.terrain.tile import kind_weight_table
 from mtrmap.train.checkpoint import WEIGHTS, read_meta
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
@@ -167,19 +168,8 @@ def _centres(weights: np.ndarray, c: int, rows: int, cols: int) -> np.ndarray:
 
 def _kind_weights(kind_map: np.ndarray, kind_names: tuple, weights: dict) -> np.ndarray:
     """(H, W) crop weight of each cell by its terrain type (1 for types not in ``weights``)."""
-    unknown = sorted(set(weights) - set(kind_names))
-    if unknown:
-        raise MtrmapError(
-            f"crop_kind_weights names {unknown}, which are not terrain types of this dataset "
-            f"({', '.join(kind_names)})"
-        )
-    bad = {k: v for k, v in weights.items() if not isinstance(v, (int, float)) or v < 0}
-    if bad:
-        raise MtrmapError(f"crop_kind_weights must be numbers >= 0, got {bad}")
-    table = np.array([float(weights.get(name, 1.0)) for name in kind_names])
-    if not table.any():
-        raise MtrmapError(f"crop_kind_weights {weights} give every terrain type weight 0")
-    return table[kind_map]
+    known_as = f"terrain types of this dataset ({', '.join(kind_names)})"
+    return np.array(kind_weight_table(weights, kind_names, "crop_kind_weights", known_as))[kind_map]
 
 
 def _feature_weights(heights: np.ndarray) -> np.ndarray:
@@ -363,24 +353,22 @@ class DistillTask:
     """Training crops with soft-label grids; KL divergence summed over directions."""
 
     def __init__(self, crops: np.ndarray, soft: np.ndarray, val: tuple | None, weight=None):
-        """crops (N, C, C); soft (N, 8, S, S); weight: optional (N, S, S) per-cell loss weight."""
+        """crops (N, C, C); soft (N, 8, S, S); weight: optional (N, S, S) per-cell loss weight
+        (None = every cell weighs 1, the plain KL)."""
+        if weight is None:
+            weight = np.ones((len(soft), *soft.shape[2:]), np.float32)
         self.x, self.soft = torch.from_numpy(crops), torch.from_numpy(soft)
-        self.weight = None if weight is None else torch.from_numpy(weight)
+        self.weight = torch.from_numpy(weight)
         self.n_train = len(self.soft)
         self.val = val
 
     def batch(self, indices, step_seed, device):
         gen = torch.Generator().manual_seed(step_seed)
-        if self.weight is None:
-            x, soft = augment(self.x[indices], self.soft[indices], gen)
-            return x.to(device), soft.to(device)
         x, soft, w = augment(self.x[indices], self.soft[indices], gen, self.weight[indices])
         return x.to(device), (soft.to(device), w.to(device))
 
     def loss(self, outputs, targets):
-        if isinstance(targets, tuple):
-            return kl_loss(outputs, *targets)
-        return kl_loss(outputs, targets)
+        return kl_loss(outputs, *targets)
 
     def validate(self, model, device) -> dict:
         if self.val is None:
