@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mtrmap.data import Dataset
+from mtrmap.data.dataset import sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
@@ -114,10 +115,14 @@ def test_killed_run_resumes_to_the_identical_dataset(tiles, tmp_path):
     done = len(list((out / "shards").glob("*.parquet")))
     assert 0 < done < len(shard_digests(reference)), "the kill must land half-way"
     assert not (out / "manifest.json").exists()
-    assert not list(out.rglob("*.tmp")) or all(p.stat().st_size >= 0 for p in out.rglob("*.tmp"))
+    # the kill may leave a temporary behind, never a half-written file under a shard's name
+    finished = dict(shard_digests(reference))
+    for shard in (out / "shards").glob("*.parquet"):
+        assert sha256_file(shard) == finished[shard.name], f"{shard.name} is half-written"
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert shard_digests(out) == shard_digests(reference)
+    assert not list(out.rglob("*.tmp")), "the resumed run must clear the killed run's temporaries"
     with pytest.raises(MtrmapError, match="not a finished"):
         Dataset(tmp_path / "nowhere")
 
