@@ -41,3 +41,26 @@ def grouped_accuracy(truth, pred, groups) -> dict[str, dict]:
         m = binary_metrics(truth[sel], pred[sel])
         out[str(g)] = {k: m[k] for k in ("accuracy", "balanced_accuracy", "n_samples") if k in m}
     return out
+
+
+def calibration(truth: np.ndarray, prob: np.ndarray, bins: int = 10) -> dict:
+    """Expected calibration error of P(traversable) and its reliability table.
+
+    truth: (N,) bool traversable; prob: (N,) P(traversable) in [0, 1]. Bins are ``bins``
+    equal-width intervals of P (P = 1 falls in the last). ECE = sum over bins of
+    |bin| / N * |observed traversable rate - mean P|: 0 when P means what it says.
+    Returns {"ece", "bins": [{lo, hi, count, mean_p, observed}]}; mean_p and observed are
+    None for an empty bin.
+    """
+    truth, prob = np.asarray(truth, bool), np.asarray(prob, np.float64)
+    index = np.clip((prob * bins).astype(np.int64), 0, bins - 1)
+    table, ece = [], 0.0
+    for b in range(bins):
+        sel = index == b
+        row = {"lo": b / bins, "hi": (b + 1) / bins, "count": int(sel.sum())}
+        row["mean_p"] = float(prob[sel].mean()) if row["count"] else None
+        row["observed"] = float(truth[sel].mean()) if row["count"] else None
+        if row["count"]:
+            ece += row["count"] / truth.size * abs(row["observed"] - row["mean_p"])
+        table.append(row)
+    return {"ece": float(ece) if truth.size else None, "bins": table}
