@@ -56,21 +56,40 @@ def test_ramp_reaches_steep_angles():
     assert np.percentile(steepest[steepest > 1], 50) == pytest.approx(45, abs=3)
 
 
-def test_narrow_path_width_is_respected():
+@pytest.mark.parametrize("width_m", [0.6, 0.68])  # 0.68 m: 1 cm spare each side of the wheels
+def test_narrow_path_width_is_respected(width_m):
     from mtrmap.terrain.generators import NarrowPathConfig
 
     cfg = NarrowPathConfig(
-        width_m=(0.6, 0.6),
+        width_m=(width_m, width_m),
         height_m=(0.5, 0.5),
         count=(1, 1),
         curve_m=(0, 0),
         modes=("path",),
         texture_m=0.0,
     )
-    h = generate("narrow_path", np.random.default_rng(0), (200, 200), RES, cfg)
-    raised = (h > 0.25).sum() * RES**2
-    assert raised == pytest.approx(0.6 * 200 * RES * 1.0, rel=0.5)  # width x length (rotated)
-    assert h.max() == pytest.approx(0.5)
+    for seed in range(3):  # three random headings
+        h = generate("narrow_path", np.random.default_rng(seed), (200, 200), RES, cfg)
+        assert_width_m(h > 0.25, width_m)
+        assert h.max() == pytest.approx(0.5)
+
+
+def assert_width_m(mask: np.ndarray, width_m: float) -> None:
+    """The raised cells' centres span ``width_m`` across the path, to half a cell (2 cm): the
+    robot's 0.67 m wheel span fits on a 0.68 m path, so a looser bound could flip that verdict."""
+    assert width_m - RES / 2 <= min_width_m(mask) <= width_m + 1e-6, (min_width_m(mask), width_m)
+
+
+def min_width_m(mask: np.ndarray) -> float:
+    """The narrowest extent of the cell centres in ``mask``, over all directions (metres): for a
+    straight strip, its width. Rotating calipers over the convex hull."""
+    from scipy.spatial import ConvexHull
+
+    points = np.argwhere(mask) * RES
+    hull = points[ConvexHull(points).vertices]
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([-edges[:, 1], edges[:, 0]], 1) / np.hypot(*edges.T)[:, None]
+    return float(np.ptp(hull @ normals.T, axis=0).min())
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -90,10 +109,10 @@ def test_narrow_path_block_holds_count_separate_paths(seed):
     )
     h = generate("narrow_path", np.random.default_rng(seed), (300, 300), RES, cfg)
     raised = h > 0.25
-    _, n_paths = label(raised)
+    labelled, n_paths = label(raised)
     assert n_paths == 3  # 1.4 m of ground between neighbours, so they never touch
-    # each path keeps its own 0.6 m width: total raised area = 3 x width x length (+-50 %)
-    assert raised.sum() * RES**2 == pytest.approx(3 * 0.6 * 300 * RES, rel=0.5)
+    for path in range(1, 4):  # each path keeps its own 0.6 m width
+        assert_width_m(labelled == path, 0.6)
 
 
 def test_tile_is_21m_at_4cm_within_bounds_and_reproducible():
@@ -169,9 +188,21 @@ def test_tile_file_round_trip_and_same_bytes(tmp_path):
         assert {"heights", "resolution", "origin", "generator", "config"} <= set(data.files)
 
 
-def test_npz_bytes_do_not_depend_on_time():
-    arrays = {"a": np.arange(3)}
-    assert npz_bytes(arrays) == npz_bytes(arrays)
+def test_npz_bytes_do_not_depend_on_time(monkeypatch):
+    import io
+    import time
+    import zipfile
+
+    arrays = {"a": np.arange(3), "b": np.eye(2)}
+    monkeypatch.setattr(time, "time", lambda: 1_000_000_000.0)  # 2001
+    first = npz_bytes(arrays)
+    monkeypatch.setattr(time, "time", lambda: 1_700_000_000.0)  # 2023
+    assert npz_bytes(arrays) == first
+    with zipfile.ZipFile(io.BytesIO(first)) as archive:
+        assert {i.date_time for i in archive.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+    with np.load(io.BytesIO(first)) as back:
+        np.testing.assert_array_equal(back["a"], arrays["a"])
+        np.testing.assert_array_equal(back["b"], arrays["b"])
 
 
 def test_write_tiles_is_worker_independent_and_resumes(tmp_path):
