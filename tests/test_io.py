@@ -124,10 +124,46 @@ def test_resolution_mismatch_is_caught(tmp_path, rng):
         load_elevation(tmp_path / "m.tif", resolution=0.04)
 
 
-def test_writes_leave_nothing_half_written(tmp_path, rng):
-    with pytest.raises(MtrmapError):
-        save_elevation(ElevationMap.from_array(np.full((2, 2), np.nan), 0.1), tmp_path / "m.png")
-    assert list(tmp_path.iterdir()) == []
+def _writer(suffix: str):
+    """(owner, attribute, position of the file argument) of the library call that writes."""
+    import pathlib
+
+    import PIL.Image
+    import tifffile
+
+    return {
+        "npz": (pathlib.Path, "write_bytes", 0),
+        "png": (PIL.Image.Image, "save", 1),
+        "tif": (tifffile, "imwrite", 0),
+    }[suffix]
+
+
+@pytest.mark.parametrize("suffix", ["npz", "png", "tif"])
+def test_writes_leave_nothing_half_written(tmp_path, rng, monkeypatch, suffix):
+    import os
+
+    owner, name, file_arg = _writer(suffix)
+    original, written = getattr(owner, name), []
+
+    def write_half_then_fail(*args, **kwargs):  # the disk fills up half-way through the file
+        original(*args, **kwargs)
+        target = args[file_arg]
+        written.append(os.path.getsize(target))
+        os.truncate(target, written[-1] // 2)
+        raise OSError(28, "No space left on device")
+
+    path = tmp_path / f"m.{suffix}"
+    old = sample_map(rng)
+    save_elevation(old, path)
+    before = path.read_bytes()
+    monkeypatch.setattr(owner, name, write_half_then_fail)
+    for target in (path, tmp_path / f"new.{suffix}"):  # over an old file, and a fresh one
+        with pytest.raises(OSError, match="No space"):
+            save_elevation(sample_map(rng), target)
+    monkeypatch.undo()
+    assert len(written) == 2 and min(written) > 0, "the failure must come during the write"
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary, no new.*
+    assert path.read_bytes() == before  # the old map, intact
 
 
 # --- grid_map -------------------------------------------------------------------------------
