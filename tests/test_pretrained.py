@@ -10,40 +10,39 @@ import math
 import numpy as np
 import pytest
 
-from mtrmap.errors import MtrmapError
+from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.sim import scenes
 
-try:
-    from mtrmap.mapping.mtrmapper import MTrMapper
 
-    MAPPER = MTrMapper.from_pretrained()
-except MtrmapError:  # pragma: no cover - only without a shipped model
-    MAPPER = None
-
-pytestmark = pytest.mark.skipif(MAPPER is None, reason="no shipped model in this installation")
+@pytest.fixture(scope="module")
+def mapper() -> MTrMapper:
+    """The shipped student. A missing or unreadable model fails every test here, never skips:
+    mtrmap ships with its model, and these tests are what stands between a bad one and users."""
+    return MTrMapper.from_pretrained()
 
 
-def centre_probabilities(emap, cell=None):
-    mtr = MAPPER(emap)
+def centre_probabilities(mapper, emap, cell=None):
+    mtr = mapper(emap)
     row, col = cell or scenes.centre_cell(emap)
     return mtr.trav[:, row, col]
 
 
-def test_flat_ground_is_traversable_everywhere():
-    mtr = MAPPER(scenes.flat())
+def test_flat_ground_is_traversable_everywhere(mapper):
+    mtr = mapper(scenes.flat())
     known = np.isfinite(mtr.trav)
     assert known.any() and (mtr.trav[known] > 0.5).all()
 
 
 @pytest.mark.parametrize("k", range(8))
-def test_a_wall_is_traversable_in_no_direction(k):
+def test_a_wall_is_traversable_in_no_direction(mapper, k):
     heading = k * math.pi / 4
-    p = centre_probabilities(scenes.wall(heading, height_m=0.5))
+    p = centre_probabilities(mapper, scenes.wall(heading, height_m=0.5))
     assert p[k] < 0.5
 
 
-def test_steep_slope_is_traversable_down_but_not_up():
-    p = centre_probabilities(scenes.slope(32.0, rising_heading_rad=0.0))  # rises toward +x (k=0)
+def test_steep_slope_is_traversable_down_but_not_up(mapper):
+    emap = scenes.slope(32.0, rising_heading_rad=0.0)  # rises toward +x (k=0)
+    p = centre_probabilities(mapper, emap)
     assert p[0] < 0.5 < p[4]
 
 
@@ -58,8 +57,8 @@ def assert_lengthwise_only(p: np.ndarray, along: int) -> None:
 # The simulation labels the centre cell of each [1, 0, 0, 0, 1, 0, 0, 0] for k = 0..7 along x
 # (benchmarks/behaviour.py prints it).
 @pytest.mark.parametrize("width_cells", [17, 19, 21, 25])
-def test_narrow_path_is_traversable_only_lengthwise(width_cells):
-    p = centre_probabilities(scenes.narrow_path(width_cells, height_m=0.3, axis_rad=0.0))
+def test_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
+    p = centre_probabilities(mapper, scenes.narrow_path(width_cells, height_m=0.3, axis_rad=0.0))
     assert_lengthwise_only(p, along=0)
 
 
@@ -75,14 +74,15 @@ DIAGONAL_GAP = pytest.mark.xfail(
     "width_cells",
     [pytest.param(17, marks=DIAGONAL_GAP), pytest.param(19, marks=DIAGONAL_GAP), 21, 25],
 )
-def test_diagonal_narrow_path_is_traversable_only_lengthwise(width_cells):
-    p = centre_probabilities(scenes.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4))
+def test_diagonal_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
+    emap = scenes.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4)
+    p = centre_probabilities(mapper, emap)
     assert_lengthwise_only(p, along=1)
 
 
-def test_large_step_is_not_traversable_going_up():
+def test_large_step_is_not_traversable_going_up(mapper):
     emap = scenes.step(0.35, offset_m=0.0)
-    p = centre_probabilities(emap)
+    p = centre_probabilities(mapper, emap)
     assert p[0] < 0.5
 
 
