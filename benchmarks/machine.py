@@ -9,6 +9,6 @@ def machine_summary() -> str:
     """CPU model, core count, Python and numpy versions, on one line."""
     import numpy as np
 
-    from mtrmap.bench import machine
+    from mtrmap.workflows.bench import machine
 
     return f"{machine()}, Python {platform.python_version()}, numpy {np.__version__}"

@@ -27,9 +27,9 @@ def test_demo_writes_figure_and_summary(tmp_path):
 
 
 def test_demo_simulation_check_sees_the_showcase_physics():
-    from mtrmap.demo import simulated_verdict
     from mtrmap.robot import RobotSpec
     from mtrmap.terrain.showcase import showcase_scene
+    from mtrmap.workflows.demo import simulated_verdict
 
     emap, features = showcase_scene()
     by_name = {f.name: f for f in features}

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mtrmap.models.registry import load_model
-from mtrmap.pipeline import pipeline_config, run_pipeline
+from mtrmap.workflows.pipeline import pipeline_config, run_pipeline
 
 
 @pytest.fixture(scope="module")

@@ -88,7 +88,7 @@ def test_distillation_loss_falls_and_student_scores(dataset, tmp_path):
     losses = np.array([float(r["loss"]) for r in _csv(tmp_path / "s" / "log.csv")])
     assert losses[-len(losses) // 4 :].mean() < losses[: len(losses) // 4].mean()
     assert len(list((tmp_path / "s" / "soft_labels").glob("chunk_*.npy"))) >= 1
-    from mtrmap.evaluate import evaluate
+    from mtrmap.workflows.evaluate import evaluate
 
     results = evaluate(tmp_path / "s" / "best", dataset, "test")
     assert {"student", "geometric"} <= set(results)

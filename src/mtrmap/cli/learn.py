@@ -39,7 +39,7 @@ def cmd_distill(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from mtrmap.evaluate import evaluate, format_table
+    from mtrmap.workflows.evaluate import evaluate, format_table
 
     results = evaluate(
         resolve_model(args.model), args.data, args.split, args.device, args.json, args.precision
@@ -61,7 +61,7 @@ def cmd_encoding_stats(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from mtrmap.bench import format_bench, run_bench
+    from mtrmap.workflows.bench import format_bench, run_bench
 
     results = run_bench(
         resolve_model(args.model),
@@ -76,7 +76,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 def cmd_pipeline(args: argparse.Namespace) -> None:
     import yaml
 
-    from mtrmap.pipeline import pipeline_config, run_pipeline
+    from mtrmap.workflows.pipeline import pipeline_config, run_pipeline
 
     overrides = yaml.safe_load(Path(args.config).read_text()) if args.config else None
     if args.config and not Path(args.config).is_file():
@@ -92,7 +92,7 @@ def cmd_pipeline(args: argparse.Namespace) -> None:
 
 
 def cmd_ship(args: argparse.Namespace) -> None:
-    from mtrmap.release import ship
+    from mtrmap.workflows.release import ship
 
     target = ship(Path(args.run), Path(args.to) if args.to else None)
     print(f"models and MODEL_CARD.md -> {target}")

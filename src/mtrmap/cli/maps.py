@@ -15,7 +15,7 @@ from mtrmap.cli.common import (
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from mtrmap.demo import run_demo
+    from mtrmap.workflows.demo import run_demo
 
     model = None if args.model in (None, "default") else Path(args.model)
     run_demo(Path(args.out), args.input, lambda p: load_map_from_args(p, args), model)

@@ -135,7 +135,7 @@ def _distill(out, cfg, device, workers):
 
 
 def _evaluate(out, cfg, device, workers):
-    from mtrmap.evaluate import evaluate
+    from mtrmap.workflows.evaluate import evaluate
 
     for split in ("val", "test"):
         path = out / f"eval_{split}.json"
@@ -148,7 +148,7 @@ def _evaluate(out, cfg, device, workers):
 
 
 def _bench(out, cfg, device, workers):
-    from mtrmap.bench import run_bench
+    from mtrmap.workflows.bench import run_bench
 
     if not (out / "bench.json").is_file():
         run_bench(
@@ -160,7 +160,7 @@ def _bench(out, cfg, device, workers):
 
 
 def _report(out, cfg, device, workers):
-    from mtrmap.report import write_report
+    from mtrmap.workflows.report import write_report
 
     write_report(out)
 
