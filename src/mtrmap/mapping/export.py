@@ -29,8 +29,16 @@ def export_onnx(
         raise missing_extra("onnx", "onnx") from err
     model = load_model(checkpoint, "cpu")
     path = Path(path or Path(checkpoint) / ONNX_NAME)
+    export_model(model, path)
+    x = (np.random.default_rng(0).normal(size=(1, *check_shape)) * 0.1).astype(np.float32)
+    diff = max_difference(model, path, x)
+    return path, diff
+
+
+def export_model(model: torch.nn.Module, path: Path) -> None:
+    """Write ``model`` (a MultiTCNN) to ``path`` as ONNX, dynamic height and width, atomically."""
     dummy = torch.zeros(1, 64, 64)
-    with atomic_path(path) as tmp:
+    with atomic_path(Path(path)) as tmp:
         torch.onnx.export(
             model,
             (dummy,),
@@ -41,21 +49,19 @@ def export_onnx(
             opset_version=17,
             dynamo=False,
         )
-    x = (np.random.default_rng(0).normal(size=(1, *check_shape)) * 0.1).astype(np.float32)
-    diff = max_difference(model, path, x)
-    return path, diff
 
 
 def max_difference(model: torch.nn.Module, onnx_path: Path, heights: np.ndarray) -> float:
     """Largest absolute logit difference between PyTorch and ONNX Runtime on ``heights``."""
-    session = _session(onnx_path, threads=0)
+    session = session_from_file(onnx_path, threads=0)
     with torch.no_grad():
         ref = model(torch.from_numpy(heights)).numpy()
     got = session.run(None, {"heights": heights})[0]
     return float(np.abs(ref - got).max())
 
 
-def _session(onnx_path: Path, threads: int):
+def session_from_file(onnx_path: Path, threads: int = 0):
+    """An ONNX Runtime CPU session of an exported student (``threads`` 0: its default)."""
     try:
         import onnxruntime as ort
     except ImportError as err:
@@ -77,4 +83,4 @@ def onnx_session(checkpoint: Path, threads: int = 0):
             import tempfile
 
             path, _ = export_onnx(checkpoint, Path(tempfile.mkdtemp()) / ONNX_NAME)
-    return _session(path, threads)
+    return session_from_file(path, threads)

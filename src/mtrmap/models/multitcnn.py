@@ -2,14 +2,20 @@
 
     heights (B, H, W)
       -> gradient encoding (B, 8, H-2, W-2)                      receptive field 3
-      -> backbone: a 3x3 stem conv + residual blocks of 3x3 convs   (5 conv layers)
-      -> HDC head: 3x3 convs with hybrid dilations (1, 2, 5, 1, 2, 5)
+      -> backbone: a 3x3 stem conv + residual blocks of two 3x3 convs
+      -> HDC head: 3x3 convs with hybrid dilations (default 1, 2, 5, 1, 2, 5)
       -> 1x1 conv to 16 channels: (traversable, non-traversable) logits for k = 0..7
     output (B, 16, H-44, W-44); P(traversable in direction k) = softmax over channels 2k, 2k+1
 
 No padding anywhere: every output cell sees exactly its 45 x 45 neighbourhood, so one 45 x 45
 patch gives a 1 x 1 output and a whole map gives the map minus a 22-cell border, with the same
 weights and the same numbers. Residual skips are centre-cropped to match.
+
+Cost is counted in multiply-adds per output cell (:func:`macs_per_cell`): every hidden 3 x 3
+layer is a dense conv (``groups = 1``, 9 w^2 MACs) or a grouped 3 x 3 conv followed by a 1 x 1
+conv that mixes the groups (``groups = g``: 9 w^2 / g + w^2; ``g = width`` is depthwise
+separable). Dense convs with a width that is a multiple of the CPU's vector length (16 fp32
+lanes on AVX-512, 8 on AVX2) are what oneDNN and ONNX Runtime run closest to peak.
 """
 
 from __future__ import annotations
@@ -31,22 +37,42 @@ class MultiTCNNConfig:
     """MultiTCNN hyper-parameters.
 
     Attributes:
-        width: channels of every hidden layer (speed scales with width^2).
-        residual_blocks: blocks of two 3x3 convs after the stem (stem + 2 blocks = 5 layers).
-        hdc_dilations: dilations of the head's 3x3 convs (hybrid, no common factor > 1).
+        width: channels of every hidden layer (cost scales with width^2).
+        residual_blocks: blocks of two 3x3 convs (dilation 1) after the stem.
+        hdc_dilations: dilations of the head's 3x3 convs (hybrid: no common factor > 1, and
+            each at most the receptive field before it, so the head leaves no gaps).
+        groups: groups of every hidden 3x3 conv after the stem; > 1 adds a 1x1 conv after
+            each to mix the groups (``groups == width``: depthwise separable).
         grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
+
+    The receptive field, 3 + 2 * (sum of the dilations of all 3x3 convs), must be 45.
     """
 
     width: int = 16
     residual_blocks: int = 2
     hdc_dilations: tuple[int, ...] = (1, 2, 5, 1, 2, 5)
+    groups: int = 1
     grad_mu_m: float = 0.0
     grad_sigma_m: float = DEFAULT_SIGMA_M
 
+    def __post_init__(self):
+        if self.width < 1 or self.residual_blocks < 0 or min(self.hdc_dilations, default=1) < 1:
+            raise MtrmapError(
+                f"MultiTCNN needs width >= 1, residual_blocks >= 0 and dilations >= 1, got {self}"
+            )
+        if self.groups < 1 or self.width % self.groups:
+            raise MtrmapError(
+                f"MultiTCNN groups must divide width ({self.width}), got {self.groups}"
+            )
+
+    @property
+    def dilations(self) -> tuple[int, ...]:
+        """Dilation of every 3x3 conv in order: stem, residual blocks, HDC head."""
+        return (1,) + (1,) * (2 * self.residual_blocks) + tuple(self.hdc_dilations)
+
     @property
     def receptive_field(self) -> int:
-        convs = 1 + 2 * self.residual_blocks  # stem + blocks, dilation 1
-        return 3 + 2 * convs + 2 * sum(self.hdc_dilations)  # encoding adds 2
+        return 3 + 2 * sum(self.dilations)  # the encoding's 3 x 3 difference adds 2
 
 
 def _crop(x: torch.Tensor, cells: int) -> torch.Tensor:
@@ -54,13 +80,22 @@ def _crop(x: torch.Tensor, cells: int) -> torch.Tensor:
     return x[..., cells:-cells, cells:-cells] if cells else x
 
 
+def conv3x3(width: int, dilation: int, groups: int) -> nn.Module:
+    """An unpadded width -> width 3x3 conv: dense, or grouped followed by a 1x1 mix."""
+    if groups == 1:
+        return nn.Conv2d(width, width, 3, dilation=dilation)
+    return nn.Sequential(
+        nn.Conv2d(width, width, 3, dilation=dilation, groups=groups), nn.Conv2d(width, width, 1)
+    )
+
+
 class ResidualBlock(nn.Module):
     """Two unpadded 3x3 convs with a centre-cropped identity skip."""
 
-    def __init__(self, width: int):
+    def __init__(self, width: int, groups: int = 1):
         super().__init__()
-        self.conv1 = nn.Conv2d(width, width, 3)
-        self.conv2 = nn.Conv2d(width, width, 3)
+        self.conv1 = conv3x3(width, 1, groups)
+        self.conv2 = conv3x3(width, 1, groups)
         self.act = nn.ReLU(inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -76,16 +111,17 @@ class MultiTCNN(nn.Module):
         if cfg.receptive_field != RECEPTIVE_FIELD:
             raise MtrmapError(
                 f"MultiTCNN receptive field must be {RECEPTIVE_FIELD}, this config gives "
-                f"{cfg.receptive_field}: adjust residual_blocks or hdc_dilations"
+                f"{cfg.receptive_field}: the dilations of all 3x3 convs (stem and blocks count "
+                f"1 each) must sum to {(RECEPTIVE_FIELD - 3) // 2}"
             )
         self.cfg = cfg
-        w = cfg.width
+        w, g = cfg.width, cfg.groups
         self.encode = GradientEncoding(cfg.grad_mu_m, cfg.grad_sigma_m)
         self.stem = nn.Sequential(nn.Conv2d(8, w, 3), nn.ReLU(inplace=True))
-        self.blocks = nn.Sequential(*[ResidualBlock(w) for _ in range(cfg.residual_blocks)])
+        self.blocks = nn.Sequential(*[ResidualBlock(w, g) for _ in range(cfg.residual_blocks)])
         head = []
         for d in cfg.hdc_dilations:
-            head += [nn.Conv2d(w, w, 3, dilation=d), nn.ReLU(inplace=True)]
+            head += [conv3x3(w, d, g), nn.ReLU(inplace=True)]
         self.hdc = nn.Sequential(*head)
         self.out = nn.Conv2d(w, 2 * NUM_DIRECTIONS, 1)
 
@@ -94,6 +130,34 @@ class MultiTCNN(nn.Module):
         if not torch.onnx.is_in_onnx_export():
             g = g.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU
         return self.out(self.hdc(self.blocks(self.stem(g))))
+
+
+def macs_per_cell(cfg: MultiTCNNConfig) -> int:
+    """Multiply-adds per output cell, counting every layer at one cell (an (H, W) map costs
+    a little more per output cell, :func:`macs_per_map`, because early layers are larger)."""
+    return sum(macs for macs, _ in _layer_costs(cfg))
+
+
+def macs_per_map(cfg: MultiTCNNConfig, height: int, width: int) -> int:
+    """Multiply-adds of one (height, width) map, every layer at its own (unpadded) size."""
+    total = 0
+    for macs, shrink in _layer_costs(cfg):  # shrink: cells the layer's input is larger by
+        total += macs * max(height - 44 + shrink, 0) * max(width - 44 + shrink, 0)
+    return total
+
+
+def _layer_costs(cfg: MultiTCNNConfig) -> list[tuple[int, int]]:
+    """(MACs per output position, extra cells of that layer's output over the final output)
+    for every layer from the encoding to the 1x1 output."""
+    w, g = cfg.width, cfg.groups
+    hidden = 9 * w * w // g + (w * w if g > 1 else 0)
+    extra = RECEPTIVE_FIELD - 1 - 2  # the encoding's output is 42 cells larger than the final
+    costs = [(8 * 9, extra)]  # encoding: a fixed 3x3 conv, 1 -> 8 channels
+    for i, d in enumerate(cfg.dilations):
+        extra -= 2 * d
+        costs.append((8 * 9 * w if i == 0 else hidden, extra))
+    costs.append((w * 2 * NUM_DIRECTIONS, 0))
+    return costs
 
 
 def traversable_probability(logits: torch.Tensor) -> torch.Tensor:

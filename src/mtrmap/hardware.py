@@ -1,0 +1,123 @@
+"""What the running machine can do: CPU model, vector ISA, and its measured fp32 peak.
+
+Every speed figure mtrmap prints carries these facts, because the same network runs several
+times faster on a CPU with AMX (native bf16 matrix tiles) than on one with plain AVX-512 or
+AVX2. The peak is *measured* (a large fp32 matmul and a dense 3 x 3 convolution of the
+student's shape), so a map rate can be given as a fraction of what the machine can do.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from functools import cache
+
+import numpy as np
+
+# /proc/cpuinfo flag -> the name we report. Ordered from the oldest ISA to the newest.
+ISA_FLAGS = {
+    "avx2": "AVX2",
+    "fma": "FMA",
+    "avx512f": "AVX-512F",
+    "avx512bw": "AVX-512BW",
+    "avx512_vnni": "AVX-512 VNNI",
+    "avx512_bf16": "AVX-512 BF16",
+    "amx_bf16": "AMX-BF16",
+    "amx_int8": "AMX-INT8",
+}
+
+
+@cache
+def _cpuinfo() -> tuple[str, frozenset[str]]:
+    """(model name, flags) of the first CPU in /proc/cpuinfo; ('', {}) where it is absent."""
+    model, flags = "", frozenset()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and not model:
+                    model = value.strip()
+                elif key.strip() == "flags" and not flags:
+                    flags = frozenset(value.split())
+    except OSError:
+        pass
+    return model, flags
+
+
+def cpu_model() -> str:
+    return _cpuinfo()[0] or platform.processor() or platform.machine()
+
+
+def isa_features() -> dict[str, bool]:
+    """{ISA name: present} for the vector ISAs that decide convolution speed."""
+    flags = _cpuinfo()[1]
+    return {name: flag in flags for flag, name in ISA_FLAGS.items()}
+
+
+def onednn_isa_cap() -> str:
+    """The ``ONEDNN_MAX_CPU_ISA`` cap PyTorch's oneDNN runs under ('' = none: all ISAs)."""
+    return os.environ.get("ONEDNN_MAX_CPU_ISA", "")
+
+
+def native_bf16() -> bool:
+    """Whether the CPU computes bf16 natively (AMX or AVX-512 BF16) and oneDNN may use it.
+
+    Without it bf16 is emulated and slower than fp32."""
+    isa = isa_features()
+    cap = onednn_isa_cap().upper()
+    if cap and not any(s in cap for s in ("AMX", "BF16", "FP16")) and cap != "ALL":
+        return False
+    return isa["AMX-BF16"] or isa["AVX-512 BF16"]
+
+
+def machine() -> dict:
+    """Facts printed beside every speed figure."""
+    isa = isa_features()
+    return {
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "isa": [name for name, present in isa.items() if present],
+        "onednn_max_cpu_isa": onednn_isa_cap() or "default (all)",
+        "native_bf16": native_bf16(),
+        "python": platform.python_version(),
+    }
+
+
+def machine_line(m: dict | None = None) -> str:
+    """One line: CPU, cores and the ISA that matters (the best one present)."""
+    m = m or machine()
+    best = ", ".join(m["isa"][-3:]) or "no AVX2"
+    cap = "" if m["onednn_max_cpu_isa"].startswith("default") else ", oneDNN capped at "
+    cap += m["onednn_max_cpu_isa"] if cap else ""
+    return f"{m['cpu']}, {m['cores']} cores ({best}{cap})"
+
+
+def _median_seconds(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def peak_gflops(repeats: int = 5) -> dict[str, float]:
+    """Measured fp32 GFLOP/s of this machine with torch's current thread count.
+
+    ``matmul``: a 2048^3 matrix product (2 * 2048^3 FLOPs), the usual peak estimate;
+    ``conv3x3_w16``: a dense 16 -> 16 channel 3 x 3 convolution over a 500 x 500 map in
+    channels-last layout, the student's own layer shape. Medians of ``repeats`` runs.
+    """
+    import torch
+
+    a = torch.randn(2048, 2048)
+    b = torch.randn(2048, 2048)
+    with torch.no_grad():
+        t_mm = _median_seconds(lambda: a @ b, repeats)
+        conv = torch.nn.Conv2d(16, 16, 3).eval()
+        x = torch.randn(1, 16, 500, 500).contiguous(memory_format=torch.channels_last)
+        t_conv = _median_seconds(lambda: conv(x), repeats)
+    conv_flops = 2 * 16 * 16 * 9 * 498 * 498
+    return {"matmul": 2 * 2048**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}
