@@ -22,8 +22,26 @@ def test_demo_writes_figure_and_summary(tmp_path):
     for feature in ("steep_slope", "narrow_path", "large_step", "rough_ground"):
         assert feature in summary
     assert summary.count("simulation: traversable toward") == 4
-    agree = int(summary.split("simulation agree on ")[1].split(" of 32")[0])
-    assert 0 <= agree <= 32
+    model, simulated = _verdicts(summary)
+    agree = sum(8 - len(m ^ s) for m, s in zip(model, simulated, strict=True))
+    assert f"model and simulation agree on {agree} of 32 feature headings" in summary
+    # the shipped model must clearly beat the best constant answer ("everywhere" or "nowhere",
+    # 20 of 32 on this scene: the simulation finds 12 headings traversable)
+    traversable = sum(len(s) for s in simulated)
+    assert max(traversable, 32 - traversable) < 26 <= agree, summary
+
+
+def _verdicts(summary: str) -> tuple[list[set[str]], list[set[str]]]:
+    """Per feature, the headings the summary calls traversable: the model's, the simulation's."""
+    model, simulated = [], []
+    for line in summary.splitlines():
+        if "traversable toward " not in line:
+            continue
+        yes = line.split("traversable toward ")[1].split("; not toward")[0]
+        headings = set() if yes == "no heading" else set(yes.split(", "))
+        (simulated if line.strip().startswith("simulation:") else model).append(headings)
+    assert len(model) == len(simulated) == 4, summary
+    return model, simulated
 
 
 def test_demo_simulation_check_sees_the_showcase_physics():
