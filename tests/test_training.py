@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from mtrmap.checkpoint import load_weights
 from mtrmap.errors import MtrmapError
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig
@@ -13,7 +14,6 @@ from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.plan import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
-from mtrmap.train.checkpoint import load_weights
 from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.loop import TrainConfig
 from mtrmap.train.teacher import TeacherConfig, train_teacher

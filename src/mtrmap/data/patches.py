@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from mtrmap.data.dataset import Dataset
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
+from mtrmap.robot import RobotSpec
 
 _CHUNK = 4096  # samples per vectorised block (bounds temporary memory)
 
@@ -64,3 +66,26 @@ def multi_patches(
     rows, cols = np.atleast_1d(rows).astype(np.int64), np.atleast_1d(cols).astype(np.int64)
     idx = np.arange(size)
     return padded[(rows[:, None] + idx)[:, :, None], (cols[:, None] + idx)[:, None, :]]
+
+
+def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: int = 0):
+    """(patches (N, size, size) float32, traversable (N,) bool, columns) of a split's
+    valid samples (at most ``limit`` of them, drawn with seed 0; 0 = all)."""
+    s = ds.samples(split)
+    keep = np.nonzero(s["label"] >= 0)[0]
+    if limit and keep.size > limit:
+        keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
+    cols = {k: v[keep] for k, v in s.items()}
+    patches = np.empty((keep.size, size, size), np.float32)
+    for tile in np.unique(cols["tile_index"]):
+        sel = cols["tile_index"] == tile
+        emap, _, _ = ds.tile(int(tile))
+        patches[sel] = uni_patches(
+            emap,
+            cols["x"][sel],
+            cols["y"][sel],
+            cols["heading_rad"][sel],
+            size,
+            -robot.length_m / 2,
+        )
+    return patches, cols["label"] == 1, cols

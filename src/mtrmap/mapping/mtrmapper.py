@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from mtrmap.checkpoint import read_meta
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap, MTrMap
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.models.registry import load_model
-from mtrmap.train.checkpoint import read_meta
 
 HALF = RECEPTIVE_FIELD // 2
 

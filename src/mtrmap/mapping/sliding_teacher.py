@@ -12,7 +12,7 @@ import torch
 
 from mtrmap.data.patches import uni_patches
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS, ElevationMap, MTrMap
-from mtrmap.train.teacher import predict_traversable
+from mtrmap.models.unitrat import predict_traversable
 
 
 def sliding_window_teacher(

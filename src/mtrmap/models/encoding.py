@@ -52,7 +52,7 @@ def neighbour_differences(heights) -> torch.Tensor:
 
 def estimate_normalisation(ds, limit: int = 20000, size: int = 27) -> tuple[float, float]:
     """(mu, sigma) in metres of the neighbour differences over a dataset's training patches."""
-    from mtrmap.train.teacher import split_patches
+    from mtrmap.data.patches import split_patches
 
     patches, _, _ = split_patches(ds, "train", size, ds.robot(), limit=limit)
     g = neighbour_differences(patches).numpy()

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import torch
 
+from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
-from mtrmap.train.checkpoint import load_weights, read_meta
 
 
 def build_model(kind: str, model_cfg: dict) -> torch.nn.Module:

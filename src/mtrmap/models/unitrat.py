@@ -12,11 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
 from mtrmap.errors import MtrmapError
 from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding
+
+TRAVERSABLE_CLASS = 0  # logits are (traversable, non-traversable)
 
 
 @dataclass(frozen=True)
@@ -98,3 +101,17 @@ class UniTraT(nn.Module):
         x = torch.cat([self.trav_token.expand(x.shape[0], -1, -1), x], dim=1) + self.position
         x = self.encoder(x)
         return self.head(self.norm(x[:, 0]))
+
+
+def predict_traversable(
+    model: nn.Module, patches: np.ndarray, device, batch: int = 1024
+) -> np.ndarray:
+    """(N,) P(traversable) of a UniTraT for (N, P, P) uni-directional patches, batched, no
+    grad."""
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for s in range(0, len(patches), batch):
+            x = torch.as_tensor(patches[s : s + batch], device=device)
+            out.append(torch.softmax(model(x).float(), dim=1)[:, TRAVERSABLE_CLASS].cpu().numpy())
+    return np.concatenate(out) if out else np.zeros(0, np.float32)

@@ -1,4 +1,6 @@
-"""Self-describing checkpoints: a folder with weights (safetensors), training state, metadata.
+"""Writing self-describing checkpoints, and the training state for exact resume.
+
+Reading them (metadata, weights) lives in :mod:`mtrmap.checkpoint`, below models and mapping.
 
 CKPT/
   checkpoint.json     kind, model config, train config, epoch, step, metrics,
@@ -14,22 +16,19 @@ import json
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import torch
+from safetensors.torch import save_file
 
 from mtrmap import __version__
+from mtrmap.checkpoint import META, STATE, WEIGHTS
 from mtrmap.errors import MtrmapError
-
-META, WEIGHTS, STATE = "checkpoint.json", "model.safetensors", "state.pt"
 
 
 def save_checkpoint(
     path: Path, model: torch.nn.Module, meta: dict, state: dict | None = None
 ) -> None:
     """Write a checkpoint folder atomically (built beside it, then renamed into place)."""
-    from safetensors.torch import save_file
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
@@ -52,33 +51,8 @@ def save_checkpoint(
             shutil.rmtree(tmp)
 
 
-def read_meta(path: Path) -> dict[str, Any]:
-    path = Path(path)
-    meta_path = path / META
-    if not meta_path.is_file():
-        raise MtrmapError(f"{path} is not an mtrmap checkpoint (no {META})")
-    try:
-        return json.loads(meta_path.read_text())
-    except json.JSONDecodeError as err:
-        raise MtrmapError(f"{meta_path} is corrupt ({err})") from err
-
-
-def load_weights(path: Path, model: torch.nn.Module) -> None:
-    """Load safetensors weights into ``model``; a mismatch is a clear error."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
-    try:
-        weights = load_file(Path(path) / WEIGHTS)
-    except (SafetensorError, OSError, FileNotFoundError) as err:
-        raise MtrmapError(f"{path}/{WEIGHTS} is missing or corrupt ({err})") from err
-    try:
-        model.load_state_dict(weights, strict=True)
-    except RuntimeError as err:
-        raise MtrmapError(f"{path} holds weights for another model configuration: {err}") from err
-
-
 def load_state(path: Path) -> dict | None:
+    """The resume state (``state.pt``) of checkpoint ``path``; None when it has none."""
     state_path = Path(path) / STATE
     if not state_path.is_file():
         return None

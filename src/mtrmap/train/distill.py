@@ -28,26 +28,27 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from mtrmap.checkpoint import WEIGHTS, read_meta
 from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
-from mtrmap.data.patches import multi_patches, uni_patches
+from mtrmap.data.patches import uni_patches
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_path, atomic_write_bytes
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
+from mtrmap.mapping.patch_predict import crops_for, student_probabilities
 from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
     MultiTCNN,
     MultiTCNNConfig,
     direction_log_probs,
-    traversable_probability,
 )
 from mtrmap.models.registry import load_model
+from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
 from mtrmap.terrain.tile import kind_weight_table
-from mtrmap.train.checkpoint import WEIGHTS, read_meta
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
-from mtrmap.train.teacher import manifest_sha256, predict_traversable
+from mtrmap.train.teacher import manifest_sha256
 
 
 @dataclass(frozen=True)
@@ -276,15 +277,6 @@ def pattern_weights(grid: np.ndarray, balance: float, cap: float) -> np.ndarray:
     return w.astype(np.float32)
 
 
-def crops_for(ds: Dataset, cells: dict, size: int = RECEPTIVE_FIELD) -> np.ndarray:
-    """(N, size, size) multi-directional crops centred on cells (row, col)."""
-    out = np.empty((len(cells["row"]), size, size), np.float32)
-    for tile in np.unique(cells["tile_index"]):
-        sel = cells["tile_index"] == tile
-        out[sel] = multi_patches(ds.tile(int(tile))[0], cells["row"][sel], cells["col"][sel], size)
-    return out
-
-
 def training_crops(ds: Dataset, crops: dict, cfg: StudentConfig) -> np.ndarray:
     """(N, C, C) crops given by their top-left corners."""
     c = cfg.crop_cells
@@ -377,29 +369,6 @@ class DistillTask:
         p = student_probabilities(model, crops, device)[np.arange(len(directions)), directions]
         m = binary_metrics(trav, p >= 0.5)
         return {"accuracy": m["accuracy"], "balanced_accuracy": m["balanced_accuracy"]}
-
-
-def student_probabilities(
-    model: nn.Module, crops: np.ndarray, device, batch: int = 2048, precision: str = "fp32"
-) -> np.ndarray:
-    """(N, 8) P(traversable) of (N, 45, 45) crops (``precision`` bf16: bf16 convolutions)."""
-    model.eval()
-    out = []
-    device = torch.device(device)
-    with torch.no_grad(), torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16"):
-        for s in range(0, len(crops), batch):
-            logits = model(torch.as_tensor(crops[s : s + batch], device=device))
-            out.append(traversable_probability(logits.float())[:, :, 0, 0].cpu().numpy())
-    return np.concatenate(out) if out else np.zeros((0, NUM_DIRECTIONS), np.float32)
-
-
-def student_predictions(
-    model: nn.Module, ds: Dataset, cols: dict, device, precision: str = "fp32"
-) -> np.ndarray:
-    """P(traversable) of each sample (its cell's crop, its heading bin)."""
-    crops = crops_for(ds, cols)
-    probs = student_probabilities(model, crops, device, precision=precision)
-    return probs[np.arange(len(crops)), cols["direction"].astype(int)]
 
 
 def _val_set(ds: Dataset, limit: int):

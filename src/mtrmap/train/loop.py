@@ -22,9 +22,10 @@ from typing import Protocol
 import torch
 from tqdm import tqdm
 
+from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import to_dict
 from mtrmap.errors import MtrmapError
-from mtrmap.train.checkpoint import load_state, load_weights, read_meta, save_checkpoint
+from mtrmap.train.checkpoint import load_state, save_checkpoint
 
 
 @dataclass(frozen=True)

@@ -19,14 +19,17 @@ from torch import nn
 
 from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
-from mtrmap.data.patches import uni_patches
+from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
-from mtrmap.models.unitrat import UniTraT, UniTraTConfig
+from mtrmap.models.unitrat import (
+    TRAVERSABLE_CLASS,
+    UniTraT,
+    UniTraTConfig,
+    predict_traversable,
+)
 from mtrmap.robot import RobotSpec, check_patch_sizes
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
-
-TRAVERSABLE_CLASS = 0  # logits are (traversable, non-traversable)
 
 
 @dataclass(frozen=True)
@@ -43,42 +46,6 @@ class TeacherConfig:
 
 def manifest_sha256(root: Path) -> str:
     return hashlib.sha256((Path(root) / "manifest.json").read_bytes()).hexdigest()
-
-
-def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: int = 0):
-    """(patches (N, size, size) float32, traversable (N,) bool, columns) of a split's
-    valid samples."""
-    s = ds.samples(split)
-    keep = np.nonzero(s["label"] >= 0)[0]
-    if limit and keep.size > limit:
-        keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
-    cols = {k: v[keep] for k, v in s.items()}
-    patches = np.empty((keep.size, size, size), np.float32)
-    for tile in np.unique(cols["tile_index"]):
-        sel = cols["tile_index"] == tile
-        emap, _, _ = ds.tile(int(tile))
-        patches[sel] = uni_patches(
-            emap,
-            cols["x"][sel],
-            cols["y"][sel],
-            cols["heading_rad"][sel],
-            size,
-            -robot.length_m / 2,
-        )
-    return patches, cols["label"] == 1, cols
-
-
-def predict_traversable(
-    model: nn.Module, patches: np.ndarray, device, batch: int = 1024
-) -> np.ndarray:
-    """P(traversable) for (N, 27, 27) patches, batched, no grad."""
-    model.eval()
-    out = []
-    with torch.no_grad():
-        for s in range(0, len(patches), batch):
-            x = torch.as_tensor(patches[s : s + batch], device=device)
-            out.append(torch.softmax(model(x).float(), dim=1)[:, TRAVERSABLE_CLASS].cpu().numpy())
-    return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
 class TeacherTask:

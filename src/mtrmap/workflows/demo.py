@@ -89,9 +89,9 @@ def _feature_lines(mtr: MTrMap, emap: ElevationMap, features, robot: RobotSpec) 
 
 def _model_robot(model: Path | None) -> RobotSpec:
     """The robot the student was trained for (its checkpoint says)."""
+    from mtrmap.checkpoint import read_meta
     from mtrmap.config import from_dict
     from mtrmap.pretrained import pretrained_student
-    from mtrmap.train.checkpoint import read_meta
 
     meta = read_meta(model or pretrained_student())
     return from_dict(RobotSpec, meta.get("robot", {}), where="model robot")

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from mtrmap.checkpoint import read_meta
 from mtrmap.data.dataset import Dataset
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.mapping.geometric import GeometricThresholds, features, fit_thresholds
 from mtrmap.robot import RobotSpec
-from mtrmap.train.checkpoint import read_meta
 from mtrmap.train.metrics import binary_metrics, grouped_accuracy
 
 
@@ -33,7 +33,7 @@ def score(truth: np.ndarray, pred: np.ndarray, cols: dict) -> dict:
 
 def fit_geometric(ds: Dataset, robot: RobotSpec, size: int = 27) -> GeometricThresholds:
     """Thresholds fitted on the training split (cached beside the dataset's manifest)."""
-    from mtrmap.train.teacher import split_patches
+    from mtrmap.data.patches import split_patches
 
     cache = ds.root / "geometric_baseline.json"
     if cache.is_file():
@@ -59,7 +59,7 @@ def evaluate(
 
     ``precision`` "bf16" scores a student with bf16 convolutions (the fast mapping path).
     """
-    from mtrmap.train.teacher import split_patches
+    from mtrmap.data.patches import split_patches
 
     ds = Dataset(data)
     robot = ds.robot()
@@ -87,13 +87,13 @@ def _model_predictions(path: Path, ds, patches, cols, device, precision="fp32") 
     meta = read_meta(path)
     model = load_model(path, device)
     if meta["kind"] == "teacher":
-        from mtrmap.train.teacher import predict_traversable
+        from mtrmap.models.unitrat import predict_traversable
 
         start = time.perf_counter()
         prob = predict_traversable(model, patches, device)
         return {"teacher": (prob, len(prob) / (time.perf_counter() - start))}
     if meta["kind"] == "student":
-        from mtrmap.train.distill import student_predictions
+        from mtrmap.mapping.patch_predict import student_predictions
 
         start = time.perf_counter()
         prob = student_predictions(model, ds, cols, device, precision)

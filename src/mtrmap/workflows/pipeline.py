@@ -107,7 +107,7 @@ def _simulate(out, cfg, device, workers):
 
 def _finished(run: Path, stage_cfg) -> bool:
     """Whether a training run is complete, refusing one trained with another config."""
-    from mtrmap.train.checkpoint import read_meta
+    from mtrmap.checkpoint import read_meta
 
     last = run / "last"
     if not last.exists():

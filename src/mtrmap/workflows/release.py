@@ -15,9 +15,9 @@ from pathlib import Path
 
 import yaml
 
+from mtrmap.checkpoint import META, WEIGHTS
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
-from mtrmap.train.checkpoint import META, WEIGHTS
 
 
 def default_target() -> Path:
