@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import platform
 
+import numpy as np
+
+from mtrmap.hardware import machine_line
+
 
 def machine_summary() -> str:
-    """CPU model, core count, Python and numpy versions, on one line."""
-    import numpy as np
-
-    from mtrmap.workflows.bench import machine
-
-    return f"{machine()}, Python {platform.python_version()}, numpy {np.__version__}"
+    """CPU model, core count and ISA, Python and numpy versions, on one line."""
+    return f"{machine_line()}, Python {platform.python_version()}, numpy {np.__version__}"

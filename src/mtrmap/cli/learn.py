@@ -61,6 +61,7 @@ def cmd_encoding_stats(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
+    from mtrmap.io import load_elevation
     from mtrmap.workflows.bench import format_bench, run_bench
 
     results = run_bench(
@@ -69,6 +70,8 @@ def cmd_bench(args: argparse.Namespace) -> None:
         json_out=args.json,
         threads=args.threads,
         repeats=args.repeats,
+        sides_m=tuple(args.sides),
+        input_map=load_elevation(args.input) if args.input else None,
     )
     print(format_bench(results))
 
@@ -157,15 +160,27 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "bench",
         help="measure MTrMap generation and patch classification speed",
-        description="Frames per second for 10, 15 and 20 m maps (250, 375, 500 cells "
-        "at 4 cm) with PyTorch and ONNX Runtime, the sliding-window teacher (timed "
-        "on a smaller map, scaled by cell count), patch rates and peak memory.",
+        description="Maps per second, end to end, for 10, 15 and 20 m maps (250, 375, 500 "
+        "cells at 4 cm), clean and as a lidar at the centre sees them (about half unknown), with "
+        "PyTorch fp32 / bf16 and ONNX Runtime fp32, each with its share of the machine's "
+        "measured fp32 peak; the sliding-window teacher (timed on 24 x 24 cells, scaled by the "
+        "cells it classifies); patch rates in cell-headings per second; CPU ISA; peak memory. "
+        "Medians of --repeats runs after a warm-up.",
     )
     p.add_argument("--model", default="default", help="student checkpoint, or default")
     p.add_argument("--teacher", help="teacher checkpoint (default: the student's shipped teacher)")
     p.add_argument("--json", help="write results here")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = all cores)")
-    p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--repeats", type=int, default=10, help="timed runs per rate (median)")
+    p.add_argument(
+        "--sides",
+        type=float,
+        nargs="+",
+        default=[10, 15, 20],
+        metavar="M",
+        help="square map sides in metres (default 10 15 20)",
+    )
+    p.add_argument("--input", help="time this elevation map instead (any format mtrmap reads)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser(

@@ -97,7 +97,7 @@ def model_card(report: dict, pipeline_yaml: str) -> str:
         "",
         "## Speed",
         "",
-        f"{bench['machine']}, {bench['threads']} threads, backend {bench['backend']}: "
+        f"{bench['machine_line']}, {bench['threads']} threads, backend {bench['backend']}: "
         + ", ".join(f"{s} m map {bench['student_fps'][s]:.1f} fps" for s in ("10", "15", "20")),
         "",
         "## Reproduce",

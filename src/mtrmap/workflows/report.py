@@ -23,6 +23,7 @@ def _row(name: str, val: dict, test: dict) -> str:
 def write_report(out: Path) -> dict:
     """Write report.md, report.json and figures/ from a pipeline run folder."""
     from mtrmap.data.dataset import Dataset, describe
+    from mtrmap.workflows.bench import format_bench
 
     out = Path(out)
     val = json.loads((out / "eval_val.json").read_text())
@@ -52,19 +53,11 @@ def write_report(out: Path) -> dict:
         "",
         "## Speed",
         "",
-        f"Machine: {bench['machine']}, {bench['threads']} threads, backend {bench['backend']}.",
+        f"`mtrmap bench` on {bench['machine_line']}, {bench['threads']} threads:",
         "",
-        "| map | student fps | sliding-window teacher fps |",
-        "|---|---|---|",
-        *[
-            f"| {s} m | {bench['student_fps'][s]:.1f} | "
-            f"{bench.get('teacher_fps', {}).get(s, float('nan')):.2e} |"
-            for s in ("10", "15", "20")
-        ],
-        "",
-        f"Patch classification: teacher {bench.get('teacher_patches_per_s', 0):.0f}/s, student "
-        f"{bench['student_patches_per_s']:.0f}/s. Teacher timed on a small map and scaled by cell "
-        "count.",
+        "```",
+        format_bench(bench),
+        "```",
         "",
         "## Figures",
         "",
