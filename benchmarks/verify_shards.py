@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from mtrmap.data.dataset import Dataset, sha256_file
-from mtrmap.sim.batch import prepare, run_shard
+from mtrmap.sim.batch import prepare
+from mtrmap.sim.shard import run_shard
 
 
 def main() -> None:

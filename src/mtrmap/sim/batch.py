@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,49 +24,18 @@ from mtrmap.data.dataset import (
     MANIFEST,
     PLAN,
     load_dataset_tile,
+    read_table,
     save_dataset_tile,
     sha256_file,
-    write_table,
 )
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes, remove_stale_temporaries
-from mtrmap.labels import LabelThresholds, label_arrays
-from mtrmap.sim.config import SimConfig
-from mtrmap.sim.plan import PlanConfig, assign_splits, samples_per_tile, tile_plan
-from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
+from mtrmap.io import load_elevation
+from mtrmap.sim.plan import assign_splits, samples_per_tile
+from mtrmap.sim.ray_backend import run_on_ray
+from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, run_shard
 
 TILE_SUFFIXES = (".npz", ".tif", ".tiff")
-
-
-@dataclass(frozen=True)
-class SimulateConfig:
-    """Everything that determines a dataset (saved as plan.json)."""
-
-    sim: SimConfig = field(default_factory=SimConfig)
-    plan: PlanConfig = field(default_factory=PlanConfig)
-    labels: LabelThresholds = field(default_factory=LabelThresholds)
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class ShardJob:
-    """Samples [start, stop) of tile ``tile_index``'s plan."""
-
-    root: Path
-    tile_index: int
-    split: str
-    start: int
-    stop: int
-    count: int  # samples planned for the whole tile
-    cfg: SimulateConfig
-
-    @property
-    def file(self) -> str:
-        return f"shard_t{self.tile_index:05d}_{self.start // self.cfg.plan.shard_size:04d}.parquet"
-
-    @property
-    def path(self) -> Path:
-        return self.root / "shards" / self.file
 
 
 # --- preparing a dataset folder -------------------------------------------------------------
@@ -88,8 +57,6 @@ def find_tiles(terrains: Path) -> list[Path]:
 
 def _read_terrain(path: Path):
     """(elevation, kind_map, kind_names) of an mtrmap tile or any elevation map file."""
-    from mtrmap.io import load_elevation
-
     with_kinds = path.suffix == ".npz"
     if with_kinds:
         with np.load(path, allow_pickle=False) as data:
@@ -138,71 +105,6 @@ def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     return jobs
 
 
-# --- running one shard ----------------------------------------------------------------------
-
-_WORKER_CACHE: dict[int, tuple[Rollout, np.ndarray, tuple[str, ...]]] = {}
-
-
-def _rollout_for(job: ShardJob):
-    if job.tile_index not in _WORKER_CACHE:
-        _WORKER_CACHE.clear()  # one terrain model per worker at a time
-        emap, kinds, names = load_dataset_tile(
-            job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
-        )
-        _WORKER_CACHE[job.tile_index] = (Rollout(emap, job.cfg.sim), kinds, names)
-    return _WORKER_CACHE[job.tile_index]
-
-
-def run_shard(job: ShardJob) -> dict:
-    """Simulate one shard, write its Parquet file, return its label counts."""
-    rollout, kinds, names = _rollout_for(job)
-    plan = tile_plan(
-        rollout.raw_elevation,
-        job.split,
-        job.count,
-        job.cfg.seed,
-        job.tile_index,
-        job.cfg.plan.edge_margin_m,
-    )
-    cols = {k: v[job.start : job.stop] for k, v in plan.items()}
-    outcomes = [
-        rollout.run(x, y, h)
-        for x, y, h in zip(cols["x"], cols["y"], cols["heading_rad"], strict=True)
-    ]
-    table = _table(job, cols, outcomes, kinds, names)
-    write_table(job.path, table)
-    return {"file": job.file, "counts": _counts(table["label"])}
-
-
-def _table(job, cols, outcomes, kinds, names) -> dict:
-    n = job.stop - job.start
-    table = {
-        "tile_index": np.full(n, job.tile_index, np.int32),
-        "sample_index": np.arange(job.start, job.stop, dtype=np.int64),
-        "split": [job.split] * n,
-        "row": cols["row"].astype(np.int32),
-        "col": cols["col"].astype(np.int32),
-        "x": cols["x"],
-        "y": cols["y"],
-        "heading_rad": cols["heading_rad"],
-        "direction": cols["direction"].astype(np.int8),
-        "kind": [names[k] for k in kinds[cols["row"], cols["col"]]],
-    }
-    for name in OUTCOME_FIELDS:
-        values = [getattr(o, name) for o in outcomes]
-        table[name] = values if name == "reason" else np.asarray(values)
-    table["label"] = label_arrays(table, job.cfg.labels)
-    return table
-
-
-def _counts(labels: np.ndarray) -> dict[str, int]:
-    return {
-        "traversable": int((labels == 1).sum()),
-        "non_traversable": int((labels == 0).sum()),
-        "invalid": int((labels == -1).sum()),
-    }
-
-
 # --- running many ---------------------------------------------------------------------------
 
 
@@ -241,8 +143,6 @@ def simulate_dataset(
 
 def _execute(todo: list[ShardJob], workers: int, backend: str, address: str | None):
     if backend == "ray":
-        from mtrmap.sim.ray_backend import run_on_ray
-
         yield from run_on_ray(todo, address)
         return
     if backend != "local":
@@ -252,20 +152,16 @@ def _execute(todo: list[ShardJob], workers: int, backend: str, address: str | No
         for job in todo:
             yield job, run_shard(job)
         return
-    from concurrent.futures import ProcessPoolExecutor
-
     with ProcessPoolExecutor(workers) as pool:
         yield from zip(todo, pool.map(run_shard, todo), strict=True)
 
 
 def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict:
     """Checksum every tile and shard and write manifest.json (the dataset's table of contents)."""
-    from mtrmap.data.dataset import read_table
-
     tiles, shards, counts = {}, [], {}
     for job in jobs:
         table = read_table(job.path)
-        c = _counts(table["label"])
+        c = label_counts(table["label"])
         shards.append(
             {
                 "file": job.file,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 
 from mtrmap.errors import missing_extra
+from mtrmap.sim.shard import run_shard
 
 
 def _ray(local: bool):
@@ -47,8 +48,6 @@ def init_ray(address: str | None = None):
 
 def run_on_ray(jobs, address: str | None = None):
     """Yield (job, result) as Ray tasks finish; each task writes its own shard file."""
-    from mtrmap.sim.batch import run_shard
-
     if not jobs:
         return
     ray = init_ray(address)
