@@ -74,3 +74,13 @@ def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
 def save_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> None:
     """Write a reproducible, compressed ``.npz`` atomically (no pickled objects)."""
     atomic_write_bytes(path, npz_bytes(arrays))
+
+
+def user_cache_dir() -> Path:
+    """Where mtrmap keeps caches that can be recomputed: ``$MTRMAP_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/mtrmap``, else ``~/.cache/mtrmap``. Never a dataset or run folder, whose
+    contents are checksummed or compared."""
+    if os.environ.get("MTRMAP_CACHE_DIR"):
+        return Path(os.environ["MTRMAP_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "mtrmap"

@@ -71,6 +71,15 @@ def native_bf16() -> bool:
     return isa["AMX-BF16"] or isa["AVX-512 BF16"]
 
 
+def onnxruntime_version() -> str:
+    """ONNX Runtime's version, '' where the ``onnx`` extra is not installed."""
+    try:
+        import onnxruntime
+    except ImportError:
+        return ""
+    return onnxruntime.__version__
+
+
 def machine() -> dict:
     """Facts printed beside every speed figure."""
     isa = isa_features()

@@ -94,7 +94,13 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", required=True, help="MTrMap .npz to write")
     p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
     p.add_argument("--png", help="also draw the 8-direction figure here")
-    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "torch", "onnx"),
+        default="auto",
+        help="auto (default): the fastest backend that agrees with PyTorch fp32 on this machine "
+        "(measured once, cached); torch; onnx (pip install 'mtrmap[onnx]')",
+    )
     p.add_argument(
         "--precision",
         choices=("auto", "fp32", "bf16"),

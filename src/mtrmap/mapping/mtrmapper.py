@@ -21,6 +21,7 @@ from scipy import ndimage
 from mtrmap.checkpoint import read_meta
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.hardware import native_bf16
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.models.registry import load_model
 
@@ -65,12 +66,7 @@ def bf16_is_fast(device: str | torch.device) -> bool:
     device = torch.device(device)
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = f.read()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
+    return native_bf16()
 
 
 class MTrMapper:
@@ -90,6 +86,7 @@ class MTrMapper:
             raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
         if precision == "auto":
             precision = "bf16" if onnx_session is None and bf16_is_fast(device) else "fp32"
+        self.backend = "onnx" if onnx_session is not None else "torch"
         self.model, self.resolution, self.model_id = model, float(resolution), model_id
         self.device, self.session, self.precision = torch.device(device), onnx_session, precision
         if threads:
@@ -107,7 +104,10 @@ class MTrMapper:
         """A mapper for a student checkpoint.
 
         Args:
-            backend: "torch" or "onnx" (ONNX Runtime, fp32).
+            backend: "torch", "onnx" (ONNX Runtime, fp32) or "auto": the fastest backend and
+                precision that agree with PyTorch fp32 on this machine, measured once and
+                cached (``mtrmap.mapping.backend``); with a precision other than "auto" it
+                means PyTorch at that precision.
             precision: "fp32", "bf16" (torch backend: bf16 convolutions, fp32 encoding) or
                 "auto": bf16 where the hardware runs it natively (AMX / AVX-512 BF16 CPUs,
                 CUDA), else fp32. bf16 scored the same test accuracy as fp32 (README).
@@ -118,6 +118,13 @@ class MTrMapper:
             raise MtrmapError(
                 f"{path} is a {meta.get('kind')!r} checkpoint; mapping needs a student"
             )
+        if backend == "auto" and precision == "auto":
+            from mtrmap.mapping.backend import choose_backend
+
+            choice = choose_backend(path, device, threads)
+            backend, precision = choice.backend, choice.precision
+        elif backend == "auto":  # a precision was asked for: only PyTorch has both
+            backend = "torch"
         model = load_model(path, device)
         model_id = f"{path.name}:{meta.get('teacher_sha256', '')[:8]}"
         session = None
@@ -126,7 +133,7 @@ class MTrMapper:
 
             session = onnx_session(path, threads=threads)
         elif backend != "torch":
-            raise MtrmapError(f"unknown backend {backend!r}; use torch or onnx")
+            raise MtrmapError(f"unknown backend {backend!r}; use torch, onnx or auto")
         return cls(model, meta["resolution"], model_id, device, session, threads, precision)
 
     @classmethod

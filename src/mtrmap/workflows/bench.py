@@ -36,7 +36,14 @@ from mtrmap.checkpoint import read_meta
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import NUM_DIRECTIONS, ElevationMap
-from mtrmap.hardware import _median_seconds, machine, machine_line, native_bf16, peak_gflops
+from mtrmap.hardware import (
+    _median_seconds,
+    machine,
+    machine_line,
+    native_bf16,
+    onnxruntime_version,
+    peak_gflops,
+)
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, MultiTCNNConfig, macs_per_cell, macs_per_map
 from mtrmap.models.registry import load_model
@@ -172,7 +179,7 @@ def run_bench(
         "machine_line": machine_line(),
         "threads": threads,
         "torch": torch.__version__,
-        "onnxruntime": _onnxruntime_version(),
+        "onnxruntime": onnxruntime_version(),
         "peak_gflops": peak,
         "resolution_m": res,
         "model": {
@@ -202,14 +209,6 @@ def run_bench(
     if json_out:
         atomic_write_bytes(Path(json_out), (json.dumps(results, indent=2) + "\n").encode())
     return results
-
-
-def _onnxruntime_version() -> str:
-    try:
-        import onnxruntime
-    except ImportError:
-        return ""
-    return onnxruntime.__version__
 
 
 def _teacher_of(student: Path) -> Path | None:
