@@ -179,10 +179,24 @@ class MTrMapper:
         self.check(emap)
         heights, filled = fill_small_holes(emap.heights, fill_holes_cells)
         unknown = np.isnan(heights)
+        return self.result(emap, self.raw(heights), unknown, filled)
+
+    def raw(self, heights: np.ndarray) -> np.ndarray:
+        """(8, H, W) network output of (H, W) heights, NaN at the 22-cell edge; unknown (NaN)
+        heights are set to the median first (the outputs they reach are masked later)."""
+        unknown = np.isnan(heights)
         base = np.nanmedian(heights) if unknown.any() else 0.0
-        prob = self.probabilities(np.where(unknown, base, heights))
-        trav = np.full((8, *emap.shape), np.nan, np.float32)
-        trav[:, HALF:-HALF, HALF:-HALF] = prob
+        out = np.full((8, *heights.shape), np.nan, np.float32)
+        out[:, HALF:-HALF, HALF:-HALF] = self.probabilities(np.where(unknown, base, heights))
+        return out
+
+    def result(
+        self, emap: ElevationMap, raw: np.ndarray, unknown: np.ndarray, filled: np.ndarray
+    ) -> MapResult:
+        """The MapResult of ``emap`` from the network's (8, H, W) output ``raw`` (NaN at the
+        22-cell edge) under the unknown policy: NaN where the receptive field holds an
+        ``unknown`` (H, W) cell."""
+        trav = raw.copy()
         if unknown.any():
             trav[:, receptive_field_unknown(unknown)] = np.nan
         mtr = MTrMap(
