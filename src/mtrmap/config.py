@@ -14,7 +14,10 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+import yaml
+
 from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes
 
 T = TypeVar("T")
 
@@ -71,13 +74,9 @@ def merge_dicts(base: dict, override: dict) -> dict:
 
 def save_config(config: Any, path: str | Path) -> None:
     """Write a config as JSON (or YAML for a ``.yaml`` / ``.yml`` suffix), atomically."""
-    from mtrmap.fsutil import atomic_write_bytes
-
     path = Path(path)
     data = to_dict(config)
     if path.suffix in (".yaml", ".yml"):
-        import yaml
-
         text = yaml.safe_dump(data, sort_keys=False)
     else:
         text = json.dumps(data, indent=2) + "\n"
@@ -91,8 +90,6 @@ def load_config(cls: type[T], path: str | Path) -> T:
         raise MtrmapError(f"config file {path} does not exist")
     text = path.read_text()
     if path.suffix in (".yaml", ".yml"):
-        import yaml
-
         data = yaml.safe_load(text) or {}
     else:
         data = json.loads(text)

@@ -51,7 +51,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 def cmd_encoding_stats(args: argparse.Namespace) -> None:
     from mtrmap.data.dataset import Dataset
-    from mtrmap.models.encoding import estimate_normalisation
+    from mtrmap.train.normalisation import estimate_normalisation
 
     mu, sigma = estimate_normalisation(Dataset(args.data), limit=args.samples)
     print(

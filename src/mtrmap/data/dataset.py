@@ -20,9 +20,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
+from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_path, save_npz
 from mtrmap.grid import ElevationMap
+from mtrmap.robot import RobotSpec
 
 MANIFEST, PLAN = "manifest.json", "plan.json"
 DATASET_FORMAT = "mtrmap.dataset/1"
@@ -38,11 +43,6 @@ def sha256_file(path: Path) -> str:
 
 def write_table(path: Path, columns: dict) -> None:
     """Write a sample table as Parquet, atomically."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from mtrmap.fsutil import atomic_path
-
     table = pa.table(
         {k: np.asarray(v) if not isinstance(v, list) else v for k, v in columns.items()}
     )
@@ -51,8 +51,7 @@ def write_table(path: Path, columns: dict) -> None:
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
-    import pyarrow.parquet as pq
-
+    """A Parquet sample table as {column: array}."""
     table = pq.read_table(path)
     return {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
 
@@ -93,9 +92,6 @@ class Dataset:
 
     def robot(self):
         """The :class:`~mtrmap.robot.RobotSpec` the dataset was simulated with."""
-        from mtrmap.config import from_dict
-        from mtrmap.robot import RobotSpec
-
         return from_dict(RobotSpec, self.manifest["config"]["sim"]["robot"], where="dataset robot")
 
     def samples(self, split: str | None = None) -> dict[str, np.ndarray]:
@@ -123,8 +119,6 @@ class Dataset:
 
 
 def save_dataset_tile(path: Path, emap: ElevationMap, kind_map: np.ndarray, kinds) -> None:
-    from mtrmap.fsutil import save_npz
-
     save_npz(
         path,
         {

@@ -23,6 +23,7 @@ import numpy as np
 
 from mtrmap.errors import MtrmapError, UnknownFormatError
 from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.io import geotiff, gridmap, npz, png, rdata
 
 FORMATS = ("npz", "npy", "png", "geotiff", "ros1", "ros2", "rdata")
 _SUFFIXES = {
@@ -39,12 +40,10 @@ _SUFFIXES = {
 
 def detect_format(path: str | Path) -> str:
     """The format name of ``path`` (one of :data:`FORMATS`), from its suffix or layout."""
-    from mtrmap.io.gridmap import is_ros2_bag
-
     path = Path(path)
     if not path.exists():
         raise MtrmapError(f"{path} does not exist")
-    if is_ros2_bag(path):
+    if gridmap.is_ros2_bag(path):
         return "ros2"
     fmt = _SUFFIXES.get(path.suffix.lower())
     if fmt is None:
@@ -82,8 +81,6 @@ def load_elevation(
     Raises:
         MtrmapError: unreadable or unknown file, missing argument, no known heights.
     """
-    from mtrmap.io import geotiff, gridmap, npz, png, rdata
-
     path = Path(path)
     fmt = format or detect_format(path)
     if fmt == "npz":
@@ -112,8 +109,6 @@ def save_elevation(emap: ElevationMap, path: str | Path, **options) -> None:
 
     PNG options: ``height_range``, ``bits`` (8 / 16), ``layout`` (see :mod:`mtrmap.io.png`).
     """
-    from mtrmap.io import geotiff, npz, png
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npz":

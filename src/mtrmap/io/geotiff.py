@@ -7,11 +7,13 @@ flipped into mtrmap's row = +y order. Only north-up rasters with square cells ar
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_path
 from mtrmap.grid import ElevationMap
 from mtrmap.io.npz import check_resolution
 
@@ -34,8 +36,6 @@ def _raster_is_point(geokeys) -> bool:
 
 def read_geotiff(path: Path, resolution: float | None = None) -> ElevationMap:
     """An elevation map from a single-band GeoTIFF."""
-    import logging
-
     import tifffile
 
     # tifffile logs a warning for GDAL_NODATA values outside float32; we parse the tag ourselves.
@@ -79,8 +79,6 @@ def read_geotiff(path: Path, resolution: float | None = None) -> ElevationMap:
 def write_geotiff(emap: ElevationMap, path: Path) -> None:
     """Write a float32 GeoTIFF (north up, PixelIsArea, NaN nodata) with scale and tiepoint."""
     import tifffile
-
-    from mtrmap.fsutil import atomic_path
 
     res = emap.resolution
     x0, _, _, y1 = emap.extent

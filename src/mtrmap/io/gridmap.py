@@ -16,12 +16,15 @@ So ``heights = unwrapped[::-1, ::-1].T`` (row = +y, col = +x) and
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
+from mtrmap.io.npz import check_resolution
 
 GRID_MAP_TYPE = "grid_map_msgs/msg/GridMap"
 
@@ -136,8 +139,6 @@ def read_gridmap(
     resolution: float | None = None,
 ) -> ElevationMap:
     """Layer ``layer`` of the ``index``-th GridMap message in a ROS 1 or ROS 2 bag."""
-    from mtrmap.io.npz import check_resolution
-
     emap = gridmap_to_elevation(read_gridmap_message(path, topic, index), layer)
     check_resolution(path, emap.resolution, resolution)
     return emap
@@ -174,9 +175,6 @@ def write_gridmap_bag(
     path: Path, layers: dict[str, np.ndarray], grid, topic: str = "/grid_map"
 ) -> None:
     """Write one GridMap message with ``layers`` into a new ROS 2 bag folder ``path``."""
-    import shutil
-    import tempfile
-
     from rosbags.rosbag2 import Writer
 
     store = _typestore()

@@ -21,6 +21,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from mtrmap.errors import MissingArgumentError, MtrmapError
+from mtrmap.fsutil import atomic_path
 from mtrmap.grid import ElevationMap
 
 LAYOUTS = ("image", "grid_map")
@@ -119,8 +120,6 @@ def write_png(
         height_range: (lo, hi) metres mapped to pixel 0..max; defaults to the map's own range.
         bits: 8 or 16. Quantisation step is (hi - lo) / (2**bits - 1).
     """
-    from mtrmap.fsutil import atomic_path
-
     if bits not in (8, 16):
         raise MtrmapError(f"PNG bit depth must be 8 or 16, got {bits}")
     valid = emap.valid

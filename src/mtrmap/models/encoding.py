@@ -7,7 +7,6 @@ For a (B, H, W) height patch, channel k of the (B, 8, H-2, W-2) output is
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -48,13 +47,3 @@ class GradientEncoding(nn.Module):
 def neighbour_differences(heights) -> torch.Tensor:
     """Raw (unnormalised) differences, (B, 8, H-2, W-2) metres: for statistics."""
     return GradientEncoding(0.0, 1.0)(torch.as_tensor(heights, dtype=torch.float32))
-
-
-def estimate_normalisation(ds, limit: int = 20000, size: int = 27) -> tuple[float, float]:
-    """(mu, sigma) in metres of the neighbour differences over a dataset's training patches."""
-    from mtrmap.data.patches import split_patches
-
-    patches, _, _ = split_patches(ds, "train", size, ds.robot(), limit=limit)
-    g = neighbour_differences(patches).numpy()
-    g = g[np.isfinite(g)]
-    return float(g.mean()), float(g.std())

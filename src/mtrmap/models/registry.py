@@ -9,16 +9,14 @@ import torch
 from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
+from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
+from mtrmap.models.unitrat import UniTraT, UniTraTConfig
 
 
 def build_model(kind: str, model_cfg: dict) -> torch.nn.Module:
     if kind == "teacher":
-        from mtrmap.models.unitrat import UniTraT, UniTraTConfig
-
         return UniTraT(from_dict(UniTraTConfig, model_cfg, where="teacher model"))
     if kind == "student":
-        from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
-
         return MultiTCNN(from_dict(MultiTCNNConfig, model_cfg, where="student model"))
     raise MtrmapError(f"unknown checkpoint kind {kind!r} (expected teacher or student)")
 

@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.ndimage import maximum_filter
 from torch import nn
 from tqdm import tqdm
 
 from mtrmap.checkpoint import WEIGHTS, read_meta
-from mtrmap.config import to_dict
+from mtrmap.config import from_dict, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import uni_patches
 from mtrmap.errors import MtrmapError
@@ -176,8 +177,6 @@ def _kind_weights(kind_map: np.ndarray, kind_names: tuple, weights: dict) -> np.
 def _feature_weights(heights: np.ndarray) -> np.ndarray:
     """(H, W) sampling weight: the largest neighbour height difference within 0.2 m (5 cells),
     capped at 0.3 m, plus a floor so that no cell is impossible."""
-    from scipy.ndimage import maximum_filter
-
     h = np.nan_to_num(heights.astype(np.float64))
     step = np.zeros_like(h)
     step[:, 1:] = np.abs(np.diff(h, axis=1))
@@ -386,8 +385,6 @@ def distill(
     data: Path, teacher_path: Path, out: Path, cfg: StudentConfig, device: str = "cpu"
 ) -> dict:
     """Compute (or reuse) soft labels and train (or resume) the student in ``out``."""
-    from mtrmap.config import from_dict
-
     teacher_meta = require_teacher(teacher_path)
     ds = Dataset(data)
     robot = from_dict(RobotSpec, teacher_meta["robot"], where="teacher robot")

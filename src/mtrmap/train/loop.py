@@ -20,6 +20,8 @@ from pathlib import Path
 from typing import Protocol
 
 import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from mtrmap.checkpoint import load_weights, read_meta
@@ -74,8 +76,6 @@ def distributed() -> tuple[int, int]:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world == 1:
         return 0, 1
-    import torch.distributed as dist
-
     if not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
     return dist.get_rank(), world
@@ -102,8 +102,6 @@ class Trainer:
         self.model = model.to(self.device)
         self.net = self.model
         if self.world > 1:
-            from torch.nn.parallel import DistributedDataParallel
-
             self.net = DistributedDataParallel(self.model)
         self.opt = torch.optim.Adam(
             self.model.parameters(),

@@ -1,5 +1,10 @@
 """Plots: hillshaded elevation views and the 8-direction MTrMap figure (paper Fig. 6)."""
 
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from mtrmap.fsutil import atomic_path
 from mtrmap.viz.elevation import plot_elevation
 from mtrmap.viz.mtrmap import plot_mtrmap
 
@@ -8,12 +13,6 @@ __all__ = ["plot_elevation", "plot_mtrmap", "save_figure"]
 
 def save_figure(fig, path) -> None:
     """Save a matplotlib figure atomically (format from the suffix) and close it."""
-    from pathlib import Path
-
-    import matplotlib.pyplot as plt
-
-    from mtrmap.fsutil import atomic_path
-
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi, bbox_inches="tight")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.colors import LightSource, Normalize
+from matplotlib.colors import LightSource, Normalize, to_rgb
 from matplotlib.patches import Patch
 
 from mtrmap.grid import ElevationMap
@@ -37,8 +37,6 @@ def hillshade_rgb(emap: ElevationMap, azimuth_deg: float = 315, altitude_deg: fl
 
 
 def matplotlib_rgb(colour: str) -> np.ndarray:
-    from matplotlib.colors import to_rgb
-
     return np.asarray(to_rgb(colour))
 
 

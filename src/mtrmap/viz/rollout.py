@@ -7,6 +7,7 @@ import math
 import matplotlib.pyplot as plt
 import numpy as np
 
+from mtrmap.labels import LabelThresholds
 from mtrmap.viz.style import ELEVATION_CMAP  # noqa: F401  (sets the Agg backend)
 
 
@@ -15,8 +16,6 @@ def plot_rollout(trajectory: list[tuple], outcome, label: int, title: str = "", 
 
     ``trajectory`` rows are (t, x, y, z, roll, pitch, progress, lateral); t < 0 is settling.
     """
-    from mtrmap.labels import LabelThresholds
-
     th = thresholds or LabelThresholds()
     t, x, y, z, roll, pitch, progress, lateral = np.asarray(trajectory, float).T
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), dpi=110, constrained_layout=True)

@@ -14,10 +14,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from mtrmap.checkpoint import read_meta
+from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import COMPASS, NUM_DIRECTIONS, ElevationMap, MTrMap
 from mtrmap.io import save_elevation
+from mtrmap.labels import LabelThresholds
+from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
+from mtrmap.pretrained import pretrained_student
 from mtrmap.robot import RobotSpec
+from mtrmap.sim.config import SimConfig
+from mtrmap.sim.poses import simulate_poses
 from mtrmap.terrain.showcase import Feature, showcase_scene
 from mtrmap.viz import plot_elevation, plot_mtrmap, save_figure
 
@@ -38,10 +45,6 @@ def simulated_verdict(
 ) -> np.ndarray:
     """(8,) bool: the simulation labels heading k traversable on most of ``cells`` cells spread
     along the feature box's longer side (through its middle)."""
-    from mtrmap.labels import LabelThresholds
-    from mtrmap.sim.config import SimConfig
-    from mtrmap.sim.poses import simulate_poses
-
     x0, x1, y0, y1 = feature.box
     t = (np.arange(cells) + 0.5) / cells
     if x1 - x0 >= y1 - y0:
@@ -89,10 +92,6 @@ def _feature_lines(mtr: MTrMap, emap: ElevationMap, features, robot: RobotSpec) 
 
 def _model_robot(model: Path | None) -> RobotSpec:
     """The robot the student was trained for (its checkpoint says)."""
-    from mtrmap.checkpoint import read_meta
-    from mtrmap.config import from_dict
-    from mtrmap.pretrained import pretrained_student
-
     meta = read_meta(model or pretrained_student())
     return from_dict(RobotSpec, meta.get("robot", {}), where="model robot")
 
@@ -112,8 +111,6 @@ def run_demo(
     model: Path | None = None,
 ) -> None:
     """Write elevation.png, mtrmap.png, mtrmap.npz and summary.txt into ``out``."""
-    from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
-
     if input_path:
         emap, features, name = load(input_path), [], Path(input_path).name
     else:

@@ -21,14 +21,20 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mtrmap.config import from_dict, merge_dicts, save_config, to_dict
+from mtrmap.checkpoint import read_meta
+from mtrmap.config import from_dict, load_config, merge_dicts, save_config, to_dict
+from mtrmap.data.dataset import MANIFEST
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.presets import load_preset
-from mtrmap.sim.batch import SimulateConfig
+from mtrmap.sim.batch import SimulateConfig, simulate_dataset
+from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
-from mtrmap.train.distill import StudentConfig
-from mtrmap.train.teacher import TeacherConfig
+from mtrmap.train.distill import StudentConfig, distill
+from mtrmap.train.teacher import TeacherConfig, train_teacher
+from mtrmap.workflows.bench import run_bench
+from mtrmap.workflows.evaluate import evaluate
+from mtrmap.workflows.report import write_report
 
 
 @dataclass(frozen=True)
@@ -75,8 +81,6 @@ def run_pipeline(out: Path, cfg: PipelineConfig, device: str = "cpu", workers: i
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "pipeline.yaml"
     if cfg_path.is_file():
-        from mtrmap.config import load_config
-
         if to_dict(load_config(PipelineConfig, cfg_path)) != to_dict(cfg):
             raise MtrmapError(f"{out} was made with another pipeline config; use another --out")
     save_config(cfg, cfg_path)
@@ -92,23 +96,16 @@ def run_pipeline(out: Path, cfg: PipelineConfig, device: str = "cpu", workers: i
 
 
 def _terrain(out, cfg, device, workers):
-    from mtrmap.terrain.batch import write_tiles
-
     write_tiles(out / "tiles", cfg.terrain.tile, cfg.terrain.count, cfg.seed, workers=workers)
 
 
 def _simulate(out, cfg, device, workers):
-    from mtrmap.data.dataset import MANIFEST
-    from mtrmap.sim.batch import simulate_dataset
-
     if not (out / "data" / MANIFEST).is_file():
         simulate_dataset(out / "tiles", out / "data", cfg.simulate, workers=workers)
 
 
 def _finished(run: Path, stage_cfg) -> bool:
     """Whether a training run is complete, refusing one trained with another config."""
-    from mtrmap.checkpoint import read_meta
-
     last = run / "last"
     if not last.exists():
         return False
@@ -121,22 +118,16 @@ def _finished(run: Path, stage_cfg) -> bool:
 
 
 def _teacher(out, cfg, device, workers):
-    from mtrmap.train.teacher import train_teacher
-
     if not _finished(out / "teacher", cfg.teacher):
         train_teacher(out / "data", out / "teacher", cfg.teacher, device)
 
 
 def _distill(out, cfg, device, workers):
-    from mtrmap.train.distill import distill
-
     if not _finished(out / "student", cfg.student):
         distill(out / "data", out / "teacher" / "best", out / "student", cfg.student, device)
 
 
 def _evaluate(out, cfg, device, workers):
-    from mtrmap.workflows.evaluate import evaluate
-
     for split in ("val", "test"):
         path = out / f"eval_{split}.json"
         if path.is_file():
@@ -148,8 +139,6 @@ def _evaluate(out, cfg, device, workers):
 
 
 def _bench(out, cfg, device, workers):
-    from mtrmap.workflows.bench import run_bench
-
     if not (out / "bench.json").is_file():
         run_bench(
             out / "student" / "best",
@@ -160,8 +149,6 @@ def _bench(out, cfg, device, workers):
 
 
 def _report(out, cfg, device, workers):
-    from mtrmap.workflows.report import write_report
-
     write_report(out)
 
 

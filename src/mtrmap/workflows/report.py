@@ -5,7 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from mtrmap.data.dataset import Dataset, describe
 from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.terrain.showcase import showcase_scene
+from mtrmap.viz import plot_mtrmap, save_figure
+from mtrmap.workflows.bench import format_bench
 
 PAPER = {"teacher": (89.24, 89.29), "student": (87.42, 87.53)}
 
@@ -22,9 +27,6 @@ def _row(name: str, val: dict, test: dict) -> str:
 
 def write_report(out: Path) -> dict:
     """Write report.md, report.json and figures/ from a pipeline run folder."""
-    from mtrmap.data.dataset import Dataset, describe
-    from mtrmap.workflows.bench import format_bench
-
     out = Path(out)
     val = json.loads((out / "eval_val.json").read_text())
     test = json.loads((out / "eval_test.json").read_text())
@@ -77,10 +79,6 @@ def write_report(out: Path) -> dict:
 
 
 def _figures(out: Path) -> list[Path]:
-    from mtrmap.mapping.mtrmapper import MTrMapper
-    from mtrmap.terrain.showcase import showcase_scene
-    from mtrmap.viz import plot_mtrmap, save_figure
-
     emap, _ = showcase_scene()
     mapper = MTrMapper.from_checkpoint(out / "student" / "best")
     path = out / "figures" / "showcase_mtrmap.png"
