@@ -52,6 +52,13 @@ def fill_small_holes(heights: np.ndarray, max_cells: int) -> tuple[np.ndarray, n
     return out, small
 
 
+def fill_unknown(heights: np.ndarray) -> np.ndarray:
+    """NaN heights set to the mean known height, so the network can run; every output an
+    unknown cell reaches is masked by the unknown policy, so the value never shows."""
+    unknown = np.isnan(heights)
+    return np.where(unknown, np.nanmean(heights), heights) if unknown.any() else heights
+
+
 def receptive_field_unknown(unknown: np.ndarray) -> np.ndarray:
     """(H, W) bool: cells whose 45 x 45 window touches an unknown cell or the map edge."""
     padded = np.pad(unknown.astype(np.float32), HALF, constant_values=1.0)
@@ -182,12 +189,10 @@ class MTrMapper:
         return self.result(emap, self.raw(heights), unknown, filled)
 
     def raw(self, heights: np.ndarray) -> np.ndarray:
-        """(8, H, W) network output of (H, W) heights, NaN at the 22-cell edge; unknown (NaN)
-        heights are set to the median first (the outputs they reach are masked later)."""
-        unknown = np.isnan(heights)
-        base = np.nanmedian(heights) if unknown.any() else 0.0
+        """(8, H, W) network output of (H, W) heights, NaN at the 22-cell edge (unknown
+        heights are filled first, :func:`fill_unknown`)."""
         out = np.full((8, *heights.shape), np.nan, np.float32)
-        out[:, HALF:-HALF, HALF:-HALF] = self.probabilities(np.where(unknown, base, heights))
+        out[:, HALF:-HALF, HALF:-HALF] = self.probabilities(fill_unknown(heights))
         return out
 
     def result(

@@ -8,8 +8,12 @@ changed by more than ``tolerance_m`` (or became known or unknown, or entered the
 1. the previous frame's input and network output are shifted into the new window (the
    origins must differ by whole cells; anything else starts afresh);
 2. changed input cells are dilated by the 22-cell half receptive field into dirty outputs;
-3. dirty outputs are grouped into ``block`` x ``block`` tiles, runs of dirty tiles along a
-   row are computed in one call on their window plus the 22-cell margin, and copied in.
+   outputs the unknown policy hides this frame are skipped (an output becomes visible only
+   when an unknown cell in its receptive field becomes known, which is a change);
+3. dirty outputs are grouped into ``block`` x ``block`` tiles, the dirty tiles into
+   rectangles (runs along a row, stacked while the rows below repeat them), and each
+   rectangle is computed in one call on its window plus the 22-cell margin and copied in
+   (the whole map in one call when the rectangles cover most of it).
 
 Because the student has no padding, an output computed on a window equals the one computed
 on the whole map (to float rounding), so with ``tolerance_m = 0`` the result is the full
@@ -25,7 +29,16 @@ import numpy as np
 from scipy import ndimage
 
 from mtrmap.grid import ElevationMap
-from mtrmap.mapping.mtrmapper import HALF, MapResult, MTrMapper, fill_small_holes
+from mtrmap.mapping.mtrmapper import (
+    HALF,
+    MapResult,
+    MTrMapper,
+    fill_small_holes,
+    fill_unknown,
+    receptive_field_unknown,
+)
+
+FULL_SHARE = 0.6  # recompute everything when the dirty boxes cover more of the map than this
 
 
 @dataclass(frozen=True)
@@ -51,12 +64,12 @@ class RollingMTrMapper:
         self,
         mapper: MTrMapper,
         tolerance_m: float = 0.005,
-        block: int = 32,
+        block: int = 16,
         fill_holes_cells: int = 0,
     ):
         self.mapper, self.tolerance_m, self.block = mapper, float(tolerance_m), int(block)
         self.fill_holes_cells = fill_holes_cells
-        self._last: tuple[ElevationMap, np.ndarray, np.ndarray] | None = None  # map, input, raw
+        self._last: tuple[ElevationMap, np.ndarray, np.ndarray] | None = None  # map, ref, raw
         self.stats = UpdateStats(1.0, 0, True)
 
     def reset(self) -> None:
@@ -72,11 +85,15 @@ class RollingMTrMapper:
             raw = self.mapper.raw(heights)
             self.stats = UpdateStats(1.0, 1, True)
         else:
-            old_heights, raw = shifted
-            # outputs that changed inputs reach, and those the last frame did not have
-            dirty = _dirty_outputs(old_heights, heights, self.tolerance_m) | np.isnan(raw[0])
+            reference, raw = shifted
+            changed = _changed(reference, heights, self.tolerance_m)
+            heights_ref = np.where(changed, heights, reference)
+            # outputs that changed inputs reach or the last frame did not have, except those
+            # the unknown policy hides anyway (they become visible only through a change)
+            reach = ndimage.maximum_filter(changed, size=2 * HALF + 1, mode="constant")
+            dirty = (reach | np.isnan(raw[0])) & ~receptive_field_unknown(unknown)
             self.stats = self._recompute(raw, heights, unknown, dirty)
-        self._last = (emap, heights, raw)
+        self._last = (emap, heights if shifted is None else heights_ref, raw)
         return self.mapper.result(emap, raw, unknown, filled)
 
     def _shifted_last(self, emap: ElevationMap):
@@ -97,24 +114,28 @@ class RollingMTrMapper:
         return _shift(heights, dr, dc), raw
 
     def _recompute(self, raw, heights, unknown, dirty) -> UpdateStats:
-        """Recompute the dirty outputs of ``raw`` (8, H, W) in place."""
+        """Recompute the dirty outputs of ``raw`` (8, H, W) in place: one network call per
+        box of dirty tiles (:func:`_boxes`), or one for the whole map when the
+        boxes would cover more than ``FULL_SHARE`` of it (the margins then cost more)."""
         rows, cols = heights.shape
-        h_in = np.where(unknown, np.nanmedian(heights) if unknown.any() else 0.0, heights)
-        b = self.block
         out_r, out_c = rows - 2 * HALF, cols - 2 * HALF
+        b = self.block
         tiles = _tile_any(dirty[HALF : rows - HALF, HALF : cols - HALF], b)
-        calls = 0
-        for tr in range(tiles.shape[0]):
-            for c0, c1 in _runs(tiles[tr]):
-                r0, r1 = tr * b, min((tr + 1) * b, out_r)
-                q0, q1 = c0 * b, min(c1 * b, out_c)
-                window = h_in[r0 : r1 + 2 * HALF, q0 : q1 + 2 * HALF]
-                raw[:, HALF + r0 : HALF + r1, HALF + q0 : HALF + q1] = self.mapper.probabilities(
-                    window
-                )
-                calls += 1
-        share = float(tiles.sum() * b * b) / max(out_r * out_c, 1)
-        return UpdateStats(min(share, 1.0), calls, False)
+        cells = [
+            (slice(r.start * b, min(r.stop * b, out_r)), slice(c.start * b, min(c.stop * b, out_c)))
+            for r, c in _boxes(tiles)
+        ]
+        area = sum((r.stop - r.start) * (c.stop - c.start) for r, c in cells)
+        if area > FULL_SHARE * out_r * out_c:
+            raw[:] = self.mapper.raw(heights)
+            return UpdateStats(1.0, 1, True)
+        h_in = fill_unknown(heights)
+        for r, c in cells:
+            window = h_in[r.start : r.stop + 2 * HALF, c.start : c.stop + 2 * HALF]
+            raw[:, HALF + r.start : HALF + r.stop, HALF + c.start : HALF + c.stop] = (
+                self.mapper.probabilities(window)
+            )
+        return UpdateStats(area / max(out_r * out_c, 1), len(cells), False)
 
 
 def _shift(a: np.ndarray, dr: int, dc: int) -> np.ndarray:
@@ -131,13 +152,13 @@ def _shift(a: np.ndarray, dr: int, dc: int) -> np.ndarray:
     return out
 
 
-def _dirty_outputs(old: np.ndarray, new: np.ndarray, tolerance_m: float) -> np.ndarray:
-    """(H, W) bool: cells whose receptive field holds an input cell that changed (moved more
-    than the tolerance, became known or unknown, or is new to the window)."""
-    both = np.isfinite(old) & np.isfinite(new)
-    changed = np.isfinite(old) != np.isfinite(new)
-    changed |= both & (np.abs(np.where(both, new - old, 0.0)) > tolerance_m)
-    return ndimage.maximum_filter(changed, size=2 * HALF + 1, mode="constant", cval=False)
+def _changed(reference: np.ndarray, new: np.ndarray, tolerance_m: float) -> np.ndarray:
+    """(H, W) bool: input cells that moved more than the tolerance from the height they had
+    when last counted as changed (so slow drift adds up), became known or unknown, or are
+    new to the window (NaN reference)."""
+    both = np.isfinite(reference) & np.isfinite(new)
+    changed = np.isfinite(reference) != np.isfinite(new)
+    return changed | (both & (np.abs(np.where(both, new - reference, 0.0)) > tolerance_m))
 
 
 def _tile_any(mask: np.ndarray, b: int) -> np.ndarray:
@@ -148,7 +169,16 @@ def _tile_any(mask: np.ndarray, b: int) -> np.ndarray:
     return padded.reshape(padded.shape[0] // b, b, padded.shape[1] // b, b).any(axis=(1, 3))
 
 
-def _runs(row: np.ndarray) -> list[tuple[int, int]]:
-    """[(start, stop)] of the runs of True in a 1-D bool array."""
-    edges = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
-    return list(zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True))
+def _boxes(tiles: np.ndarray) -> list[tuple[slice, slice]]:
+    """Rectangles (row slice, col slice) of tiles covering every True of ``tiles``: the runs
+    of each row, a run extended downwards while the next row has the same run."""
+    done, open_boxes = [], {}  # open: (c0, c1) -> first row
+    for r, row in enumerate(tiles):
+        edges = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+        runs = set(zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True))
+        for run in set(open_boxes) - runs:
+            done.append((slice(open_boxes.pop(run), r), slice(*run)))
+        for run in runs - set(open_boxes):
+            open_boxes[run] = r
+    done += [(slice(r0, len(tiles)), slice(*run)) for run, r0 in open_boxes.items()]
+    return done

@@ -164,7 +164,9 @@ def traversable_probability(logits: torch.Tensor) -> torch.Tensor:
     """(B, 16, h, w) logits -> (B, 8, h, w) P(traversable) per direction (pairwise softmax)."""
     b, _, h, w = logits.shape
     pairs = logits.reshape(b, NUM_DIRECTIONS, 2, h, w)
-    return torch.softmax(pairs, dim=2)[:, :, 0]
+    # softmax over a pair = sigmoid of the difference: the same numbers, and ~10x faster
+    # than a softmax over a strided axis of size 2 on a whole map's output
+    return torch.sigmoid(pairs[:, :, 0] - pairs[:, :, 1])
 
 
 def direction_log_probs(logits: torch.Tensor) -> torch.Tensor:
