@@ -61,3 +61,13 @@ def rng():
     import numpy as np
 
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def user_cache(tmp_path_factory):
+    """Caches (baseline fits, the mapping backend's choice) go to a temporary folder during
+    tests, never into the user's ~/.cache/mtrmap."""
+    patch = pytest.MonkeyPatch()
+    patch.setenv("MTRMAP_CACHE_DIR", str(tmp_path_factory.mktemp("user_cache")))
+    yield
+    patch.undo()

@@ -90,8 +90,15 @@ def test_distillation_loss_falls_and_student_scores(dataset, tmp_path):
     assert len(list((tmp_path / "s" / "soft_labels").glob("chunk_*.npy"))) >= 1
     from mtrmap.workflows.evaluate import evaluate
 
-    results = evaluate(tmp_path / "s" / "best", dataset, "test")
-    assert {"student", "geometric"} <= set(results)
+    results = evaluate(
+        tmp_path / "s" / "best",
+        dataset,
+        "test",
+        teacher=tmp_path / "t" / "best",
+        baseline_fit=dataset,
+    )
+    assert {"teacher", "student", "geometric"} <= set(results)
+    assert results["student"]["n_samples"] == results["geometric"]["n_samples"] > 0
     assert 0 <= results["student"]["balanced_accuracy"] <= 1
 
 

@@ -42,11 +42,21 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from mtrmap.workflows.evaluate import evaluate, format_table
 
     results = evaluate(
-        resolve_model(args.model), args.data, args.split, args.device, args.json, args.precision
+        resolve_model(args.model),
+        args.data,
+        args.split,
+        args.device,
+        args.json,
+        args.precision,
+        teacher=args.teacher,
+        baseline_fit=args.baseline_fit,
+        fill_holes_cells=args.fill_holes,
+        plot=args.plot,
     )
     print(format_table(results))
-    if args.json:
-        print(f"metrics in {args.json}")
+    for path, what in ((args.json, "metrics"), (args.plot, "reliability diagram")):
+        if path:
+            print(f"{what} in {path}")
 
 
 def cmd_encoding_stats(args: argparse.Namespace) -> None:
@@ -129,15 +139,40 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser(
         "evaluate",
-        help="score a teacher or student, with the geometric baseline",
-        description="Prints a table and writes accuracy, balanced accuracy, "
-        "precision/recall per class, confusion matrix, accuracy per terrain type and "
-        "heading, and patch throughput for the model and the geometric baseline.",
+        help="score a student and its teacher, with the geometric baseline",
+        description="Scores the student (through its MTrMap of each tile, as mtrmap map makes "
+        "it), its teacher and the geometric baseline on one split of any dataset. A model "
+        "gives no value where its input terrain is unknown; the table shows each model's "
+        "coverage, and every model is scored on the samples all of them cover: accuracy, "
+        "balanced accuracy, precision/recall per class, expected calibration error (10 bins), "
+        "accuracy per terrain type. --json adds the confusion matrix, per-heading accuracy "
+        "and the reliability table. The baseline's thresholds are the ones shipped in the "
+        "checkpoint (fitted on the model's training split) unless --baseline-fit is given.",
     )
-    p.add_argument("--model", required=True, help="checkpoint folder (e.g. RUN/best)")
+    p.add_argument(
+        "--model", required=True, help="student or teacher checkpoint (RUN/best), or default"
+    )
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument(
+        "--teacher", help="the student's teacher (default: the one beside it, if it is its own)"
+    )
+    p.add_argument(
+        "--baseline-fit",
+        dest="baseline_fit",
+        metavar="DATA",
+        help="refit the geometric baseline on DATA's train split (cached in ~/.cache/mtrmap)",
+    )
+    p.add_argument(
+        "--fill-holes",
+        dest="fill_holes",
+        type=int,
+        default=0,
+        metavar="CELLS",
+        help="as mtrmap map: fill unknown regions of up to CELLS cells first",
+    )
     p.add_argument("--json", help="write the metrics here")
+    p.add_argument("--plot", metavar="FILE.png", help="draw a reliability diagram here")
     p.add_argument(
         "--precision",
         choices=("fp32", "bf16"),

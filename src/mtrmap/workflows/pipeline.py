@@ -25,13 +25,13 @@ from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict, load_config, merge_dicts, save_config, to_dict
 from mtrmap.data.dataset import MANIFEST
 from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.presets import load_preset
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.teacher import TeacherConfig, train_teacher
+from mtrmap.workflows.baseline import attach_baseline
 from mtrmap.workflows.bench import run_bench
 from mtrmap.workflows.evaluate import evaluate
 from mtrmap.workflows.report import write_report
@@ -120,11 +120,19 @@ def _finished(run: Path, stage_cfg) -> bool:
 def _teacher(out, cfg, device, workers):
     if not _finished(out / "teacher", cfg.teacher):
         train_teacher(out / "data", out / "teacher", cfg.teacher, device)
+    _attach_baseline(out / "teacher" / "best", out / "data", cfg)
 
 
 def _distill(out, cfg, device, workers):
     if not _finished(out / "student", cfg.student):
         distill(out / "data", out / "teacher" / "best", out / "student", cfg.student, device)
+    _attach_baseline(out / "student" / "best", out / "data", cfg)
+
+
+def _attach_baseline(checkpoint: Path, data: Path, cfg: PipelineConfig) -> None:
+    """The geometric baseline, fitted on the run's training split, into the checkpoint's
+    metadata (fitted once: the student's comes from the teacher's cache entry)."""
+    attach_baseline(checkpoint, data, cfg.teacher.model.patch_cells)
 
 
 def _evaluate(out, cfg, device, workers):
@@ -132,10 +140,8 @@ def _evaluate(out, cfg, device, workers):
         path = out / f"eval_{split}.json"
         if path.is_file():
             continue
-        teacher = evaluate(out / "teacher" / "best", out / "data", split, device)
-        student = evaluate(out / "student" / "best", out / "data", split, device)
-        merged = {**teacher, "student": student["student"]}
-        atomic_write_bytes(path, (json.dumps(merged, indent=2) + "\n").encode())
+        student, teacher = out / "student" / "best", out / "teacher" / "best"
+        evaluate(student, out / "data", split, device, json_out=path, teacher=teacher)
 
 
 def _bench(out, cfg, device, workers):

@@ -9,15 +9,17 @@ student and geometric baseline, speed, and known limits.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from importlib import resources
 from pathlib import Path
 
 import yaml
 
-from mtrmap.checkpoint import META, WEIGHTS
+from mtrmap.checkpoint import META, WEIGHTS, read_meta
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.workflows.baseline import attach_baseline
 
 
 def default_target() -> Path:
@@ -31,6 +33,7 @@ def ship(run: Path, target: Path | None = None) -> Path:
     if not report_path.is_file():
         raise MtrmapError(f"{run} has no report.json: finish the pipeline first (mtrmap pipeline)")
     target.mkdir(parents=True, exist_ok=True)
+    patch_cells = read_meta(run / "teacher" / "best")["model"]["patch_cells"]
     for name in ("teacher", "student"):
         src, dst = run / name / "best", target / name
         if not (src / WEIGHTS).is_file():
@@ -39,9 +42,11 @@ def ship(run: Path, target: Path | None = None) -> Path:
         dst.mkdir(parents=True)
         for file in (WEIGHTS, META):
             shutil.copyfile(src / file, dst / file)
+        # a run trained before checkpoints carried the baseline gets it here, from its data
+        baseline = attach_baseline(dst, run / "data", patch_cells)
     report = json.loads(report_path.read_text())
     cfg = (run / "pipeline.yaml").read_text()
-    atomic_write_bytes(target / "MODEL_CARD.md", model_card(report, cfg).encode())
+    atomic_write_bytes(target / "MODEL_CARD.md", model_card(report, cfg, baseline).encode())
     shutil.copyfile(report_path, target / "report.json")
     return target
 
@@ -66,7 +71,32 @@ def dataset_commands(cfg: dict) -> list[str]:
     ]
 
 
-def model_card(report: dict, pipeline_yaml: str) -> str:
+def baseline_section(entry: dict) -> list[str]:
+    """The model card's lines on the geometric baseline thresholds that ship with the model."""
+    t = entry["thresholds"]
+    return [
+        "## Geometric baseline",
+        "",
+        f"Thresholds fitted on {entry['samples']} patches of the training split (dataset "
+        f"manifest sha256 {entry['fitted_on'][:16]}), stored in both checkpoints' "
+        "`checkpoint.json` under `geometric_baseline`; `mtrmap evaluate` scores the baseline "
+        "with them on any dataset (`--baseline-fit DATA` refits). A patch is traversable when "
+        "every feature is below its threshold:",
+        "",
+        "| feature | threshold |",
+        "|---|---|",
+        f"| pitch uphill | {math.degrees(t['pitch_up']):.1f} deg |",
+        f"| pitch downhill | {math.degrees(t['pitch_down']):.1f} deg |",
+        f"| roll | {math.degrees(t['roll_max']):.1f} deg |",
+        f"| step between neighbouring cells | {100 * t['step_max_m']:.1f} cm |",
+        f"| roughness (residual from a plane) | {100 * t['roughness_max_m']:.1f} cm |",
+        "",
+    ]
+
+
+def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -> str:
+    """MODEL_CARD.md from a run's report and resolved config, with the shipped baseline
+    thresholds (``geometric_baseline`` entry) when given."""
     test, bench, counts = report["test"], report["bench"], report["counts"]
     lines = [
         "# mtrmap shipped model: MultiTCNN student distilled from a UniTraT teacher",
@@ -95,6 +125,7 @@ def model_card(report: dict, pipeline_yaml: str) -> str:
         "",
         f"Test label balance: {100 * test['teacher']['traversable_fraction']:.1f} % traversable.",
         "",
+        *(baseline_section(baseline) if baseline else []),
         "## Speed",
         "",
         f"{bench['machine_line']}, {bench['threads']} threads, backend {bench['backend']}: "

@@ -1,0 +1,140 @@
+"""The geometric baseline's thresholds as part of a model (DESIGN §8).
+
+They are fitted on the training split of the model's own dataset and carried in its
+checkpoint's metadata, so ``mtrmap evaluate`` scores the baseline the model shipped with on
+any dataset, also one without a training split. ``checkpoint.json`` holds::
+
+    "geometric_baseline": {
+        "thresholds": {"pitch_up", "pitch_down", "roll_max" (rad), "step_max_m",
+                       "roughness_max_m" (m)},
+        "fitted_on": sha256 of the dataset's manifest.json, "split": "train",
+        "samples": training patches used, "patch_cells": patch side, "sample_limit",
+        "robot": robot name, "fit_version"}
+
+A fit is cached under :func:`mtrmap.fsutil.user_cache_dir`, keyed by everything it depends on,
+never in the dataset folder, whose files are checksummed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mtrmap.checkpoint import META, read_meta
+from mtrmap.config import to_dict
+from mtrmap.data.dataset import Dataset
+from mtrmap.data.patches import split_patches
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
+from mtrmap.mapping.geometric import GeometricThresholds, features, fit_thresholds
+from mtrmap.models.unitrat import UniTraTConfig
+from mtrmap.train.teacher import manifest_sha256
+
+BASELINE_KEY = "geometric_baseline"
+FIT_VERSION = 1  # bump when features() or fit_thresholds() change what a fit returns
+SAMPLE_LIMIT = 50_000  # training patches a fit uses at most (a fixed random subset)
+
+
+def split_sizes(ds: Dataset) -> dict[str, int]:
+    """{split: samples} of the splits that have any, from the dataset's manifest."""
+    return {s: c["samples"] for s, c in ds.manifest["counts"].items() if c["samples"]}
+
+
+def describe_splits(ds: Dataset) -> str:
+    """The dataset's splits for a message, e.g. "test (96 samples)"."""
+    sizes = split_sizes(ds)
+    return ", ".join(f"{s} ({n} samples)" for s, n in sizes.items()) or "no samples at all"
+
+
+def thresholds_of(entry: dict) -> GeometricThresholds:
+    """The thresholds of a ``geometric_baseline`` entry."""
+    return GeometricThresholds(**entry["thresholds"])
+
+
+def checkpoint_baseline(checkpoint: Path) -> dict | None:
+    """The ``geometric_baseline`` entry of a checkpoint, or None when it carries none."""
+    return read_meta(checkpoint).get(BASELINE_KEY)
+
+
+def fit_baseline(data: str | Path, patch_cells: int = 0, limit: int = SAMPLE_LIMIT) -> dict:
+    """A ``geometric_baseline`` entry fitted on ``data``'s training split (cached).
+
+    ``patch_cells``: side of the uni-directional patches (0 = the teacher's default, 27).
+    Raises MtrmapError when the dataset has no training samples.
+    """
+    ds = Dataset(data)
+    if not split_sizes(ds).get("train"):
+        raise MtrmapError(
+            f"cannot fit the geometric baseline on {data}: it has no training samples (its "
+            f"splits: {describe_splits(ds)}). The thresholds are fitted on a train split: give "
+            "a dataset that has one, such as the model's own training data, or leave "
+            "--baseline-fit out to use the thresholds that ship with the model"
+        )
+    robot, patch_cells = ds.robot(), patch_cells or UniTraTConfig().patch_cells
+    key = {
+        "dataset_sha256": manifest_sha256(ds.root),
+        "patch_cells": patch_cells,
+        "robot": to_dict(robot),
+        "sample_limit": limit,
+        "fit_version": FIT_VERSION,
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+    cache = user_cache_dir() / "geometric_baseline" / f"{digest[:32]}.json"
+    if cache.is_file():
+        cached = json.loads(cache.read_text())
+        if cached.get("key") == key:
+            return cached["entry"]
+    entry = _fit(ds, robot, patch_cells, limit)
+    entry["fitted_on"] = key["dataset_sha256"]
+    try:
+        atomic_write_bytes(cache, json.dumps({"key": key, "entry": entry}, indent=2).encode())
+    except OSError:
+        pass  # an unwritable cache only means fitting again next time
+    return entry
+
+
+def _fit(ds: Dataset, robot, patch_cells: int, limit: int) -> dict:
+    patches, trav, _ = split_patches(ds, "train", patch_cells, robot, limit=limit)
+    known = ~np.isnan(patches).any(axis=(1, 2))  # as evaluation: no value where terrain unknown
+    if not known.any():
+        raise MtrmapError(
+            f"{ds.root} has no labelled training sample on fully known terrain to fit the "
+            "geometric baseline on; simulate more samples or use another dataset"
+        )
+    f = features(patches[known], ds.tile(0)[0].resolution, robot.width_m)
+    fitted = fit_thresholds(f, trav[known])
+    return {
+        "thresholds": {k: float(v) for k, v in vars(fitted).items()},
+        "split": "train",
+        "samples": int(known.sum()),
+        "patch_cells": patch_cells,
+        "sample_limit": limit,
+        "robot": robot.name,
+        "fit_version": FIT_VERSION,
+    }
+
+
+def attach_baseline(checkpoint: Path, data: str | Path, patch_cells: int = 0) -> dict:
+    """Fit the baseline on the checkpoint's own training data ``data`` and store it in its
+    ``checkpoint.json``, unless it carries one already; returns the entry.
+
+    Raises MtrmapError when ``data`` is not the dataset the checkpoint was trained on.
+    """
+    checkpoint = Path(checkpoint)
+    meta = read_meta(checkpoint)
+    if BASELINE_KEY in meta:
+        return meta[BASELINE_KEY]
+    sha = manifest_sha256(Path(data))
+    if meta.get("dataset_sha256") not in (None, sha):
+        raise MtrmapError(
+            f"{checkpoint} was trained on dataset {meta['dataset_sha256'][:12]}, but {data} is "
+            f"{sha[:12]}: the baseline shipped with a model is fitted on that model's training "
+            "data; pass the dataset it was trained on"
+        )
+    entry = fit_baseline(data, patch_cells or meta.get("model", {}).get("patch_cells", 0))
+    text = json.dumps({**meta, BASELINE_KEY: entry}, indent=2) + "\n"
+    atomic_write_bytes(checkpoint / META, text.encode())
+    return entry
