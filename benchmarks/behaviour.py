@@ -30,31 +30,35 @@ from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.pretrained import pretrained_student, pretrained_teacher
 from mtrmap.robot import RobotSpec
-from mtrmap.sim import scenes
+from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.poses import simulate_poses
 
 
 def behaviour_scenes() -> dict:
     """name -> ElevationMap whose centre cell is the case."""
-    out = {"flat": scenes.flat()}
+    out = {"flat": probe_terrains.flat()}
     for deg in (0, 45):
-        out[f"wall 0.5 m, facing {deg} deg"] = scenes.wall(math.radians(deg), 0.5)
+        out[f"wall 0.5 m, facing {deg} deg"] = probe_terrains.wall(math.radians(deg), 0.5)
     for angle in (20, 32, 38):
         for deg in (0, 45):
-            out[f"slope {angle} deg rising {deg} deg"] = scenes.slope(angle, math.radians(deg))
+            out[f"slope {angle} deg rising {deg} deg"] = probe_terrains.slope(
+                angle, math.radians(deg)
+            )
     for height in (0.05, 0.2, 0.35):
-        out[f"step {100 * height:.0f} cm up toward 0 deg"] = scenes.step(height, 0.0)
+        out[f"step {100 * height:.0f} cm up toward 0 deg"] = probe_terrains.step(height, 0.0)
     for cells in (17, 19, 21, 25):
         for deg in (0, 45):
-            emap = scenes.narrow_path(cells, 0.3, math.radians(deg))
-            out[f"path {cells * scenes.RES:.2f} m along {deg} deg"] = emap
+            emap = probe_terrains.narrow_path(cells, 0.3, math.radians(deg))
+            out[f"path {cells * probe_terrains.RES:.2f} m along {deg} deg"] = emap
     return out
 
 
 def teacher_probabilities(teacher, emap, robot: RobotSpec) -> np.ndarray:
     """(8,) teacher P(traversable) of the centre cell."""
-    x, y = emap.cell_to_world(*(np.full(NUM_DIRECTIONS, v) for v in scenes.centre_cell(emap)))
+    x, y = emap.cell_to_world(
+        *(np.full(NUM_DIRECTIONS, v) for v in probe_terrains.centre_cell(emap))
+    )
     patches = uni_patches(emap, x, y, HEADINGS_RAD, 27, -robot.length_m / 2)
     return predict_traversable(teacher, patches, "cpu", NUM_DIRECTIONS)
 
@@ -72,10 +76,10 @@ def main() -> None:
     teacher = load_model(teacher_path)
     sim_cfg, rows, right = SimConfig(robot=robot), [], {"student": 0, "teacher": 0}
     for name, emap in behaviour_scenes().items():
-        x, y = emap.cell_to_world(*scenes.centre_cell(emap))
+        x, y = emap.cell_to_world(*probe_terrains.centre_cell(emap))
         poses = [(x, y, math.degrees(h)) for h in HEADINGS_RAD]
         sim = np.array([lab for _, lab in simulate_poses(emap, poses, sim_cfg, LabelThresholds())])
-        student = mapper(emap).trav[(slice(None), *scenes.centre_cell(emap))]
+        student = mapper(emap).trav[(slice(None), *probe_terrains.centre_cell(emap))]
         teach = teacher_probabilities(teacher, emap, robot)
         right["student"] += int(((student > 0.5) == (sim == 1)).sum())
         right["teacher"] += int(((teach > 0.5) == (sim == 1)).sum())

@@ -17,7 +17,7 @@ import numpy as np
 from machine import machine_summary
 
 from mtrmap.labels import label_of
-from mtrmap.sim import scenes
+from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.rollout import Rollout
 
@@ -32,17 +32,17 @@ def configure(settle_s: float) -> None:
 
 
 def slope_outcomes(angle: float):
-    emap = scenes.slope(angle)
+    emap = probe_terrains.slope(angle)
     rollout = Rollout(emap, CFG)
-    x, y = emap.cell_to_world(*scenes.centre_cell(emap))
+    x, y = emap.cell_to_world(*probe_terrains.centre_cell(emap))
     return rollout.run(x, y, 0.0), rollout.run(x, y, math.pi)
 
 
 def step_climbed(height: float) -> bool:
     """Whether every target cell from 0.3 m before to 0.5 m past the edge is traversable."""
-    emap = scenes.step(height, offset_m=0.0)
+    emap = probe_terrains.step(height, offset_m=0.0)
     rollout = Rollout(emap, CFG)
-    row, col = scenes.centre_cell(emap)
+    row, col = probe_terrains.centre_cell(emap)
     cells = range(col - 8, col + 13)
     return all(label_of(rollout.run(*emap.cell_to_world(row, c), 0.0)) == 1 for c in cells)
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mtrmap.mapping.mtrmapper import MTrMapper
-from mtrmap.sim import scenes
+from mtrmap.sim import probe_terrains
 
 
 @pytest.fixture(scope="module")
@@ -23,12 +23,12 @@ def mapper() -> MTrMapper:
 
 def centre_probabilities(mapper, emap, cell=None):
     mtr = mapper(emap)
-    row, col = cell or scenes.centre_cell(emap)
+    row, col = cell or probe_terrains.centre_cell(emap)
     return mtr.trav[:, row, col]
 
 
 def test_flat_ground_is_traversable_everywhere(mapper):
-    mtr = mapper(scenes.flat())
+    mtr = mapper(probe_terrains.flat())
     known = np.isfinite(mtr.trav)
     assert known.any() and (mtr.trav[known] > 0.5).all()
 
@@ -36,12 +36,12 @@ def test_flat_ground_is_traversable_everywhere(mapper):
 @pytest.mark.parametrize("k", range(8))
 def test_a_wall_is_traversable_in_no_direction(mapper, k):
     heading = k * math.pi / 4
-    p = centre_probabilities(mapper, scenes.wall(heading, height_m=0.5))
+    p = centre_probabilities(mapper, probe_terrains.wall(heading, height_m=0.5))
     assert p[k] < 0.5
 
 
 def test_steep_slope_is_traversable_down_but_not_up(mapper):
-    emap = scenes.slope(32.0, rising_heading_rad=0.0)  # rises toward +x (k=0)
+    emap = probe_terrains.slope(32.0, rising_heading_rad=0.0)  # rises toward +x (k=0)
     p = centre_probabilities(mapper, emap)
     assert p[0] < 0.5 < p[4]
 
@@ -58,7 +58,9 @@ def assert_lengthwise_only(p: np.ndarray, along: int) -> None:
 # (benchmarks/behaviour.py prints it).
 @pytest.mark.parametrize("width_cells", [17, 19, 21, 25])
 def test_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
-    p = centre_probabilities(mapper, scenes.narrow_path(width_cells, height_m=0.3, axis_rad=0.0))
+    p = centre_probabilities(
+        mapper, probe_terrains.narrow_path(width_cells, height_m=0.3, axis_rad=0.0)
+    )
     assert_lengthwise_only(p, along=0)
 
 
@@ -75,13 +77,13 @@ DIAGONAL_GAP = pytest.mark.xfail(
     [pytest.param(17, marks=DIAGONAL_GAP), pytest.param(19, marks=DIAGONAL_GAP), 21, 25],
 )
 def test_diagonal_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
-    emap = scenes.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4)
+    emap = probe_terrains.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4)
     p = centre_probabilities(mapper, emap)
     assert_lengthwise_only(p, along=1)
 
 
 def test_large_step_is_not_traversable_going_up(mapper):
-    emap = scenes.step(0.35, offset_m=0.0)
+    emap = probe_terrains.step(0.35, offset_m=0.0)
     p = centre_probabilities(mapper, emap)
     assert p[0] < 0.5
 

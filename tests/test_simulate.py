@@ -162,9 +162,9 @@ def test_malformed_poses_file(tmp_path, text, message):
 
 def test_pose_mode_cli_writes_labels_and_invalid_rows(tmp_path):
     from mtrmap.io import save_elevation
-    from mtrmap.sim import scenes
+    from mtrmap.sim import probe_terrains
 
-    save_elevation(scenes.flat(), tmp_path / "flat.npz")
+    save_elevation(probe_terrains.flat(), tmp_path / "flat.npz")
     (tmp_path / "p.csv").write_text("x,y,heading_deg\n3.22,3.22,45\n0.05,0.05,0\n")
     result = subprocess.run(
         [

@@ -1,4 +1,5 @@
-"""Travel simulation in MuJoCo (DESIGN §5): scene, placement, rollout protocol, batch runners.
+"""Travel simulation in MuJoCo (DESIGN §5): the MuJoCo scene, placement, rollout protocol,
+batch runners (one shard, local processes, Ray) and probe terrains for physics checks.
 
 MuJoCo is imported only inside this package, so the rest of mtrmap works without it.
 """

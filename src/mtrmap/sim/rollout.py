@@ -14,8 +14,8 @@ import numpy as np
 
 from mtrmap.grid import ElevationMap
 from mtrmap.sim.config import SimConfig
+from mtrmap.sim.mujoco_scene import TerrainScene, import_mujoco
 from mtrmap.sim.placement import Placement, footprint_has_unknown, place
-from mtrmap.sim.scene import TerrainScene, import_mujoco
 
 
 @dataclass(frozen=True)

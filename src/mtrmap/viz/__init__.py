@@ -5,8 +5,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from mtrmap.fsutil import atomic_path
+from mtrmap.viz.directions import plot_mtrmap
 from mtrmap.viz.elevation import plot_elevation
-from mtrmap.viz.mtrmap import plot_mtrmap
 
 __all__ = ["plot_elevation", "plot_mtrmap", "save_figure"]
 

@@ -1,4 +1,4 @@
-"""Purpose-built terrains for physical sanity checks and climbing-limit measurements.
+"""Probe terrains: purpose-built terrains for physical sanity checks and climbing limits.
 
 Each returns an :class:`ElevationMap` whose centre cell (``centre_cell``) is the target, so
 ``Rollout.run(*map.cell_to_world(*centre_cell(map)), heading)`` simulates the case.
