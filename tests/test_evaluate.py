@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mtrmap.cli import main
+from mtrmap.config import save_config
 from mtrmap.data.dataset import MANIFEST, Dataset, save_dataset_tile, sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD
@@ -20,6 +21,8 @@ from mtrmap.train.metrics import calibration
 from mtrmap.train.teacher import manifest_sha256
 from mtrmap.workflows.baseline import BASELINE_KEY, attach_baseline, fit_baseline
 from mtrmap.workflows.evaluate import evaluate, format_table, load_split, student_outputs
+from mtrmap.workflows.pipeline import pipeline_config
+from mtrmap.workflows.release import ship
 
 HOLE_OFFSET_CELLS = 15  # east of a sample cell: inside the student's 45-cell field
 
@@ -258,3 +261,29 @@ def test_evaluate_default_model_on_a_test_only_dataset(test_only, capsys):
     )
     out = capsys.readouterr().out
     assert "coverage" in out and "teacher" in out and "student" in out
+
+
+def test_ship_adds_the_baseline_a_run_lacks_and_prints_it_in_the_model_card(
+    train_only, shipped_copy, tmp_path
+):
+    run = tmp_path / "run"
+    shutil.copytree(train_only, run / "data")
+    for checkpoint in shipped_copy:  # trained before checkpoints carried the baseline
+        pretend_trained_on(checkpoint, run / "data")
+        shutil.copytree(checkpoint, run / checkpoint.name / "best")
+    report = json.loads((pretrained_student().parent / "report.json").read_text())
+    report["bench"].setdefault("machine_line", "a test machine")
+    (run / "report.json").write_text(json.dumps(report))
+    save_config(pipeline_config("tiny"), run / "pipeline.yaml")
+    target = ship(run, tmp_path / "shipped")
+    entries = [
+        json.loads((target / name / "checkpoint.json").read_text())[BASELINE_KEY]
+        for name in ("teacher", "student")
+    ]
+    assert entries[0] == entries[1] and entries[0]["fitted_on"] == manifest_sha256(run / "data")
+    card = (target / "MODEL_CARD.md").read_text()
+    step_cm = 100 * entries[0]["thresholds"]["step_max_m"]
+    assert "## Geometric baseline" in card and f"| {step_cm:.1f} cm |" in card
+    assert BASELINE_KEY not in json.loads(
+        (run / "student" / "best" / "checkpoint.json").read_text()
+    )
