@@ -1,8 +1,9 @@
-"""The student on single patches: P(traversable) of dataset samples, for validation and
-evaluation.
+"""The student on single patches: P(traversable) of dataset cells, for validation during
+distillation (evaluation scores the student through its whole-tile MTrMap instead, as
+``mtrmap map`` makes it).
 
-A sample is a cell (tile, row, col) and a heading bin; its student input is the plain 45 x 45
-crop centred on the cell, and its prediction the student's output for that bin.
+A cell (tile, row, col) has the plain 45 x 45 crop centred on it as its student input, and
+the student's 8 outputs for it as its prediction.
 """
 
 from __future__ import annotations
@@ -39,11 +40,3 @@ def student_probabilities(
             out.append(traversable_probability(logits.float())[:, :, 0, 0].cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, NUM_DIRECTIONS), np.float32)
 
-
-def student_predictions(
-    model: nn.Module, ds: Dataset, cols: dict, device, precision: str = "fp32"
-) -> np.ndarray:
-    """(N,) P(traversable) of each sample (its cell's crop, its heading bin ``direction``)."""
-    crops = crops_for(ds, cols)
-    probs = student_probabilities(model, crops, device, precision=precision)
-    return probs[np.arange(len(crops)), cols["direction"].astype(int)]
