@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
@@ -9,13 +10,25 @@ from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
     MultiTCNN,
     MultiTCNNConfig,
+    macs_per_cell,
+    macs_per_map,
     traversable_probability,
 )
 from mtrmap.train.distill import augment, require_teacher
 
+# The shipped v0.1 student, the cheaper candidates of the cost frontier, grouped and separable.
+CONFIGS = {
+    "v0.1": MultiTCNNConfig(),
+    "b1-h3510": MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10)),
+    "d6": MultiTCNNConfig(residual_blocks=0, hdc_dilations=(2, 3, 4, 5, 6)),
+    "g4": MultiTCNNConfig(groups=4),
+    "sep24": MultiTCNNConfig(width=24, groups=24),
+}
 
-def test_receptive_field_is_exactly_45():
-    model = MultiTCNN()
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_receptive_field_is_exactly_45(name):
+    model = MultiTCNN(CONFIGS[name])
     assert model.cfg.receptive_field == RECEPTIVE_FIELD
     assert model(torch.zeros(2, 45, 45)).shape == (2, 16, 1, 1)
     # the input cells that influence output cell (5, 5) are exactly its 45 x 45 window
@@ -24,19 +37,55 @@ def test_receptive_field_is_exactly_45():
     model(x)[0, :, 5, 5].sum().backward()
     rows, cols = torch.nonzero(x.grad[0].abs() > 0, as_tuple=True)
     assert (int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())) == (5, 49, 5, 49)
+
+
+def test_configs_that_miss_45_cells_or_split_width_badly_are_refused():
     with pytest.raises(MtrmapError, match="receptive field"):
         MultiTCNN(MultiTCNNConfig(hdc_dilations=(1, 2, 3)))
+    with pytest.raises(MtrmapError, match="groups must divide width"):
+        MultiTCNNConfig(width=16, groups=3)
 
 
-def test_map_output_equals_patch_output_cell_for_cell():
+@pytest.mark.parametrize("name", CONFIGS)
+def test_map_output_equals_patch_output_cell_for_cell(name):
     torch.manual_seed(0)
-    model = MultiTCNN().eval()
+    model = MultiTCNN(CONFIGS[name]).eval()
     heights = torch.randn(1, 70, 83) * 0.1
     with torch.no_grad():
         full = model(heights)[0]  # (16, 26, 39)
         patches = heights[0].unfold(0, 45, 1).unfold(1, 45, 1).reshape(-1, 45, 45)
         per_patch = model(patches)[:, :, 0, 0]
     torch.testing.assert_close(full.reshape(16, -1).T, per_patch, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_multiply_adds_are_what_the_convolutions_compute(name):
+    """macs_per_map (analytic) equals a count over the convolutions PyTorch actually runs."""
+    cfg = CONFIGS[name]
+    model = MultiTCNN(cfg).eval()
+    counted = 0
+
+    def count(module, _inputs, out):
+        nonlocal counted
+        k = module.kernel_size[0] * module.kernel_size[1]
+        counted += out[0].numel() * module.in_channels // module.groups * k
+
+    hooks = [m.register_forward_hook(count) for m in model.modules() if isinstance(m, nn.Conv2d)]
+    with torch.no_grad():
+        model(torch.zeros(1, 97, 120))
+    for h in hooks:
+        h.remove()
+    encoding = 8 * 9 * 95 * 118  # the fixed 3x3 difference convolution (a functional conv)
+    assert macs_per_map(cfg, 97, 120) == counted + encoding
+    # per output cell on a large map it tends to macs_per_cell (the edges' extra cells vanish)
+    assert macs_per_map(cfg, 4044, 4044) / 4000**2 == pytest.approx(macs_per_cell(cfg), rel=0.025)
+
+
+def test_the_cheaper_students_need_at_most_60_percent_of_v01s_multiply_adds():
+    v01 = macs_per_cell(CONFIGS["v0.1"])
+    assert v01 == 24_520
+    assert macs_per_cell(CONFIGS["b1-h3510"]) <= 0.6 * v01
+    assert macs_per_cell(CONFIGS["d6"]) <= 0.6 * v01
 
 
 def test_pairwise_softmax_per_direction():
