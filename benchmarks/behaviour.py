@@ -59,7 +59,9 @@ def teacher_probabilities(teacher, emap, robot: RobotSpec) -> np.ndarray:
     x, y = emap.cell_to_world(
         *(np.full(NUM_DIRECTIONS, v) for v in probe_terrains.centre_cell(emap))
     )
-    patches = uni_patches(emap, x, y, HEADINGS_RAD, 27, -robot.length_m / 2)
+    patches = uni_patches(
+        emap, x, y, HEADINGS_RAD, teacher.cfg.patch_cells, robot.uni_patch_centre_u_m
+    )
     return predict_traversable(teacher, patches, "cpu", NUM_DIRECTIONS)
 
 

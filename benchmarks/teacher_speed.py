@@ -3,7 +3,8 @@
     python benchmarks/teacher_speed.py [--batch 64] [--steps 10]
 
 Times forward+backward+Adam steps (training) and batched forward passes (inference) on random
-27 x 27 patches, for per-position tokens (paper) and 5 x 5 token patches, in fp32 and bf16.
+patches of the config's patch_cells (27), for per-position tokens (paper) and 5 x 5 token
+patches, in fp32 and bf16.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from mtrmap.models.unitrat import UniTraT, UniTraTConfig
 
 
 def throughput(model, batch: int, steps: int, train: bool, bf16: bool) -> float:
-    x = torch.randn(batch, 27, 27) * 0.05
+    side = model.cfg.patch_cells
+    x = torch.randn(batch, side, side) * 0.05
     y = torch.randint(0, 2, (batch,))
     opt = torch.optim.Adam(model.parameters(), 1e-4)
     model.train(train)

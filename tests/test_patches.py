@@ -7,8 +7,12 @@ import torch
 from mtrmap.data.patches import multi_patches, uni_patches
 from mtrmap.grid import ElevationMap
 from mtrmap.models.encoding import GradientEncoding
+from mtrmap.models.unitrat import UniTraTConfig
+from mtrmap.robot import RobotSpec
 
 RES = 0.04
+UNI = UniTraTConfig().patch_cells  # the teacher's patch side, cells
+CENTRE_U = RobotSpec().uni_patch_centre_u_m  # -L/2 of the default robot
 
 
 def marker_map(n=101, row=50, col=50):
@@ -20,7 +24,8 @@ def marker_map(n=101, row=50, col=50):
 @pytest.mark.parametrize("k", range(8))
 def test_a_raised_cell_lands_where_the_heading_frame_predicts(k):
     """A marker 0.2 m ahead and 0.12 m left of the target, in the robot's heading frame, must
-    appear at patch column (u - centre_u) / res + 13 and row v / res + 13 for every heading."""
+    appear at patch column (u - centre_u) / res + c and row v / res + c (c the patch centre,
+    13 of 27) for every heading."""
     heading = k * math.pi / 4
     ahead, left = 0.2, 0.12
     tx, ty = 2.02, 2.02
@@ -33,15 +38,15 @@ def test_a_raised_cell_lands_where_the_heading_frame_predicts(k):
     h[row, col] = 1.0
     mx, my = emap.cell_to_world(row, col)  # snap the marker to its cell centre
     centre_u = -0.2
-    patch = uni_patches(emap, tx, ty, heading, 27, centre_u)[0]
+    patch = uni_patches(emap, tx, ty, heading, UNI, centre_u)[0]
     i, j = np.unravel_index(np.argmax(patch), patch.shape)
     d, lv = (
         np.array([math.cos(heading), math.sin(heading)]),
         np.array([-math.sin(heading), math.cos(heading)]),
     )
     rel = np.array([mx - tx, my - ty])
-    expect_j = (rel @ d - centre_u) / RES + 13
-    expect_i = rel @ lv / RES + 13
+    expect_j = (rel @ d - centre_u) / RES + (UNI - 1) / 2
+    expect_i = rel @ lv / RES + (UNI - 1) / 2
     assert abs(j - expect_j) <= 0.5 and abs(i - expect_i) <= 0.5
     if k % 2 == 0:  # axis-aligned headings sample exactly at cell centres
         assert patch.max() == pytest.approx(1.0)
@@ -57,13 +62,13 @@ def test_patch_of_rotated_map_equals_patch_at_heading_minus_90(k):
     px, py = emap.cell_to_world(30, 45)
     rx, ry = cx - (py - cy), cy + (px - cx)  # the same ground point after the turn
     theta = k * math.pi / 4 + 0.3
-    a = uni_patches(turned, rx, ry, theta)[0]
-    b = uni_patches(emap, px, py, theta - math.pi / 2)[0]
+    a = uni_patches(turned, rx, ry, theta, UNI, CENTRE_U)[0]
+    b = uni_patches(emap, px, py, theta - math.pi / 2, UNI, CENTRE_U)[0]
     np.testing.assert_allclose(a, b, atol=1e-5)
 
 
 def test_uni_patch_is_nan_off_the_map():
-    patch = uni_patches(marker_map(), 0.1, 0.1, 0.0)[0]
+    patch = uni_patches(marker_map(), 0.1, 0.1, 0.0, UNI, CENTRE_U)[0]
     assert np.isnan(patch).any() and np.isfinite(patch).any()
 
 

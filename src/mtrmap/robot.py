@@ -75,6 +75,12 @@ class RobotSpec:
             raise MtrmapError("robot track + wheel width must fit in its overall width")
 
     @property
+    def uni_patch_centre_u_m(self) -> float:
+        """Centre of the uni-directional (teacher) patch along the heading, metres: -L/2, where
+        the robot's centre is when its front centre reaches the target cell (DESIGN §3)."""
+        return -self.length_m / 2
+
+    @property
     def body_mass_kg(self) -> float:
         """Chassis mass without wheels (kg)."""
         return self.mass_kg - 2 * (self.rear_wheel_mass_kg + self.front_wheel_mass_kg)
@@ -92,11 +98,13 @@ def uni_patch_extent(robot: RobotSpec, resolution_m: float) -> tuple[float, floa
     return -r - robot.length_m, r, -robot.width_m / 2, robot.width_m / 2
 
 
-def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int = 27, multi: int = 45):
+def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: int) -> None:
     """Refuse patch sizes too small to hold the robot's sweep (DESIGN §3).
 
-    The uni patch (``uni`` x ``uni`` cells, centred at u = -L/2) must span the sweep's length
-    and width; the multi patch (``multi`` cells, centred on the cell) must reach the farthest
+    The uni patch (``uni`` x ``uni`` cells, the teacher's ``patch_cells``, centred at
+    :attr:`RobotSpec.uni_patch_centre_u_m`) must span the sweep's length
+    and width; the multi patch (``multi`` cells, the student's receptive field, centred on the
+    cell) must reach the farthest
     point any of the 8 sweeps reaches behind the cell.
     """
     u0, u1, v0, v1 = uni_patch_extent(robot, resolution_m)

@@ -1,11 +1,13 @@
 """Patch extraction from tiles held in memory (DESIGN §3), vectorised over samples.
 
-- Uni-directional patch (teacher input): ``size x size`` (27) cells at the map resolution in
-  the robot's heading frame (u forward, v left, origin at the target cell centre), centred at
-  u = -L/2, v = 0, sampled bilinearly. Patch column j grows with u, row i with v, so the heading
-  is always "+col" inside a patch.
+- Uni-directional patch (teacher input): ``size x size`` cells (the teacher's ``patch_cells``,
+  27 by default) at the map resolution in the robot's heading frame (u forward, v left, origin
+  at the target cell centre), centred at u = -L/2 (``RobotSpec.uni_patch_centre_u_m``), v = 0,
+  sampled bilinearly. Patch column j grows with u, row i with v, so the heading is always
+  "+col" inside a patch.
 - Multi-directional patch (student input): a plain ``size x size`` (45) crop of the map centred
   on the cell, rows = +y, cols = +x. No rotation, no interpolation.
+- :func:`split_patches`: the uni-directional patches of a dataset split's labelled samples.
 """
 
 from __future__ import annotations
@@ -33,14 +35,16 @@ def uni_patches(
     x: np.ndarray,
     y: np.ndarray,
     heading_rad: np.ndarray,
-    size: int = 27,
-    centre_u_m: float = -0.41,
+    size: int,
+    centre_u_m: float,
 ) -> np.ndarray:
     """(N, size, size) float32 heights (m) of the uni-directional patches of N samples.
 
     Args:
         x, y: target cell centres, map frame (m). heading_rad: travel heading of each sample.
-        centre_u_m: patch centre along the heading, metres (DESIGN: -L/2 of the robot).
+        size: patch side, cells (the teacher's ``patch_cells``).
+        centre_u_m: patch centre along the heading, metres
+            (:attr:`~mtrmap.robot.RobotSpec.uni_patch_centre_u_m`, -L/2).
     Cells that fall off the map or next to unknown cells are NaN.
     """
     x, y, heading = (np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, heading_rad))
@@ -86,6 +90,6 @@ def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: i
             cols["y"][sel],
             cols["heading_rad"][sel],
             size,
-            -robot.length_m / 2,
+            robot.uni_patch_centre_u_m,
         )
     return patches, cols["label"] == 1, cols

@@ -39,4 +39,3 @@ def student_probabilities(
             logits = model(torch.as_tensor(crops[s : s + batch], device=device))
             out.append(traversable_probability(logits.float())[:, :, 0, 0].cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, NUM_DIRECTIONS), np.float32)
-

@@ -8,22 +8,24 @@ student's speed-up is a measured ratio, and as a check of the student against it
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from mtrmap.data.patches import uni_patches
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS, ElevationMap, MTrMap
-from mtrmap.models.unitrat import predict_traversable
+from mtrmap.models.unitrat import UniTraT, predict_traversable
+from mtrmap.robot import RobotSpec
 
 
 def sliding_window_teacher(
-    teacher: torch.nn.Module,
+    teacher: UniTraT,
     emap: ElevationMap,
-    robot_length_m: float,
+    robot: RobotSpec,
     device="cpu",
     batch: int = 4096,
     margin: int = 22,
 ) -> MTrMap:
-    """(8, H, W) teacher P(traversable) for every cell at least ``margin`` cells from the edge."""
+    """(8, H, W) teacher P(traversable) for every cell at least ``margin`` cells from the edge,
+    from the teacher's ``patch_cells`` patches centred at the robot's
+    :attr:`~mtrmap.robot.RobotSpec.uni_patch_centre_u_m`."""
     rows, cols = emap.shape
     rr, cc = np.mgrid[margin : rows - margin, margin : cols - margin]
     x, y = emap.cell_to_world(rr.ravel(), cc.ravel())
@@ -36,8 +38,8 @@ def sliding_window_teacher(
                 x[s : s + batch],
                 y[s : s + batch],
                 np.full(min(batch, x.size - s), HEADINGS_RAD[k]),
-                27,
-                -robot_length_m / 2,
+                teacher.cfg.patch_cells,
+                robot.uni_patch_centre_u_m,
             )
             p = predict_traversable(teacher, patches, device, batch)
             p[np.isnan(patches).any(axis=(1, 2))] = np.nan

@@ -1,7 +1,7 @@
 """UniTraT, the transformer teacher (DESIGN §6).
 
-heights (B, 27, 27)
-  -> gradient encoding (B, 8, 25, 25)
+heights (B, P, P), P = patch_cells (27)
+  -> gradient encoding (B, 8, P - 2, P - 2)
   -> tokens: one per position (625, paper) or per k x k token patch ((25/k)^2)
   -> linear projection to D (128) + learnable positional embedding
   -> [traversability token] + tokens -> 3 pre-norm transformer encoder layers
@@ -60,7 +60,8 @@ class UniTraTConfig:
 
 
 class UniTraT(nn.Module):
-    """Uni-directional traversability transformer: (B, 27, 27) heights -> (B, 2) logits."""
+    """Uni-directional traversability transformer: (B, P, P) heights -> (B, 2) logits, P the
+    config's ``patch_cells``."""
 
     def __init__(self, cfg: UniTraTConfig = UniTraTConfig()):
         super().__init__()
@@ -88,8 +89,8 @@ class UniTraT(nn.Module):
         nn.init.trunc_normal_(self.trav_token, std=0.02)
 
     def tokens(self, heights: torch.Tensor) -> torch.Tensor:
-        """(B, 27, 27) -> (B, T, 8 k^2) token features."""
-        g = self.encode(heights)  # (B, 8, 25, 25)
+        """(B, P, P) -> (B, T, 8 k^2) token features."""
+        g = self.encode(heights)  # (B, 8, P - 2, P - 2)
         k = self.cfg.token_patch
         if k == 1:
             return g.flatten(2).transpose(1, 2)

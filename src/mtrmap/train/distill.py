@@ -232,7 +232,12 @@ def _teacher_grid(ds, crops, teacher, robot, cfg, device) -> np.ndarray:
         x, y = emap.cell_to_world(rows.ravel(), cols.ravel())
         for k in range(NUM_DIRECTIONS):
             patches = uni_patches(
-                emap, x, y, np.full(x.size, HEADINGS_RAD[k]), 27, -robot.length_m / 2
+                emap,
+                x,
+                y,
+                np.full(x.size, HEADINGS_RAD[k]),
+                teacher.cfg.patch_cells,
+                robot.uni_patch_centre_u_m,
             )
             p = predict_traversable(teacher, patches, device)
             p[np.isnan(patches).any(axis=(1, 2))] = np.nan

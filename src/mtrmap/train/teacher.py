@@ -1,6 +1,7 @@
 """Training UniTraT on the uni-directional dataset (DESIGN §7, step 1).
 
-Patches are cut once from the tiles in memory (27 x 27, rotated to each sample's heading).
+Patches are cut once from the tiles in memory (``patch_cells`` x ``patch_cells`` of the
+model config, 27 by default, rotated to each sample's heading).
 Augmentation: mirroring across the heading axis (patch rows flipped, v -> -v), which keeps the
 label for a left-right symmetric robot (DESIGN §2). Rotating terrain and heading together
 leaves a uni-directional patch unchanged, so rotations add nothing here; continuous training
@@ -21,6 +22,7 @@ from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
+from mtrmap.models.multitcnn import RECEPTIVE_FIELD
 from mtrmap.models.unitrat import (
     TRAVERSABLE_CLASS,
     UniTraT,
@@ -54,7 +56,7 @@ class TeacherTask:
     def __init__(self, ds: Dataset, cfg: TeacherConfig, robot: RobotSpec):
         size = cfg.model.patch_cells
         res = ds.tile(0)[0].resolution
-        check_patch_sizes(robot, res, uni=size)
+        check_patch_sizes(robot, res, uni=size, multi=RECEPTIVE_FIELD)
         patches, trav, _ = split_patches(ds, "train", size, robot, cfg.max_train_samples)
         if len(trav) == 0:
             raise MtrmapError(f"{ds.root} has no valid training samples")

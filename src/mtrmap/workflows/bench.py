@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from mtrmap.checkpoint import read_meta
+from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import NUM_DIRECTIONS, ElevationMap
@@ -45,9 +46,12 @@ from mtrmap.hardware import (
     peak_gflops,
 )
 from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.mapping.sliding_teacher import sliding_window_teacher
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, MultiTCNNConfig, macs_per_cell, macs_per_map
 from mtrmap.models.registry import load_model
+from mtrmap.robot import RobotSpec
 from mtrmap.sensing.visibility import observed
+from mtrmap.terrain.tile import TileConfig, generate_tile
 
 SIDES_M = (10, 15, 20)
 TEACHER_CELLS = 24  # the sliding-window teacher is timed on 24 x 24 classified cells
@@ -55,8 +59,6 @@ TEACHER_CELLS = 24  # the sliding-window teacher is timed on 24 x 24 classified 
 
 def test_map(side_cells: int, resolution: float) -> ElevationMap:
     """A generated terrain crop of the given size (fixed seed)."""
-    from mtrmap.terrain.tile import TileConfig, generate_tile
-
     tile = generate_tile(TileConfig(size_m=max(21.0, side_cells * resolution + 1)), seed=0)
     return tile.elevation.crop(slice(0, side_cells), slice(0, side_cells))
 
@@ -123,12 +125,10 @@ def _map_rates(mappers, maps, cfg: MultiTCNNConfig, peak: float, repeats: int) -
 
 
 def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
-    from mtrmap.mapping.sliding_teacher import sliding_window_teacher
-
     teacher = load_model(teacher_path)
-    length = read_meta(teacher_path)["robot"]["length_m"]
+    robot = from_dict(RobotSpec, read_meta(teacher_path)["robot"], where="teacher robot")
     small = test_map(RECEPTIVE_FIELD - 1 + TEACHER_CELLS, res)
-    seconds = _median_seconds(lambda: sliding_window_teacher(teacher, small, length), 2)
+    seconds = _median_seconds(lambda: sliding_window_teacher(teacher, small, robot), 2)
     per_cell = seconds / TEACHER_CELLS**2
     classified = {
         name: (clean.shape[0] - RECEPTIVE_FIELD + 1) * (clean.shape[1] - RECEPTIVE_FIELD + 1)
@@ -139,7 +139,7 @@ def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
         "classified_cells": classified,
         "timing": f"sliding window timed on {TEACHER_CELLS} x {TEACHER_CELLS} classified cells "
         "x 8 headings, scaled by the cells each map classifies ((side - 44)^2)",
-        "cell_headings_per_s": _patch_rate(teacher, (27, 27)),
+        "cell_headings_per_s": _patch_rate(teacher, (teacher.cfg.patch_cells,) * 2),
     }
 
 

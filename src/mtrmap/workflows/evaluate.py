@@ -247,7 +247,7 @@ def sample_patches(samples: SplitSamples, size: int, robot: RobotSpec) -> np.nda
             cols["y"][sel],
             cols["heading_rad"][sel],
             size,
-            -robot.length_m / 2,
+            robot.uni_patch_centre_u_m,
         )
     return out
 

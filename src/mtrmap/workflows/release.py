@@ -94,19 +94,32 @@ def baseline_section(entry: dict) -> list[str]:
     ]
 
 
+def robot_line(robot: dict) -> str:
+    """The robot a run was simulated with, from its resolved config's ``RobotSpec``."""
+    return (
+        f"{robot['name']} ({robot['length_m']:g} x {robot['width_m']:g} x "
+        f"{robot['height_m']:g} m long x wide x high, {robot['mass_kg']:g} kg; its RobotSpec is "
+        "`simulate.sim.robot` in the recipe below)"
+    )
+
+
 def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -> str:
-    """MODEL_CARD.md from a run's report and resolved config, with the shipped baseline
-    thresholds (``geometric_baseline`` entry) when given."""
+    """MODEL_CARD.md from a run's report and resolved config (robot, tiles and resolution
+    included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given."""
     test, bench, counts = report["test"], report["bench"], report["counts"]
+    cfg = yaml.safe_load(pipeline_yaml)
+    robot, tile = cfg["simulate"]["sim"]["robot"], cfg["terrain"]["tile"]
+    res = tile["resolution_m"]
     lines = [
         "# mtrmap shipped model: MultiTCNN student distilled from a UniTraT teacher",
         "",
-        "Robot: AgileX Hunter SE (mtrmap.robot.RobotSpec defaults). Input: elevation maps at "
-        "0.04 m. Output: P(traversable) for 8 headings per cell.",
+        f"Robot: {robot_line(robot)}. Input: elevation maps at {res:g} m. Output: "
+        "P(traversable) for 8 headings per cell.",
         "",
         "## Data",
         "",
-        f"Procedural tiles (21 m x 21 m, 4 cm), simulated in MuJoCo with the paper's label rules. "
+        f"Procedural tiles ({tile['size_m']:g} m x {tile['size_m']:g} m, {res:g} m cells), "
+        "simulated in MuJoCo with the paper's label rules. "
         f"Samples: {json.dumps(counts)}. Splits are by tile.",
         "",
         "## Recipe and seeds",
@@ -137,7 +150,7 @@ def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -
         "alone, on a dataset regenerated from the preset's seed:",
         "",
         "```bash",
-        *dataset_commands(yaml.safe_load(pipeline_yaml)),
+        *dataset_commands(cfg),
         "mtrmap evaluate --model default --data data --split test",
         "```",
         "",
@@ -145,9 +158,9 @@ def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -
         "",
         "- Trained on procedural terrain only; real sensor noise, vegetation and soft soil are "
         "not modelled.",
-        "- One robot (Hunter SE). Another robot needs its own RobotSpec and a retrain.",
+        f"- One robot ({robot['name']}). Another robot needs its own RobotSpec and a retrain.",
         "- Downhill labels follow the paper's rules: a rear-braked robot that slides slowly down a "
         "steep slope counts as descending it (README, 'What makes downhill traversable').",
-        "- Resolution fixed at 0.04 m: resample other maps first.",
+        f"- Resolution fixed at {res:g} m: resample other maps first.",
     ]
     return "\n".join(lines) + "\n"
