@@ -2,7 +2,8 @@
 
 Configs are frozen dataclasses that sit next to the code they configure. These helpers turn them
 into plain dicts (for JSON / YAML files saved beside every artifact) and back, refusing unknown
-keys so that a misspelt option is an error rather than a silently ignored default.
+keys and wrongly typed values (checked by dacite in strict mode), so that a misspelt option or
+``epochs: "80"`` is an error rather than a silently ignored default or a string in a loop.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+import dacite
 import yaml
 
 from mtrmap.errors import MtrmapError
@@ -28,39 +30,98 @@ def to_dict(config: Any) -> dict[str, Any]:
 
 
 def from_dict(cls: type[T], values: dict[str, Any], *, where: str = "") -> T:
-    """Build ``cls`` from ``values``, recursing into nested dataclass fields.
+    """Build ``cls`` from ``values`` (JSON / YAML data), recursing into nested dataclass fields.
+
+    Types are checked strictly (dacite): a list becomes a tuple where one is declared, an int
+    is accepted for a float, and nothing else is converted: ``epochs: "80"`` or ``lr: "1e-3"``
+    is an error, and so is a bool where a number is declared.
 
     Raises:
-        MtrmapError: for a key ``cls`` does not have (names the valid keys).
+        MtrmapError: for a key ``cls`` (or a nested config) does not have, naming the valid
+            keys; for a value of the wrong type, naming the field, the type and the value.
     """
     where = where or cls.__name__
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
+    _check_keys(cls, values, where)
+    try:
+        return dacite.from_dict(cls, values, _DACITE)
+    except dacite.WrongTypeError as err:
+        value = _lookup(values, err.field_path, err.value)
+        raise MtrmapError(
+            f"{where}.{err.field_path} must be {_type_name(err.field_type)}, got {value!r} "
+            f"({type(value).__name__})"
+        ) from err
+    except dacite.DaciteError as err:  # a missing field without default, a bad union, ...
+        raise MtrmapError(f"{where}: {err}") from err
+
+
+class _NotANumber:
+    """A bool where a number is declared: wrapped so that dacite's type check refuses it."""
+
+    def __init__(self, value: bool):
+        self.value = value
+
+
+def _number_hook(kind: type):
+    """dacite type hook: an int is a valid float; a bool is neither an int nor a float."""
+
+    def hook(value: Any) -> Any:
+        if isinstance(value, bool):
+            return _NotANumber(value)
+        if kind is float and isinstance(value, int):
+            return float(value)
+        return value
+
+    return hook
+
+
+_DACITE = dacite.Config(
+    strict=True, cast=[tuple], type_hooks={int: _number_hook(int), float: _number_hook(float)}
+)
+
+
+def _check_keys(cls: type, values: Any, where: str) -> None:
+    """Refuse keys a (nested) config does not have, naming the valid ones."""
+    if not isinstance(values, dict):
+        raise MtrmapError(
+            f"{where} must be a mapping of {cls.__name__} fields, got {values!r} "
+            f"({type(values).__name__})"
+        )
+    fields = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(values) - fields)
     if unknown:
         raise MtrmapError(
             f"unknown config key(s) {unknown} in {where}; valid keys are {sorted(fields)}"
         )
     hints = typing.get_type_hints(cls)
-    kwargs = {}
     for name, value in values.items():
-        kwargs[name] = _coerce(hints[name], value, f"{where}.{name}")
-    return cls(**kwargs)
+        nested = _dataclass_of(hints[name])
+        if nested is not None and isinstance(value, dict):
+            _check_keys(nested, value, f"{where}.{name}")
 
 
-def _coerce(hint: Any, value: Any, where: str) -> Any:
-    """Convert a JSON value to the field's declared type (dataclass, tuple)."""
-    if dataclasses.is_dataclass(hint) and isinstance(value, dict):
-        return from_dict(hint, value, where=where)
-    origin = typing.get_origin(hint)
-    if origin is tuple and isinstance(value, list):
-        return tuple(value)
-    if origin in (typing.Union, types.UnionType):
-        for arg in typing.get_args(hint):
-            if dataclasses.is_dataclass(arg) and isinstance(value, dict):
-                return from_dict(arg, value, where=where)
-            if typing.get_origin(arg) is tuple and isinstance(value, list):
-                return tuple(value)
-    return value
+def _dataclass_of(hint: Any) -> type | None:
+    """The dataclass a field holds (directly or as ``X | None``), else None."""
+    if dataclasses.is_dataclass(hint):
+        return hint
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        classes = [a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)]
+        return classes[0] if len(classes) == 1 else None
+    return None
+
+
+def _lookup(values: dict, dotted: str, default: Any) -> Any:
+    """The value at ``a.b.c`` in nested dicts (the original, before any hook), else
+    ``default``."""
+    try:
+        for key in dotted.split("."):
+            values = values[key]
+    except (KeyError, TypeError):
+        return default
+    return values
+
+
+def _type_name(hint: Any) -> str:
+    return hint.__name__ if isinstance(hint, type) else str(hint).replace("typing.", "")
 
 
 def merge_dicts(base: dict, override: dict) -> dict:
