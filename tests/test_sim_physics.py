@@ -2,12 +2,14 @@
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
 from mtrmap.labels import label_of
 from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
+from mtrmap.sim.placement import place
 from mtrmap.sim.rollout import Rollout
 
 CFG = SimConfig()
@@ -91,3 +93,22 @@ def test_unknown_terrain_under_the_robot_is_invalid_not_a_guess():
     rollout = Rollout(emap.replace(heights=h), CFG)
     outcome = rollout.run(*emap.cell_to_world(80, 80), 0.0)
     assert outcome.invalid and "unknown" in outcome.reason
+
+
+@pytest.mark.parametrize(
+    ("heading", "forward", "left"),
+    [
+        (0.0, (math.cos(0.2), 0.0, math.sin(0.2)), (0.0, 1.0, 0.0)),  # straight up the slope
+        (math.pi / 2, (0.0, 1.0, 0.0), (-math.cos(0.2), 0.0, -math.sin(0.2))),  # across it
+    ],
+)
+def test_the_start_orientation_follows_the_slope(heading, forward, left):
+    """On a plane rising 0.2 rad toward +x, the placed body's x axis points along the heading
+    tilted with the ground, and its y axis (left) likewise: the quaternion is the terrain's."""
+    emap = probe_terrains.slope(math.degrees(0.2))
+    x, y = emap.cell_to_world(*probe_terrains.centre_cell(emap))
+    start = place(emap, emap, CFG.robot, (x, y), heading, 0.0)
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, start.qpos[3:])
+    np.testing.assert_allclose(mat.reshape(3, 3)[:, 0], forward, atol=2e-3)
+    np.testing.assert_allclose(mat.reshape(3, 3)[:, 1], left, atol=2e-3)

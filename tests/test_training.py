@@ -1,6 +1,7 @@
 """Training: losses fall, resume is exact, foreign or corrupt checkpoints are refused."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from mtrmap.sim.plan import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
-from mtrmap.train.loop import TrainConfig
+from mtrmap.train.loop import TrainConfig, cosine_schedule
 from mtrmap.train.teacher import TeacherConfig, train_teacher
 
 TINY_TEACHER = UniTraTConfig(token_patch=5, embed_dim=32, mlp_dim=64, depth=1, heads=2)
@@ -34,6 +35,20 @@ def teacher_cfg(epochs=2, **train):
         model=TINY_TEACHER,
         train=TrainConfig(epochs=epochs, batch_size=32, lr=2e-3, lr_min=1e-4, **train),
     )
+
+
+def test_cosine_schedule_gives_the_closed_form_rates():
+    """The former hand-written schedule, lr_min + (lr - lr_min) (1 + cos(pi s / S)) / 2, at
+    every step s <= S: lr at the start, lr_min at the end."""
+    cfg = TrainConfig(lr=5e-4, lr_min=5e-6)
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    total = 37
+    sched = cosine_schedule(opt, cfg, total)
+    for s in range(total + 1):
+        expect = cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1 + math.cos(math.pi * s / total))
+        assert sched.get_last_lr()[0] == pytest.approx(expect, rel=1e-9, abs=1e-15), s
+        opt.step()
+        sched.step()
 
 
 def test_unitrat_shapes_for_both_tokenisations():

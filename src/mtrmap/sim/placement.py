@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from mtrmap.grid import ElevationMap
@@ -44,16 +45,6 @@ def rotation(yaw: float, pitch_up: float, roll: float) -> np.ndarray:
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     return rz @ ry @ rx
-
-
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) unit quaternion of a rotation matrix."""
-    w = math.sqrt(max(0.0, 1 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
-    x = math.copysign(math.sqrt(max(0.0, 1 + m[0, 0] - m[1, 1] - m[2, 2])) / 2, m[2, 1] - m[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1 - m[0, 0] + m[1, 1] - m[2, 2])) / 2, m[0, 2] - m[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1 - m[0, 0] - m[1, 1] + m[2, 2])) / 2, m[1, 0] - m[0, 1])
-    q = np.array([w, x, y, z])
-    return q / np.linalg.norm(q)
 
 
 def wheel_positions(robot: RobotSpec) -> np.ndarray:
@@ -100,7 +91,9 @@ def place(
     roll = math.atan2(left - right, robot.track_m)
     rot = rotation(heading_rad, pitch, roll)
     z = _lowest_base_height(fine, coarse, robot, base_xy, rot, wheels) + gap_m
-    qpos = np.concatenate([[base_xy[0], base_xy[1], z], matrix_to_quat(rot)])
+    quat = np.empty(4)  # (w, x, y, z), MuJoCo's free-joint order
+    mujoco.mju_mat2Quat(quat, rot.ravel())
+    qpos = np.concatenate([[base_xy[0], base_xy[1], z], quat])
     return Placement(qpos, near, far, centre, d)
 
 

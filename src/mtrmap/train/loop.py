@@ -71,6 +71,14 @@ class Task(Protocol):
     def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]: ...
 
 
+def cosine_schedule(opt: torch.optim.Optimizer, cfg: TrainConfig, total_steps: int):
+    """Cosine decay from ``cfg.lr`` to ``cfg.lr_min`` over ``total_steps`` optimiser steps
+    (torch's CosineAnnealingLR; the loop never steps past ``total_steps``)."""
+    return torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, T_max=max(total_steps, 1), eta_min=cfg.lr_min
+    )
+
+
 def distributed() -> tuple[int, int]:
     """(rank, world size), initialising torch.distributed when launched by torchrun."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -110,13 +118,7 @@ class Trainer:
             weight_decay=cfg.weight_decay,
         )
         self.steps_per_epoch = math.ceil(task.n_train / cfg.batch_size)
-        total = cfg.epochs * self.steps_per_epoch
-        ratio = cfg.lr_min / cfg.lr
-
-        def cosine(step: int) -> float:
-            return ratio + (1 - ratio) * 0.5 * (1 + math.cos(math.pi * min(step, total) / total))
-
-        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, cosine)
+        self.sched = cosine_schedule(self.opt, cfg, cfg.epochs * self.steps_per_epoch)
         self.step, self.best = 0, -math.inf
         self.select_metric = select_metric
         self._resume()
