@@ -148,7 +148,7 @@ def evaluate(
     if json_out:
         atomic_write_bytes(Path(json_out), (json.dumps(results, indent=2) + "\n").encode())
     if plot:
-        save_reliability_plot(results, Path(plot), f"{Path(data).name}, {split}")
+        save_reliability_plot(results, Path(plot), f"{data}, {split} split")
     return results
 
 
