@@ -1,22 +1,25 @@
 """Training: losses fall, resume is exact, foreign or corrupt checkpoints are refused."""
 
-import json
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from mtrmap.checkpoint import load_weights
+from mtrmap.checkpoint import load_weights, read_meta
+from mtrmap.data import Dataset
+from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
+from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.models.registry import load_model
-from mtrmap.models.unitrat import UniTraT, UniTraTConfig
+from mtrmap.models.unitrat import UniTraT, UniTraTConfig, predict_traversable
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.plan import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.loop import TrainConfig, cosine_schedule
+from mtrmap.train.metrics import binary_metrics
 from mtrmap.train.teacher import TeacherConfig, train_teacher
 
 TINY_TEACHER = UniTraTConfig(token_patch=5, embed_dim=32, mlp_dim=64, depth=1, heads=2)
@@ -60,13 +63,24 @@ def test_unitrat_shapes_for_both_tokenisations():
         UniTraTConfig(token_patch=4)
 
 
-def test_teacher_loss_falls_on_a_tiny_real_dataset(dataset, tmp_path):
-    train_teacher(dataset, tmp_path / "t", teacher_cfg(epochs=4))
-    rows = [json.loads(json.dumps(r)) for r in _csv(tmp_path / "t" / "log.csv")]
-    losses = np.array([float(r["loss"]) for r in rows])
-    first, last = losses[: len(losses) // 4].mean(), losses[-len(losses) // 4 :].mean()
-    assert last < first - 0.05, (first, last)
-    assert (tmp_path / "t" / "best" / "model.safetensors").is_file()
+@pytest.fixture(scope="module")
+def teacher(dataset, tmp_path_factory):
+    """A tiny teacher trained for 10 epochs (80 steps): the loss test's, and the one the
+    distillation test distils."""
+    run = tmp_path_factory.mktemp("teacher") / "t"
+    train_teacher(dataset, run, teacher_cfg(epochs=10))
+    return run
+
+
+def test_teacher_loss_falls_on_a_tiny_real_dataset(dataset, teacher):
+    first, last = first_and_last_quarter_loss(teacher / "log.csv")
+    labels = Dataset(dataset).samples("train")["label"]
+    share = (labels[labels >= 0] == 1).mean()
+    constant = -(share * np.log(share) + (1 - share) * np.log(1 - share))  # best constant's loss
+    assert last < 0.8 * first and last < 0.9 * constant, (first, last, constant)
+    truth, prob = held_out(teacher / "best", dataset)
+    assert auc(truth, prob) > 0.8  # any constant answer: 0.5
+    assert binary_metrics(truth, prob >= 0.5)["balanced_accuracy"] > 0.7
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_weights(dataset, tmp_path):
@@ -94,27 +108,70 @@ def test_checkpoint_from_another_config_or_corrupt_file_is_refused(dataset, tmp_
         load_model(run / "best")
 
 
-def test_distillation_loss_falls_and_student_scores(dataset, tmp_path):
-    train_teacher(dataset, tmp_path / "t", teacher_cfg(epochs=3))
+def test_distillation_loss_falls_and_student_scores(dataset, teacher, tmp_path):
     cfg = StudentConfig(
-        train=TrainConfig(epochs=4, batch_size=32, lr=2e-3, lr_min=1e-4), crops_per_tile=20
+        train=TrainConfig(epochs=8, batch_size=8, lr=3e-3, lr_min=1.5e-4), crops_per_tile=40
     )
-    distill(dataset, tmp_path / "t" / "best", tmp_path / "s", cfg)
-    losses = np.array([float(r["loss"]) for r in _csv(tmp_path / "s" / "log.csv")])
-    assert losses[-len(losses) // 4 :].mean() < losses[: len(losses) // 4].mean()
+    distill(dataset, teacher / "best", tmp_path / "s", cfg)
+    first, last = first_and_last_quarter_loss(tmp_path / "s" / "log.csv")
+    assert last < 0.75 * first, (first, last)
     assert len(list((tmp_path / "s" / "soft_labels").glob("chunk_*.npy"))) >= 1
+    # Scored by ranking, on the last weights: after 80 steps the student ranks held-out samples
+    # almost as well as its teacher, but its P(traversable) still sits below 0.5 nearly
+    # everywhere, so thresholded scores (and the best/ they select) stay near chance.
+    truth, prob = held_out(tmp_path / "s" / "last", dataset)
+    assert auc(truth, prob) > max(0.8, auc(*held_out(teacher / "best", dataset)) - 0.1)
     from mtrmap.workflows.evaluate import evaluate
 
     results = evaluate(
         tmp_path / "s" / "best",
         dataset,
         "test",
-        teacher=tmp_path / "t" / "best",
+        teacher=teacher / "best",
         baseline_fit=dataset,
     )
     assert {"teacher", "student", "geometric"} <= set(results)
     assert results["student"]["n_samples"] == results["geometric"]["n_samples"] > 0
-    assert 0 <= results["student"]["balanced_accuracy"] <= 1
+
+
+def first_and_last_quarter_loss(log_csv) -> tuple[float, float]:
+    """Mean training loss over the first and the last quarter of the logged steps."""
+    losses = np.array([float(r["loss"]) for r in _csv(log_csv)])
+    quarter = max(len(losses) // 4, 1)
+    return float(losses[:quarter].mean()), float(losses[-quarter:].mean())
+
+
+def held_out(run, data) -> tuple[np.ndarray, np.ndarray]:
+    """(traversable (N,) bool, P(traversable) (N,)) of a checkpoint on the val and test samples,
+    tiles it never saw: a teacher on its patches, a student through its MTrMap of each tile."""
+    ds = Dataset(data)
+    if read_meta(run)["kind"] == "teacher":
+        model = load_model(run)
+        parts = [split_patches(ds, s, model.cfg.patch_cells, ds.robot()) for s in ("val", "test")]
+        truth = np.concatenate([trav for _, trav, _ in parts])
+        prob = predict_traversable(model, np.concatenate([x for x, _, _ in parts]), "cpu")
+        return truth, prob
+    mapper = MTrMapper.from_checkpoint(run)
+    truth, prob = [], []
+    for split in ("val", "test"):
+        s = ds.samples(split)
+        s = {k: v[s["label"] >= 0] for k, v in s.items()}
+        for tile in np.unique(s["tile_index"]):
+            at = s["tile_index"] == tile
+            trav = mapper(ds.tile(int(tile))[0]).trav
+            prob.append(trav[s["direction"][at].astype(int), s["row"][at], s["col"][at]])
+            truth.append(s["label"][at] == 1)
+    truth, prob = np.concatenate(truth), np.concatenate(prob)
+    assert np.isfinite(prob).all(), "held-out samples lie 1.2 m inside their tiles: all mapped"
+    return truth, prob
+
+
+def auc(truth: np.ndarray, prob: np.ndarray) -> float:
+    """Area under the ROC curve: the chance that a traversable sample gets a higher P than a
+    non-traversable one (0.5 for any constant answer; blind to where the 0.5 threshold falls)."""
+    from scipy.stats import mannwhitneyu
+
+    return float(mannwhitneyu(prob[truth], prob[~truth]).statistic / (truth.sum() * (~truth).sum()))
 
 
 def _csv(path):
