@@ -6,7 +6,7 @@ import pytest
 from conftest import REAL_FILES
 from mtrmap.errors import MissingArgumentError, MtrmapError, UnknownFormatError
 from mtrmap.grid import ElevationMap
-from mtrmap.io import load_elevation, save_elevation
+from mtrmap.io import is_mtrmap_file, load_elevation, save_elevation
 from mtrmap.io.gridmap import (
     _typestore,
     gridmap_to_elevation,
@@ -284,3 +284,32 @@ def test_rda_matches_its_converted_npz(real_data):
 def test_copying_a_ros2_bag_folder_keeps_it_readable(real_data, tmp_path):
     shutil.copytree(real_data / "grid_map/grid_map_bag_ros2", tmp_path / "bag")
     assert load_elevation(tmp_path / "bag" / "grid_map_bag.db3").shape == (120, 40)
+
+
+@pytest.mark.parametrize(
+    "content", [b"", b"this is no zip archive" * 5, b"PK\x03\x04 truncated zip"]
+)
+def test_a_damaged_npz_is_no_mtrmap_file(tmp_path, content):
+    (tmp_path / "m.npz").write_bytes(content)
+    assert is_mtrmap_file(tmp_path / "m.npz") is False
+
+
+def test_mtrmap_files_are_told_from_elevation_npz_and_npy(tmp_path):
+    np.savez(tmp_path / "mtr.npz", trav=np.zeros((8, 2, 2)), resolution=0.04)
+    save_elevation(ElevationMap.from_array(np.zeros((3, 3)), 0.04), tmp_path / "elev.npz")
+    with open(tmp_path / "array.npz", "wb") as f:  # a .npy array under an .npz name
+        np.save(f, np.zeros(3))
+    assert is_mtrmap_file(tmp_path / "mtr.npz")
+    assert not is_mtrmap_file(tmp_path / "elev.npz")
+    assert not is_mtrmap_file(tmp_path / "array.npz")
+
+
+def test_a_bug_while_probing_an_npz_is_not_swallowed(tmp_path, monkeypatch):
+    np.savez(tmp_path / "mtr.npz", trav=np.zeros((8, 2, 2)))
+
+    def buggy(*args, **kwargs):
+        raise TypeError("a bug, not a damaged file")
+
+    monkeypatch.setattr(np, "load", buggy)
+    with pytest.raises(TypeError, match="a bug"):
+        is_mtrmap_file(tmp_path / "mtr.npz")

@@ -138,3 +138,70 @@ def test_map_command_on_every_real_file(real_data, student, tmp_path, name):
         known = np.isfinite(trav)
         assert (known == known[0]).all()  # a cell is known in all 8 directions or in none
         assert ((trav[known] >= 0) & (trav[known] <= 1)).all()
+
+
+def _fresh_student(folder):
+    """A copy of a random-weight student checkpoint, without any exported ONNX file."""
+    torch.manual_seed(0)
+    cfg = MultiTCNNConfig(width=8)
+    meta = {"kind": "student", "model": to_dict(cfg), "resolution": 0.04}
+    save_checkpoint(folder / "student", MultiTCNN(cfg), meta)
+    return folder / "student"
+
+
+def test_onnx_export_beyond_its_bound_is_refused_and_not_written(tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    from mtrmap.mapping import export
+
+    path, diff = export.export_onnx(_fresh_student(tmp_path))
+    assert path.is_file() and diff <= export.MAX_LOGIT_DIFFERENCE
+    path.unlink()
+    for wrong in (1e-2, float("nan")):
+        monkeypatch.setattr(export, "max_difference", lambda *args, d=wrong: d)
+        with pytest.raises(MtrmapError, match="differs from PyTorch by"):
+            export.export_onnx(tmp_path / "student")
+        assert sorted(p.name for p in (tmp_path / "student").iterdir()) == [
+            "checkpoint.json",
+            "model.safetensors",
+        ]
+
+
+def test_onnx_session_of_a_read_only_checkpoint_leaves_no_temporary_folder(tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    import tempfile
+
+    from mtrmap.mapping import export
+
+    student = _fresh_student(tmp_path)
+    real = export.export_onnx
+
+    def read_only(checkpoint, path=None, **kw):  # the shipped model's folder is read-only
+        if path is None:
+            raise PermissionError(f"{checkpoint} is read-only")
+        return real(checkpoint, path, **kw)
+
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(export, "export_onnx", read_only)
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    session = export.onnx_session(student)
+    heights = np.zeros((1, 60, 60), np.float32)
+    assert session.run(None, {"heights": heights})[0].shape == (1, 16, 16, 16)
+    assert list(scratch.iterdir()) == [] and not (student / export.ONNX_NAME).exists()
+
+
+def test_mapper_threads_apply_only_while_it_maps(student):
+    before = torch.get_num_threads()
+    wanted = 1 if before != 1 else 2
+    mapper = MTrMapper.from_checkpoint(student, threads=wanted, precision="fp32")
+    assert torch.get_num_threads() == before  # constructing a mapper changes nothing
+    seen = []
+    model = mapper.model
+
+    def forward(x):
+        seen.append(torch.get_num_threads())
+        return model(x)
+
+    mapper.model = forward
+    mapper(flat_map())
+    assert seen == [wanted] and torch.get_num_threads() == before

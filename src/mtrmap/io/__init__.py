@@ -17,6 +17,7 @@ ROS 2 bag directory    as ROS 1                                    :mod:`mtrmap.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -129,10 +130,13 @@ def is_mtrmap_file(path: str | Path) -> bool:
     if path.suffix.lower() != ".npz" or not path.is_file():
         return False
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return "trav" in data.files
-    except Exception:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile):  # not a readable npz archive
         return False
+    if not isinstance(data, np.lib.npyio.NpzFile):  # a .npy array saved under .npz
+        return False
+    with data:
+        return "trav" in data.files
 
 
 def load_mtrmap(path: str | Path) -> MTrMap:

@@ -17,6 +17,7 @@ So ``heights = unwrapped[::-1, ::-1].T`` (row = +y, col = +x) and
 from __future__ import annotations
 
 import shutil
+import struct
 import tempfile
 from pathlib import Path
 
@@ -66,6 +67,28 @@ def _open_reader(path: Path):
     return AnyReader([bag], default_typestore=_typestore())
 
 
+def _damaged_bag_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags raises for a damaged or foreign bag: its reader, typesystem and
+    deserialisation errors, and the plain ones its parsers let through on garbage (measured
+    by corrupting real ROS 1 and ROS 2 bags)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+    from rosbags.serde import SerdeError
+
+    return (
+        AnyReaderError,
+        Ros1ReaderError,
+        Ros2ReaderError,
+        SerdeError,
+        ValueError,
+        LookupError,
+        EOFError,
+        OSError,
+        struct.error,
+    )
+
+
 def read_gridmap_message(path: Path, topic: str | None = None, index: int = 0):
     """The ``index``-th GridMap message on ``topic`` (the only GridMap topic if omitted)."""
     try:
@@ -89,9 +112,7 @@ def read_gridmap_message(path: Path, topic: str | None = None, index: int = 0):
                 if n == index:
                     return reader.deserialize(raw, conn.msgtype)
             count = sum(c.msgcount for c in conns)
-    except MtrmapError:
-        raise
-    except Exception as err:  # rosbags raises many types for a damaged or foreign file
+    except _damaged_bag_errors() as err:
         raise MtrmapError(
             f"{path} could not be read as a ROS bag ({type(err).__name__}: {err})"
         ) from err

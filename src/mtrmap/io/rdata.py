@@ -6,6 +6,8 @@ grid size in its S4 slots; rows are flipped into mtrmap's row = +y order.
 
 from __future__ import annotations
 
+import lzma
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +16,27 @@ from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.io.npz import check_resolution
 
+# What rdata's parser raises on damaged or foreign files (measured by truncating, flipping and
+# inserting bytes in real .rda files): unknown formats or versions (NotImplementedError), bad
+# values and text (ValueError, UnicodeDecodeError), short data (IndexError, EOFError), its own
+# assertions, and compression errors (OSError, zlib.error, lzma.LZMAError).
+FOREIGN_DATA_ERRORS = (
+    NotImplementedError,
+    ValueError,
+    LookupError,
+    EOFError,
+    AssertionError,
+    OSError,
+    zlib.error,
+    lzma.LZMAError,
+)
+
 
 def _tag_name(tag) -> str:
     """The name of a pairlist tag (a symbol, possibly stored as a back-reference)."""
     if tag.info.type.name == "REF":
         tag = tag.referenced_object
-    return tag.value.value.decode()
+    return tag.value.value.decode(errors="replace")  # a damaged name still names an object
 
 
 def _pairlist(node) -> dict:
@@ -49,8 +66,10 @@ def read_rdata(
 
     try:
         parsed = rdata.parser.parse_file(path)
-    except Exception as err:  # rdata raises a variety of types on foreign data
-        raise MtrmapError(f"{path} is not a readable R data file ({err})") from err
+    except FOREIGN_DATA_ERRORS as err:
+        raise MtrmapError(
+            f"{path} is not a readable R data file ({type(err).__name__}: {err})"
+        ) from err
     objects = _pairlist(parsed.object)
     if layer is None and len(objects) != 1:
         raise MtrmapError(f"{path} holds objects {sorted(objects)}: pass layer=NAME (--layer)")

@@ -1,54 +1,78 @@
 """ONNX export of the student with dynamic height and width, and an ONNX Runtime session.
 
 ONNX Runtime is an optional extra (``pip install 'mtrmap[onnx]'``). The exported file sits in
-the checkpoint folder as ``student.onnx`` and is checked against PyTorch on export.
+the checkpoint folder as ``student.onnx``; it is written only if ONNX Runtime's logits match
+PyTorch's to within :data:`MAX_LOGIT_DIFFERENCE` on a random map.
 """
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from mtrmap.errors import missing_extra
+from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import atomic_path
+from mtrmap.models.registry import load_model
 
 ONNX_NAME = "student.onnx"
+MAX_LOGIT_DIFFERENCE = 1e-4  # largest |ONNX Runtime - PyTorch fp32| logit an export may have
 
 
 def export_onnx(
-    checkpoint: Path, path: Path | None = None, check_shape=(120, 150)
+    checkpoint: Path,
+    path: Path | None = None,
+    check_shape=(120, 150),
+    max_logit_difference: float = MAX_LOGIT_DIFFERENCE,
 ) -> tuple[Path, float]:
-    """Export the student at ``checkpoint`` to ONNX; returns (path, max |onnx - torch| logit)."""
-    from mtrmap.models.registry import load_model
+    """Export the student at ``checkpoint`` to ONNX; returns (path, max |onnx - torch| logit).
 
+    Raises:
+        MtrmapError: when onnx / onnxruntime are missing, or when the exported model's logits
+            differ from PyTorch's by more than ``max_logit_difference`` on a random
+            ``check_shape`` map (then no file is written).
+    """
     try:
         import onnx  # noqa: F401
     except ImportError as err:
         raise missing_extra("onnx", "onnx") from err
     model = load_model(checkpoint, "cpu")
     path = Path(path or Path(checkpoint) / ONNX_NAME)
-    export_model(model, path)
     x = (np.random.default_rng(0).normal(size=(1, *check_shape)) * 0.1).astype(np.float32)
-    diff = max_difference(model, path, x)
+    with atomic_path(path) as tmp:
+        write_onnx(model, tmp)
+        diff = max_difference(model, tmp, x)
+        if not diff <= max_logit_difference:  # NaN fails too
+            raise MtrmapError(
+                f"the ONNX export of {checkpoint} differs from PyTorch by {diff:.2e} in a logit "
+                f"(bound {max_logit_difference:.0e}), so it was not written: a bug of the "
+                "exporter or of this ONNX Runtime version; map with --backend torch meanwhile"
+            )
     return path, diff
 
 
 def export_model(model: torch.nn.Module, path: Path) -> None:
-    """Write ``model`` (a MultiTCNN) to ``path`` as ONNX, dynamic height and width, atomically."""
-    dummy = torch.zeros(1, 64, 64)
+    """Write ``model`` (a MultiTCNN) to ``path`` as ONNX, dynamic height and width, atomically
+    (unchecked: :func:`export_onnx` checks an export against PyTorch)."""
     with atomic_path(Path(path)) as tmp:
-        torch.onnx.export(
-            model,
-            (dummy,),
-            str(tmp),
-            input_names=["heights"],
-            output_names=["logits"],
-            dynamic_axes={"heights": {1: "height", 2: "width"}, "logits": {2: "out_h", 3: "out_w"}},
-            opset_version=17,
-            dynamo=False,
-        )
+        write_onnx(model, tmp)
+
+
+def write_onnx(model: torch.nn.Module, path: Path) -> None:
+    """``torch.onnx.export`` of a student with dynamic height and width (opset 17)."""
+    dummy = torch.zeros(1, 64, 64)
+    torch.onnx.export(
+        model,
+        (dummy,),
+        str(path),
+        input_names=["heights"],
+        output_names=["logits"],
+        dynamic_axes={"heights": {1: "height", 2: "width"}, "logits": {2: "out_h", 3: "out_w"}},
+        opset_version=17,
+        dynamo=False,
+    )
 
 
 def max_difference(model: torch.nn.Module, onnx_path: Path, heights: np.ndarray) -> float:
@@ -76,11 +100,12 @@ def session_from_file(onnx_path: Path, threads: int = 0):
 def onnx_session(checkpoint: Path, threads: int = 0):
     """An ONNX Runtime session of the checkpoint's student, exporting it first if needed."""
     path = Path(checkpoint) / ONNX_NAME
-    if not path.is_file():
-        try:
-            path, _ = export_onnx(checkpoint)
-        except OSError:  # a read-only checkpoint (the shipped one): export to a temp folder
-            import tempfile
-
-            path, _ = export_onnx(checkpoint, Path(tempfile.mkdtemp()) / ONNX_NAME)
+    if path.is_file():
+        return session_from_file(path, threads)
+    try:
+        path, _ = export_onnx(checkpoint)
+    except OSError:  # a read-only checkpoint (the shipped one): export to a temp folder
+        with tempfile.TemporaryDirectory(prefix="mtrmap-onnx-") as tmp:
+            path, _ = export_onnx(checkpoint, Path(tmp) / ONNX_NAME)
+            return session_from_file(path, threads)  # the session holds the model in memory
     return session_from_file(path, threads)

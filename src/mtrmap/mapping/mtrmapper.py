@@ -11,6 +11,8 @@ inference, and the result's ``filled`` layer marks them.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +22,13 @@ from scipy import ndimage
 
 from mtrmap.checkpoint import read_meta
 from mtrmap.errors import MtrmapError
-from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.fsutil import save_npz
+from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
+from mtrmap.mapping.export import onnx_session
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.models.registry import load_model
+from mtrmap.pretrained import pretrained_student
 
 HALF = RECEPTIVE_FIELD // 2
 
@@ -76,8 +81,29 @@ def bf16_is_fast(device: str | torch.device) -> bool:
     return native_bf16()
 
 
+@contextlib.contextmanager
+def torch_threads(threads: int) -> Iterator[None]:
+    """Run the block with ``threads`` torch intra-op threads and restore the process's count
+    afterwards; 0 leaves torch's setting alone."""
+    before = torch.get_num_threads()
+    if not threads or threads == before:
+        yield
+        return
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 class MTrMapper:
-    """Load a student once, generate MTrMaps many times (PyTorch or ONNX Runtime backend)."""
+    """Load a student once, generate MTrMaps many times (PyTorch or ONNX Runtime backend).
+
+    ``threads``: CPU threads for inference, 0 (the default) = whatever the process uses. A
+    mapper never changes the process's thread count: with the torch backend the count is set
+    only while a map is computed and restored afterwards (:func:`torch_threads`); with ONNX
+    Runtime it is the session's own setting.
+    """
 
     def __init__(
         self,
@@ -96,8 +122,7 @@ class MTrMapper:
         self.backend = "onnx" if onnx_session is not None else "torch"
         self.model, self.resolution, self.model_id = model, float(resolution), model_id
         self.device, self.session, self.precision = torch.device(device), onnx_session, precision
-        if threads:
-            torch.set_num_threads(threads)
+        self.threads = threads
 
     @classmethod
     def from_checkpoint(
@@ -115,6 +140,8 @@ class MTrMapper:
                 precision that agree with PyTorch fp32 on this machine, measured once and
                 cached (``mtrmap.mapping.backend``); with a precision other than "auto" it
                 means PyTorch at that precision.
+            threads: CPU threads for inference (0 = the process's setting); see the class
+                docstring: it is never changed for the whole process.
             precision: "fp32", "bf16" (torch backend: bf16 convolutions, fp32 encoding) or
                 "auto": bf16 where the hardware runs it natively (AMX / AVX-512 BF16 CPUs,
                 CUDA), else fp32. bf16 scored the same test accuracy as fp32 (README).
@@ -136,8 +163,6 @@ class MTrMapper:
         model_id = f"{path.name}:{meta.get('teacher_sha256', '')[:8]}"
         session = None
         if backend == "onnx":
-            from mtrmap.mapping.export import onnx_session
-
             session = onnx_session(path, threads=threads)
         elif backend != "torch":
             raise MtrmapError(f"unknown backend {backend!r}; use torch, onnx or auto")
@@ -148,8 +173,6 @@ class MTrMapper:
         cls, device: str = "cpu", backend: str = "torch", threads: int = 0, precision: str = "auto"
     ) -> MTrMapper:
         """The student shipped with mtrmap (see the model card)."""
-        from mtrmap.pretrained import pretrained_student
-
         return cls.from_checkpoint(pretrained_student(), device, backend, threads, precision)
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
@@ -158,7 +181,8 @@ class MTrMapper:
         if self.session is not None:
             return self.session.run(None, {"heights": x})[0][0]
         bf16 = self.precision == "bf16"
-        with torch.no_grad(), torch.autocast(self.device.type, torch.bfloat16, enabled=bf16):
+        autocast = torch.autocast(self.device.type, torch.bfloat16, enabled=bf16)
+        with torch_threads(self.threads), torch.no_grad(), autocast:
             return self.model(torch.from_numpy(x).to(self.device)).float().cpu().numpy()[0]
 
     def probabilities(self, heights: np.ndarray) -> np.ndarray:
@@ -220,9 +244,6 @@ class MTrMapper:
 def save_mtrmap(result: MapResult, path: str | Path) -> None:
     """Write OUT.npz: trav (8, H, W), resolution, origin, headings_rad, channel names, model_id,
     filled (H, W)."""
-    from mtrmap.fsutil import save_npz
-    from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD
-
     m = result.mtrmap
     save_npz(
         path,

@@ -13,6 +13,7 @@ CKPT/
 from __future__ import annotations
 
 import json
+import pickle
 import shutil
 import tempfile
 from pathlib import Path
@@ -23,6 +24,19 @@ from safetensors.torch import save_file
 from mtrmap import __version__
 from mtrmap.checkpoint import META, STATE, WEIGHTS
 from mtrmap.errors import MtrmapError
+
+# What torch.load(weights_only=True) raises for a damaged or foreign state.pt: RuntimeError (the
+# zip reader: truncated, not a zip), EOFError (empty), pickle.UnpicklingError (garbage, or
+# objects the safe unpickler refuses), KeyError / UnicodeDecodeError (garbage read as a legacy
+# pickle), OSError (unreadable). Anything else is a bug and keeps its traceback.
+DAMAGED_STATE_ERRORS = (
+    RuntimeError,
+    EOFError,
+    pickle.UnpicklingError,
+    KeyError,
+    UnicodeDecodeError,
+    OSError,
+)
 
 
 def save_checkpoint(
@@ -58,5 +72,8 @@ def load_state(path: Path) -> dict | None:
         return None
     try:
         return torch.load(state_path, weights_only=True)
-    except Exception as err:  # torch raises several types for a damaged file
-        raise MtrmapError(f"{state_path} is corrupt ({err})") from err
+    except DAMAGED_STATE_ERRORS as err:
+        raise MtrmapError(
+            f"{state_path} is corrupt ({type(err).__name__}: {err}); resume from another "
+            "checkpoint or start the run in a new --out"
+        ) from err
