@@ -1,5 +1,10 @@
 """The ``mtrmap`` command line: thin wrappers that parse arguments into configs and call the
-library. Every command prints one line and exits 2 on bad input (:class:`MtrmapError`)."""
+library. Every command prints one line and exits 2 on bad input (:class:`MtrmapError`).
+
+Each command imports the library inside its function: that keeps ``mtrmap --help`` and argument
+errors instant (about 0.3 s) instead of paying torch, MuJoCo and matplotlib (several seconds)
+up front. These lazy imports are for start-up time only; nothing in the
+library imports the CLI."""
 
 from __future__ import annotations
 
