@@ -36,13 +36,13 @@ from mtrmap.data.patches import uni_patches
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_path, atomic_write_bytes
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
-from mtrmap.mapping.patch_predict import crops_for, student_probabilities
 from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
     MultiTCNN,
     MultiTCNNConfig,
     direction_log_probs,
 )
+from mtrmap.models.patch_predict import crops_for, student_probabilities
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
