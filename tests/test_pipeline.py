@@ -7,6 +7,8 @@ import pytest
 import torch
 
 from mtrmap.models.registry import load_model
+from mtrmap.workflows.bench import format_bench
+from mtrmap.workflows.evaluate import evaluate
 from mtrmap.workflows.pipeline import pipeline_config, run_pipeline
 
 
@@ -17,15 +19,41 @@ def finished(tmp_path_factory):
     return out
 
 
+MODELS = ("teacher", "student", "geometric")
+
+
 def test_tiny_pipeline_writes_report_models_and_figures(finished):
     report = json.loads((finished / "report.json").read_text())
     for split in ("val", "test"):
-        assert {"teacher", "student", "geometric"} <= set(report[split])
-        for name in ("teacher", "student", "geometric"):
-            assert 0 <= report[split][name]["balanced_accuracy"] <= 1
+        assert set(MODELS) <= set(report[split])
+        saved = json.loads((finished / f"eval_{split}.json").read_text())
+        assert json.dumps(report[split], sort_keys=True) == json.dumps(saved, sort_keys=True)
+        # the tiny teacher and the fitted baseline clearly beat any constant answer (0.5); the
+        # tiny student trains 6 steps and is not held to it (distillation: test_training.py)
+        for name in ("teacher", "geometric"):
+            assert report[split][name]["balanced_accuracy"] > 0.7, (split, name)
+    again = evaluate(finished / "student" / "best", finished / "data", "test")
+    for name in MODELS:  # the report's figures are those of the models in the run folder
+        for key in ("n_samples", "accuracy", "balanced_accuracy"):
+            assert again[name][key] == pytest.approx(report["test"][name][key]), (name, key)
     assert set(report["bench"]["student_fps"]) == {"10", "15", "20"}
-    assert (finished / "report.md").read_text().count("|") > 20
+    markdown = (finished / "report.md").read_text()
+    rows = {cells[0]: cells for cells in _table_rows(markdown)}
+    for name in MODELS:  # accuracy table: val / test, %, from report.json
+        val, test = report["val"][name], report["test"][name]
+        for key in ("accuracy", "balanced_accuracy"):
+            assert f"{100 * val[key]:.2f} / {100 * test[key]:.2f}" in rows[name], (name, key)
+    assert format_bench(report["bench"]) in markdown
     assert (finished / "figures" / "showcase_mtrmap.png").stat().st_size > 20_000
+
+
+def _table_rows(markdown: str) -> list[list[str]]:
+    """The cells of every Markdown table row."""
+    return [
+        [cell.strip() for cell in line.strip().strip("|").split("|")]
+        for line in markdown.splitlines()
+        if line.startswith("|")
+    ]
 
 
 def test_interrupted_pipeline_resumes_to_the_same_model(finished, tmp_path):
