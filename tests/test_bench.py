@@ -61,17 +61,22 @@ def test_lidar_leaves_a_blind_zone_rings_and_a_shadow_behind_a_wall():
 
 def test_backend_choice_is_correct_fastest_and_cached(tmp_path, monkeypatch):
     from mtrmap.mapping import backend
+    from mtrmap.mapping.mtrmapper import MTrMapper
     from mtrmap.pretrained import pretrained_student
 
     monkeypatch.setenv("MTRMAP_CACHE_DIR", str(tmp_path))
-    choice = backend.choose_backend(pretrained_student())
-    assert f"{choice.backend}-{choice.precision}" == max(choice.fps, key=choice.fps.get)
-    assert "torch-fp32" in choice.fps  # the reference is always a candidate
+    mapper = MTrMapper.from_checkpoint(pretrained_student(), backend="auto")
     cached = list((tmp_path / "backend").glob("*.json"))
-    assert len(cached) == 1 and json.loads(cached[0].read_text())["backend"] == choice.backend
+    assert len(cached) == 1
+    choice = json.loads(cached[0].read_text())
+    assert "torch-fp32" in choice["fps"]  # the reference is always a candidate
+    fastest = max(choice["fps"], key=choice["fps"].get)
+    assert f"{mapper.backend}-{mapper.precision}" == fastest
+    assert (mapper.precision == "bf16") <= native_bf16()  # never emulated bf16
 
     def no_measuring(*_args):
         raise AssertionError("the cached choice should be used")
 
     monkeypatch.setattr(backend, "_measure", no_measuring)
-    assert backend.choose_backend(pretrained_student()) == choice
+    again = MTrMapper.from_checkpoint(pretrained_student(), backend="auto")
+    assert (again.backend, again.precision) == (mapper.backend, mapper.precision)

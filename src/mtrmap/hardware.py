@@ -14,6 +14,7 @@ import time
 from functools import cache
 
 import numpy as np
+import torch
 
 # /proc/cpuinfo flag -> the name we report. Ordered from the oldest ISA to the newest.
 ISA_FLAGS = {
@@ -119,8 +120,6 @@ def peak_gflops(repeats: int = 5) -> dict[str, float]:
     ``conv3x3_w16``: a dense 16 -> 16 channel 3 x 3 convolution over a 500 x 500 map in
     channels-last layout, the student's own layer shape. Medians of ``repeats`` runs.
     """
-    import torch
-
     a = torch.randn(2048, 2048)
     b = torch.randn(2048, 2048)
     with torch.no_grad():

@@ -13,20 +13,26 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter
 
 from mtrmap.checkpoint import WEIGHTS
-from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
-from mtrmap.hardware import _median_seconds, machine, native_bf16, onnxruntime_version
+from mtrmap.hardware import _median_seconds, machine, onnxruntime_version
 
 ONNX_MAX_DP = 1e-3
 BF16_MAX_DP = 0.1
 BF16_MIN_AGREE = 0.99
+
+
+class Mapper(Protocol):
+    def probabilities(self, heights: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -40,8 +46,14 @@ class BackendChoice:
     rejected: dict
 
 
-def choose_backend(path: Path, device: str = "cpu", threads: int = 0) -> BackendChoice:
-    """The fastest correct (backend, precision) for the student checkpoint at ``path``."""
+def choose_backend(
+    path: Path, device: str, threads: int, candidates: Callable[[], dict[str, Mapper]]
+) -> BackendChoice:
+    """The fastest correct (backend, precision) for the student checkpoint at ``path``.
+
+    ``candidates()`` builds {"torch-fp32": mapper, ...} (called only when the choice is not
+    cached); each mapper's ``probabilities((H, W) heights) -> (8, H-44, W-44)`` is checked
+    against "torch-fp32" and timed."""
     if torch.device(device).type != "cpu":
         bf16 = torch.device(device).type == "cuda" and torch.cuda.is_bf16_supported()
         return BackendChoice("torch", "bf16" if bf16 else "fp32", {}, {})
@@ -51,7 +63,7 @@ def choose_backend(path: Path, device: str = "cpu", threads: int = 0) -> Backend
             return BackendChoice(**json.loads(cache.read_text()))
         except (json.JSONDecodeError, TypeError):
             pass  # an unreadable cache entry is measured again and rewritten
-    choice = _measure(path, threads)
+    choice = _measure(candidates())
     try:
         atomic_write_bytes(cache, (json.dumps(asdict(choice), indent=2) + "\n").encode())
     except OSError:
@@ -71,31 +83,15 @@ def _key(path: Path, threads: int) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:20]
 
 
-def _candidates(path: Path, threads: int) -> dict:
-    from mtrmap.mapping.mtrmapper import MTrMapper
-
-    out = {"torch-fp32": MTrMapper.from_checkpoint(path, backend="torch", precision="fp32")}
-    if native_bf16():
-        out["torch-bf16"] = MTrMapper.from_checkpoint(path, backend="torch", precision="bf16")
-    try:
-        out["onnx-fp32"] = MTrMapper.from_checkpoint(path, backend="onnx", threads=threads)
-    except MtrmapError:
-        pass  # ONNX Runtime not installed: not a candidate
-    return out
-
-
 def _check_map(side: int) -> np.ndarray:
     """A fixed smooth terrain with steps: what the check and the timing run on."""
-    from scipy.ndimage import gaussian_filter
-
     rng = np.random.default_rng(0)
     h = gaussian_filter(rng.normal(size=(side, side)), 6) * 3.0
     h += 0.15 * (np.arange(side)[None, :] > side // 2)  # a 15 cm step
     return h.astype(np.float32)
 
 
-def _measure(path: Path, threads: int) -> BackendChoice:
-    mappers = _candidates(path, threads)
+def _measure(mappers: dict[str, Mapper]) -> BackendChoice:
     check = _check_map(160)
     ref = mappers["torch-fp32"].probabilities(check)
     fps, rejected = {}, {}

@@ -25,6 +25,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import save_npz
 from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
+from mtrmap.mapping.backend import choose_backend
 from mtrmap.mapping.export import onnx_session
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.models.registry import load_model
@@ -153,9 +154,7 @@ class MTrMapper:
                 f"{path} is a {meta.get('kind')!r} checkpoint; mapping needs a student"
             )
         if backend == "auto" and precision == "auto":
-            from mtrmap.mapping.backend import choose_backend
-
-            choice = choose_backend(path, device, threads)
+            choice = choose_backend(path, device, threads, lambda: cls._candidates(path, threads))
             backend, precision = choice.backend, choice.precision
         elif backend == "auto":  # a precision was asked for: only PyTorch has both
             backend = "torch"
@@ -167,6 +166,19 @@ class MTrMapper:
         elif backend != "torch":
             raise MtrmapError(f"unknown backend {backend!r}; use torch, onnx or auto")
         return cls(model, meta["resolution"], model_id, device, session, threads, precision)
+
+    @classmethod
+    def _candidates(cls, path: Path, threads: int) -> dict[str, MTrMapper]:
+        """The CPU mappers ``backend="auto"`` chooses from: torch fp32, torch bf16 where bf16
+        is native, ONNX Runtime where installed."""
+        out = {"torch-fp32": cls.from_checkpoint(path, backend="torch", precision="fp32")}
+        if native_bf16():
+            out["torch-bf16"] = cls.from_checkpoint(path, backend="torch", precision="bf16")
+        try:
+            out["onnx-fp32"] = cls.from_checkpoint(path, backend="onnx", threads=threads)
+        except MtrmapError:
+            pass  # ONNX Runtime not installed: not a candidate
+        return out
 
     @classmethod
     def from_pretrained(
