@@ -198,8 +198,13 @@ def test_evaluate_reports_calibration_and_draws_the_reliability_diagram(
     results = evaluate(shipped_copy[0], test_only, "test", plot=plot)
     for name in ("teacher", "student"):
         cal = results[name]["calibration"]
-        assert sum(b["count"] for b in cal["bins"]) == results["samples_scored"]
-        assert 0 <= cal["ece"] <= 1
+        n = results["samples_scored"]
+        assert sum(b["count"] for b in cal["bins"]) == n
+        # the ECE is the count-weighted gap of the bins it reports
+        gaps = sum(
+            b["count"] / n * abs(b["observed"] - b["mean_p"]) for b in cal["bins"] if b["count"]
+        )
+        assert cal["ece"] == pytest.approx(gaps, abs=1e-9)
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
