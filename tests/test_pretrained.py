@@ -66,15 +66,16 @@ def test_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
 
 DIAGONAL_GAP = pytest.mark.xfail(
     strict=True,
-    reason="known gap of the shipped student (README, Limitations): on a diagonal path under "
-    "0.8 m wide it gives ~0.4 for one of the two lengthwise headings, where the teacher and the "
-    "simulation say traversable; strict, so a fixed model turns this into a failure to remove",
+    reason="known gap of the shipped student (README, Limitations): on a 0.68 m diagonal path "
+    "it gets both lengthwise headings right but gives 0.59 for one crossways heading (135 deg), "
+    "where the teacher and the simulation say not traversable; strict, so a fixed model turns "
+    "this into a failure to remove",
 )
 
 
 @pytest.mark.parametrize(
     "width_cells",
-    [pytest.param(17, marks=DIAGONAL_GAP), pytest.param(19, marks=DIAGONAL_GAP), 21, 25],
+    [pytest.param(17, marks=DIAGONAL_GAP), 19, 21, 25],
 )
 def test_diagonal_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
     emap = probe_terrains.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4)

@@ -2,14 +2,16 @@
 # The cells where the robot fits on a path lengthwise only are the rarest pattern of a uniform
 # tile, and the shipped model must get them right (tests/test_pretrained.py): narrow paths weigh
 # double among terrain blocks and four times among distillation crops, and the distillation loss
-# balances the teacher's 8-direction patterns (README, "Student").
+# balances the teacher's 8-direction patterns (README, "Student"). The student is the cheaper
+# one of the cost frontier (README, "A student that fits plain CPUs"): stem, one residual block
+# and a dilated head (3, 5, 10): 13,000 multiply-adds per output cell, 53 % of v0.1's.
 terrain: {count: 40, tile: {kind_weights: {narrow_path: 2.0}}}
 simulate: {plan: {samples: 100000}}
 teacher:
   model: {token_patch: 5}
   train: {epochs: 15, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
 student:
-  model: {width: 16}
+  model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10]}
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
   crops_per_tile: 500
   crop_kind_weights: {narrow_path: 4.0}

@@ -46,9 +46,24 @@ def ship(run: Path, target: Path | None = None) -> Path:
         baseline = attach_baseline(dst, run / "data", patch_cells)
     report = json.loads(report_path.read_text())
     cfg = (run / "pipeline.yaml").read_text()
-    atomic_write_bytes(target / "MODEL_CARD.md", model_card(report, cfg, baseline).encode())
+    card = model_card(report, cfg, baseline, provenance(target))
+    atomic_write_bytes(target / "MODEL_CARD.md", card.encode())
     shutil.copyfile(report_path, target / "report.json")
     return target
+
+
+def provenance(models: Path) -> str:
+    """A note when the shipped teacher and student were trained on different datasets (a
+    student distilled from an earlier run's teacher), naming both manifests' checksums."""
+    teacher = read_meta(models / "teacher")["dataset_sha256"]
+    student = read_meta(models / "student")["dataset_sha256"]
+    if teacher == student:
+        return ""
+    return (
+        f"The student was distilled on the dataset above (manifest sha256 {student[:16]}) from "
+        f"a teacher trained earlier on another generation of it (manifest sha256 "
+        f"{teacher[:16]}); the test scores below are both models' on the student's dataset."
+    )
 
 
 def _acc(report: dict, split: str, name: str) -> str:
@@ -103,9 +118,12 @@ def robot_line(robot: dict) -> str:
     )
 
 
-def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -> str:
+def model_card(
+    report: dict, pipeline_yaml: str, baseline: dict | None = None, provenance: str = ""
+) -> str:
     """MODEL_CARD.md from a run's report and resolved config (robot, tiles and resolution
-    included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given."""
+    included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given
+    and a ``provenance`` note on where the checkpoints' data came from."""
     test, bench, counts = report["test"], report["bench"], report["counts"]
     cfg = yaml.safe_load(pipeline_yaml)
     robot, tile = cfg["simulate"]["sim"]["robot"], cfg["terrain"]["tile"]
@@ -121,6 +139,7 @@ def model_card(report: dict, pipeline_yaml: str, baseline: dict | None = None) -
         f"Procedural tiles ({tile['size_m']:g} m x {tile['size_m']:g} m, {res:g} m cells), "
         "simulated in MuJoCo with the paper's label rules. "
         f"Samples: {json.dumps(counts)}. Splits are by tile.",
+        *([provenance, ""] if provenance else []),
         "",
         "## Recipe and seeds",
         "",
