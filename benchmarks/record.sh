@@ -19,3 +19,5 @@ $python benchmarks/student_frontier.py --json "$out/frontier.json" | tee "$out/f
 ONEDNN_MAX_CPU_ISA=AVX512_CORE $python benchmarks/student_frontier.py \
     --json "$out/frontier_plain.json" | tee "$out/frontier_plain.txt"
 $python benchmarks/rolling_map.py --json "$out/rolling.json" | tee "$out/rolling.txt"
+$python benchmarks/rolling_map.py --speed-mps 0 --json "$out/rolling_standing.json" \
+    | tee "$out/rolling_standing.txt"

@@ -3,8 +3,9 @@
     python benchmarks/rolling_map.py [--side-m 20] [--frames 40] [--tolerance-m 0.005]
                                      [--json docs/bench/rolling.json]
 
-The world is a generated 30 m tile. The robot drives across it at 0.5 m/s; the lidar runs at
-10 Hz, so the robot-centred window moves 5 cm (1-2 cells) per frame. Every frame the cells
+The world is a generated 30 m tile. The robot drives across it at 0.5 m/s (``--speed-mps``; 0:
+it stands still); the lidar runs at 10 Hz, so the robot-centred window moves 5 cm (1-2 cells)
+per frame. Every frame the cells
 the lidar sees from the robot (``mtrmap.sensing.visibility``: rings, blind zone, shadows) are
 fused into the map as a running mean of measurements with 2 cm noise, as an elevation
 mapper does; cells never seen are unknown. Each frame is mapped twice, by
@@ -36,14 +37,14 @@ NOISE_M = 0.02
 SPEED_MPS, RATE_HZ = 0.5, 10.0
 
 
-def frames(side: int, count: int, seed: int = 0):
+def frames(side: int, count: int, speed_mps: float = SPEED_MPS, seed: int = 0):
     """Yield robot-centred ElevationMaps of ``side`` cells along a drive."""
     tile = generate_tile(TileConfig(size_m=30.0), seed=seed).elevation
     res = tile.resolution
     rng = np.random.default_rng(seed)
     total = np.zeros(tile.shape)
     n = np.zeros(tile.shape)
-    step = SPEED_MPS / RATE_HZ / res  # cells per frame
+    step = speed_mps / RATE_HZ / res  # cells per frame
     start = np.array([side / 2 + 5, side / 2 + 5])
     direction = np.array([0.6, 0.8])
     for i in range(count):
@@ -68,6 +69,7 @@ def main() -> None:
     parser.add_argument("--side-m", type=float, default=20.0)
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--tolerance-m", type=float, default=0.005)
+    parser.add_argument("--speed-mps", type=float, default=SPEED_MPS, help="0: the robot stands")
     parser.add_argument("--backend", default="auto")
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args()
@@ -75,7 +77,7 @@ def main() -> None:
     rolling = RollingMTrMapper(mapper, tolerance_m=args.tolerance_m)
     side = int(round(args.side_m / mapper.resolution))
     full_s, inc_s, share, max_dp, flips = [], [], [], [], []
-    for i, emap in enumerate(frames(side, args.frames)):
+    for i, emap in enumerate(frames(side, args.frames, args.speed_mps)):
         t0 = time.perf_counter()
         full = mapper.map(emap).mtrmap.trav
         t1 = time.perf_counter()
@@ -97,6 +99,7 @@ def main() -> None:
         "side_m": args.side_m,
         "frames": args.frames,
         "tolerance_m": args.tolerance_m,
+        "speed_mps": args.speed_mps,
         "full_fps_median": 1 / float(np.median(full_s)),
         "incremental_fps_median": 1 / float(np.median(inc_s)),
         "recomputed_fraction_median": float(np.median(share)),
@@ -106,7 +109,7 @@ def main() -> None:
     print(machine_summary(), f"backend {result['backend']}, {result['threads']} threads")
     print(
         f"{args.side_m:g} m rolling map, {args.frames} frames at {RATE_HZ:g} Hz, robot at "
-        f"{SPEED_MPS} m/s, tolerance {args.tolerance_m * 100:g} cm: full "
+        f"{args.speed_mps:g} m/s, tolerance {args.tolerance_m * 100:g} cm: full "
         f"{result['full_fps_median']:.1f} fps, incremental {result['incremental_fps_median']:.1f} "
         f"fps (medians), {result['recomputed_fraction_median']:.0%} of outputs recomputed; "
         f"incremental vs full: max |dP| {result['max_abs_dp']:.3f}, "

@@ -25,12 +25,10 @@ from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig, macs_per_cell, m
 
 # Every variant keeps the 45-cell receptive field and 4 cm outputs.
 VARIANTS = {
-    "w16-b2-hdc6 (v0.1 shipped)": MultiTCNNConfig(),
-    "w16-d6 (stem + dilations 2-6)": MultiTCNNConfig(
-        residual_blocks=0, hdc_dilations=(2, 3, 4, 5, 6)
-    ),
+    "w16-b2-hdc6 (v0.1)": MultiTCNNConfig(),
+    "w16-d6 (candidate B)": MultiTCNNConfig(residual_blocks=0, hdc_dilations=(2, 3, 4, 5, 6)),
     "w16-b1-h369": MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 6, 9)),
-    "w16-b1-h3510": MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10)),
+    "w16-b1-h3510 (v0.2, shipped)": MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10)),
     "w16-g4 (grouped 3x3 + 1x1)": MultiTCNNConfig(groups=4),
     "w24-sep (depthwise 3x3 + 1x1)": MultiTCNNConfig(width=24, groups=24),
     "w32-sep (depthwise 3x3 + 1x1)": MultiTCNNConfig(width=32, groups=32),

@@ -24,10 +24,10 @@ def world():
     from scipy.ndimage import gaussian_filter
 
     rng = np.random.default_rng(0)
-    return (gaussian_filter(rng.normal(size=(320, 320)), 4) * 2).astype(np.float32)
+    return (gaussian_filter(rng.normal(size=(480, 480)), 4) * 2).astype(np.float32)
 
 
-def frame(world, row0, col0, size=160, holes=()):
+def frame(world, row0, col0, size=300, holes=()):
     h = world[row0 : row0 + size, col0 : col0 + size].copy()
     for r, c in holes:
         h[r : r + 6, c : c + 6] = np.nan
@@ -41,12 +41,12 @@ def assert_same(a, b):
 
 def test_rolling_equals_full_recompute_with_zero_tolerance(mapper, world):
     rolling = RollingMTrMapper(mapper, tolerance_m=0.0, block=16)
-    path = [(40, 40, ()), (42, 43, ((70, 70),)), (42, 43, ((70, 70), (20, 120))), (45, 41, ())]
+    path = [(40, 40, ()), (42, 43, ((70, 70),)), (45, 41, ((70, 70), (20, 120))), (45, 41, ())]
     for row0, col0, holes in path:
         emap = frame(world, row0, col0, holes=holes)
         got = rolling.update(emap).mtrmap.trav
         assert_same(got, mapper.map(emap).mtrmap.trav)
-    # the last frame moved 3 rows and 2 columns and lost two holes: far from all of it
+    # the last frame only lost its two holes: their neighbourhoods are recomputed, no more
     assert not rolling.stats.full
     assert 0.0 < rolling.stats.recomputed_fraction < 0.8
 

@@ -113,19 +113,21 @@ def _median_seconds(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def peak_gflops(repeats: int = 5) -> dict[str, float]:
+def peak_gflops(repeats: int = 7) -> dict[str, float]:
     """Measured fp32 GFLOP/s of this machine with torch's current thread count.
 
-    ``matmul``: a 2048^3 matrix product (2 * 2048^3 FLOPs), the usual peak estimate;
-    ``conv3x3_w16``: a dense 16 -> 16 channel 3 x 3 convolution over a 500 x 500 map in
-    channels-last layout, the student's own layer shape. Medians of ``repeats`` runs.
+    ``matmul``: a 3072^3 matrix product (2 * 3072^3 FLOPs, ~0.3 s on 2 AVX-512 cores, long
+    enough to ride out clock changes), the usual peak estimate; ``conv3x3_w16``: a dense
+    16 -> 16 channel 3 x 3 convolution over a 500 x 500 map in channels-last layout, the
+    student's own layer shape. Medians of ``repeats`` runs after a warm-up.
     """
-    a = torch.randn(2048, 2048)
-    b = torch.randn(2048, 2048)
+    n = 3072
+    a = torch.randn(n, n)
+    b = torch.randn(n, n)
     with torch.no_grad():
         t_mm = _median_seconds(lambda: a @ b, repeats)
         conv = torch.nn.Conv2d(16, 16, 3).eval()
         x = torch.randn(1, 16, 500, 500).contiguous(memory_format=torch.channels_last)
         t_conv = _median_seconds(lambda: conv(x), repeats)
     conv_flops = 2 * 16 * 16 * 9 * 498 * 498
-    return {"matmul": 2 * 2048**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}
+    return {"matmul": 2 * n**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}

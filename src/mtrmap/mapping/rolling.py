@@ -13,7 +13,7 @@ changed by more than ``tolerance_m`` (or became known or unknown, or entered the
 3. dirty outputs are grouped into ``block`` x ``block`` tiles, the dirty tiles into
    rectangles (runs along a row, stacked while the rows below repeat them), and each
    rectangle is computed in one call on its window plus the 22-cell margin and copied in
-   (the whole map in one call when the rectangles cover most of it).
+   (the whole map in one call when that costs less, margins and call overheads counted).
 
 Because the student has no padding, an output computed on a window equals the one computed
 on the whole map (to float rounding), so with ``tolerance_m = 0`` the result is the full
@@ -38,7 +38,14 @@ from mtrmap.mapping.mtrmapper import (
     receptive_field_unknown,
 )
 
-FULL_SHARE = 0.6  # recompute everything when the dirty boxes cover more of the map than this
+# A network call costs its input area (output plus the 44-cell margin) plus a fixed overhead
+# of about a 64 x 64-cell call; rectangles are grown to multiples of QUANTUM cells so that
+# their shapes repeat from frame to frame (PyTorch's oneDNN and ONNX Runtime prepare kernels
+# per input shape). When the rectangles would cost more than FULL_COST of one call on the
+# whole map, the whole map is recomputed instead.
+CALL_OVERHEAD_CELLS = 64 * 64
+QUANTUM = 32
+FULL_COST = 0.8
 
 
 @dataclass(frozen=True)
@@ -115,27 +122,41 @@ class RollingMTrMapper:
 
     def _recompute(self, raw, heights, unknown, dirty) -> UpdateStats:
         """Recompute the dirty outputs of ``raw`` (8, H, W) in place: one network call per
-        box of dirty tiles (:func:`_boxes`), or one for the whole map when the
-        boxes would cover more than ``FULL_SHARE`` of it (the margins then cost more)."""
+        rectangle of dirty tiles (:func:`_boxes`, grown to multiples of ``QUANTUM``), or one
+        for the whole map when that is cheaper (``FULL_COST``)."""
         rows, cols = heights.shape
         out_r, out_c = rows - 2 * HALF, cols - 2 * HALF
         b = self.block
         tiles = _tile_any(dirty[HALF : rows - HALF, HALF : cols - HALF], b)
         cells = [
-            (slice(r.start * b, min(r.stop * b, out_r)), slice(c.start * b, min(c.stop * b, out_c)))
+            (_quantised(r.start * b, r.stop * b, out_r), _quantised(c.start * b, c.stop * b, out_c))
             for r, c in _boxes(tiles)
         ]
-        area = sum((r.stop - r.start) * (c.stop - c.start) for r, c in cells)
-        if area > FULL_SHARE * out_r * out_c:
+        if sum(_cost(r, c) for r, c in cells) > FULL_COST * _cost(slice(0, out_r), slice(0, out_c)):
             raw[:] = self.mapper.raw(heights)
             return UpdateStats(1.0, 1, True)
         h_in = fill_unknown(heights)
+        done = np.zeros((out_r, out_c), bool)
         for r, c in cells:
             window = h_in[r.start : r.stop + 2 * HALF, c.start : c.stop + 2 * HALF]
             raw[:, HALF + r.start : HALF + r.stop, HALF + c.start : HALF + c.stop] = (
                 self.mapper.probabilities(window)
             )
-        return UpdateStats(area / max(out_r * out_c, 1), len(cells), False)
+            done[r, c] = True
+        return UpdateStats(float(done.mean()), len(cells), False)
+
+
+def _quantised(start: int, stop: int, size: int) -> slice:
+    """[start, stop) grown to a multiple of QUANTUM cells, kept inside [0, size)."""
+    length = min(-(-(min(stop, size) - start) // QUANTUM) * QUANTUM, size)
+    start = min(start, size - length)
+    return slice(start, start + length)
+
+
+def _cost(rows: slice, cols: slice) -> int:
+    """Cost of one network call on an output rectangle: its input area plus the overhead."""
+    h, w = rows.stop - rows.start + 2 * HALF, cols.stop - cols.start + 2 * HALF
+    return h * w + CALL_OVERHEAD_CELLS
 
 
 def _shift(a: np.ndarray, dr: int, dc: int) -> np.ndarray:
