@@ -35,6 +35,19 @@ def add_map_reading_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--resample", type=float, metavar="M", help="resample to this cell size (m)")
 
 
+def add_fill_holes_arg(p: argparse.ArgumentParser) -> None:
+    """``--fill-holes CELLS``, the same for every command that maps (map, evaluate)."""
+    p.add_argument(
+        "--fill-holes",
+        dest="fill_holes",
+        type=int,
+        default=0,
+        metavar="CELLS",
+        help="fill unknown regions of up to CELLS cells with their nearest known heights "
+        "before inference (default 0: none)",
+    )
+
+
 def add_training_args(p: argparse.ArgumentParser, config_name: str) -> None:
     """Options shared by train-teacher and distill (they override the preset)."""
     p.add_argument("--data", required=True, help="dataset folder")

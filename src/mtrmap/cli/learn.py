@@ -8,6 +8,7 @@ from pathlib import Path
 
 from mtrmap.cli.common import (
     MtrmapError,
+    add_fill_holes_arg,
     add_training_args,
     resolve_model,
     stage_config,
@@ -163,14 +164,7 @@ def add_parsers(sub) -> None:
         metavar="DATA",
         help="refit the geometric baseline on DATA's train split (cached in ~/.cache/mtrmap)",
     )
-    p.add_argument(
-        "--fill-holes",
-        dest="fill_holes",
-        type=int,
-        default=0,
-        metavar="CELLS",
-        help="as mtrmap map: fill unknown regions of up to CELLS cells first",
-    )
+    add_fill_holes_arg(p)
     p.add_argument("--json", help="write the metrics here")
     p.add_argument("--plot", metavar="FILE.png", help="draw a reliability diagram here")
     p.add_argument(

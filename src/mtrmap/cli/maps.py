@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from mtrmap.cli.common import (
+    add_fill_holes_arg,
     add_map_reading_args,
     load_map_from_args,
     resolve_model,
@@ -108,14 +109,7 @@ def add_parsers(sub) -> None:
         help="torch backend: bf16 convolutions; auto (default) uses them where the CPU or GPU "
         "runs bf16 natively (AMX / AVX-512 BF16, CUDA)",
     )
-    p.add_argument(
-        "--fill-holes",
-        dest="fill_holes",
-        type=int,
-        default=0,
-        metavar="CELLS",
-        help="fill unknown regions of up to CELLS cells before inference",
-    )
+    add_fill_holes_arg(p)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--device", default="cpu")
     add_map_reading_args(p)

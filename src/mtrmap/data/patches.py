@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from mtrmap.data.dataset import Dataset
@@ -80,16 +82,27 @@ def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: i
     if limit and keep.size > limit:
         keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
     cols = {k: v[keep] for k, v in s.items()}
-    patches = np.empty((keep.size, size, size), np.float32)
+    patches = sample_uni_patches(cols, lambda t: ds.tile(t)[0], size, robot)
+    return patches, cols["label"] == 1, cols
+
+
+def sample_uni_patches(
+    cols: dict[str, np.ndarray],
+    tile_map: Callable[[int], ElevationMap],
+    size: int,
+    robot: RobotSpec,
+) -> np.ndarray:
+    """(N, size, size) uni-directional patches of samples (columns ``tile_index``, ``x``,
+    ``y``, ``heading_rad``), cut from ``tile_map(tile index)``; NaN where unknown or off it."""
+    patches = np.empty((len(cols["tile_index"]), size, size), np.float32)
     for tile in np.unique(cols["tile_index"]):
         sel = cols["tile_index"] == tile
-        emap, _, _ = ds.tile(int(tile))
         patches[sel] = uni_patches(
-            emap,
+            tile_map(int(tile)),
             cols["x"][sel],
             cols["y"][sel],
             cols["heading_rad"][sel],
             size,
             robot.uni_patch_centre_u_m,
         )
-    return patches, cols["label"] == 1, cols
+    return patches

@@ -27,7 +27,7 @@ import numpy as np
 
 from mtrmap.checkpoint import read_meta
 from mtrmap.data.dataset import Dataset
-from mtrmap.data.patches import uni_patches
+from mtrmap.data.patches import sample_uni_patches
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import ElevationMap
@@ -237,19 +237,7 @@ def geometric_outputs(baseline: dict, samples: SplitSamples, robot: RobotSpec) -
 
 def sample_patches(samples: SplitSamples, size: int, robot: RobotSpec) -> np.ndarray:
     """(N, size, size) uni-directional patches of the samples (NaN where unknown)."""
-    cols = samples.cols
-    out = np.empty((len(samples.traversable), size, size), np.float32)
-    for t, emap in samples.tiles.items():
-        sel = cols["tile_index"] == t
-        out[sel] = uni_patches(
-            emap,
-            cols["x"][sel],
-            cols["y"][sel],
-            cols["heading_rad"][sel],
-            size,
-            robot.uni_patch_centre_u_m,
-        )
-    return out
+    return sample_uni_patches(samples.cols, samples.tiles.__getitem__, size, robot)
 
 
 def score_outputs(outputs: dict[str, np.ndarray], samples: SplitSamples) -> dict:
