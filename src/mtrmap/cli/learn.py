@@ -9,7 +9,9 @@ from pathlib import Path
 from mtrmap.cli.common import (
     MtrmapError,
     add_fill_holes_arg,
+    add_map_reading_args,
     add_training_args,
+    load_map_from_args,
     resolve_model,
     stage_config,
 )
@@ -72,7 +74,6 @@ def cmd_encoding_stats(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from mtrmap.io import load_elevation
     from mtrmap.workflows.bench import format_bench, run_bench
 
     results = run_bench(
@@ -82,7 +83,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
         threads=args.threads,
         repeats=args.repeats,
         sides_m=tuple(args.sides),
-        input_map=load_elevation(args.input) if args.input else None,
+        input_map=load_map_from_args(args.input, args) if args.input else None,
     )
     print(format_bench(results))
 
@@ -209,7 +210,12 @@ def add_parsers(sub) -> None:
         metavar="M",
         help="square map sides in metres (default 10 15 20)",
     )
-    p.add_argument("--input", help="time this elevation map instead (any format mtrmap reads)")
+    p.add_argument(
+        "--input",
+        help="time this elevation map instead (any format mtrmap reads; the options below "
+        "say what a format lacks, --resample 0.04 brings it to the model's cells)",
+    )
+    add_map_reading_args(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser(

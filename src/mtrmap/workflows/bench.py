@@ -262,7 +262,9 @@ def format_bench(r: dict) -> str:
     )
     if "speedup" in r:
         lines.append(
-            f"student ({r['backend']}) vs sliding-window teacher at {r['speedup']['map']} m: "
+            f"student ({r['backend']}) vs sliding-window teacher on the "
+            + (f"{r['speedup']['map']} m map" if r["speedup"]["map"] != "input" else "input map")
+            + ": "
             f"{r['speedup']['ratio']:,.0f}x ({r['teacher']['timing']})"
         )
     lines.append(f"peak memory {r['peak_rss_mb']:.0f} MB")
