@@ -19,6 +19,10 @@ def test_machine_facts_name_the_isa_and_honour_the_onednn_cap(monkeypatch):
     assert set(isa) >= {"AVX2", "AVX-512F", "AVX-512 VNNI", "AVX-512 BF16", "AMX-BF16"}
     facts = machine()
     assert facts["isa"] == [name for name, present in isa.items() if present]
+    native = isa["AMX-BF16"] or isa["AVX-512 BF16"]
+    for uncapped in ("DEFAULT", "ALL"):
+        monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", uncapped)
+        assert native_bf16() == native
     monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE")
     assert not native_bf16()  # oneDNN capped below bf16: bf16 would be emulated
     assert machine()["onednn_max_cpu_isa"] == "AVX512_CORE"

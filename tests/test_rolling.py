@@ -77,3 +77,19 @@ def test_a_shift_by_part_of_a_cell_starts_afresh(mapper, world):
     moved = emap.replace(origin=(emap.origin[0] + 0.5 * RES, emap.origin[1]))
     assert_same(rolling.update(moved).mtrmap.trav, mapper.map(moved).mtrmap.trav)
     assert rolling.stats.full
+
+
+def test_a_map_that_changes_size_or_reuses_its_buffer_is_still_right(mapper, world):
+    rolling = RollingMTrMapper(mapper, tolerance_m=0.0)
+    rolling.update(frame(world, 10, 10, size=200))
+    grown = frame(world, 10, 10, size=210)  # a robot map that grows: starts afresh
+    assert_same(rolling.update(grown).mtrmap.trav, mapper.map(grown).mtrmap.trav)
+    assert rolling.stats.full
+    # a robot that edits its height buffer in place and wraps it again
+    buf = world[0:200, 0:200].copy()
+    rolling.reset()
+    rolling.update(ElevationMap.from_array(buf, RES))
+    buf[60:90, 60:90] += 0.5
+    edited = ElevationMap.from_array(buf, RES)
+    assert_same(rolling.update(edited).mtrmap.trav, mapper.map(edited).mtrmap.trav)
+    assert rolling.stats.recomputed_fraction > 0

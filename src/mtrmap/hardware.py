@@ -67,7 +67,8 @@ def native_bf16() -> bool:
     Without it bf16 is emulated and slower than fp32."""
     isa = isa_features()
     cap = onednn_isa_cap().upper()
-    if cap and not any(s in cap for s in ("AMX", "BF16", "FP16")) and cap != "ALL":
+    uncapped = cap in ("", "ALL", "DEFAULT")
+    if not uncapped and not any(s in cap for s in ("AMX", "BF16", "FP16", "AVX10")):
         return False
     return isa["AMX-BF16"] or isa["AVX-512 BF16"]
 
@@ -119,7 +120,8 @@ def peak_gflops(repeats: int = 7) -> dict[str, float]:
     ``matmul``: a 3072^3 matrix product (2 * 3072^3 FLOPs, ~0.3 s on 2 AVX-512 cores, long
     enough to ride out clock changes), the usual peak estimate; ``conv3x3_w16``: a dense
     16 -> 16 channel 3 x 3 convolution over a 500 x 500 map in channels-last layout, the
-    student's own layer shape. Medians of ``repeats`` runs after a warm-up.
+    student's own layer shape; ``matmul_bf16``, only where bf16 is native, the same product in
+    bf16. Medians of ``repeats`` runs after a warm-up.
     """
     n = 3072
     a = torch.randn(n, n)
@@ -130,4 +132,9 @@ def peak_gflops(repeats: int = 7) -> dict[str, float]:
         x = torch.randn(1, 16, 500, 500).contiguous(memory_format=torch.channels_last)
         t_conv = _median_seconds(lambda: conv(x), repeats)
     conv_flops = 2 * 16 * 16 * 9 * 498 * 498
-    return {"matmul": 2 * n**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}
+    peak = {"matmul": 2 * n**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}
+    if native_bf16():  # AMX / AVX-512 BF16: bf16 rates are compared with the bf16 peak
+        a16, b16 = a.bfloat16(), b.bfloat16()
+        with torch.no_grad():
+            peak["matmul_bf16"] = 2 * n**3 / _median_seconds(lambda: a16 @ b16, repeats) / 1e9
+    return peak

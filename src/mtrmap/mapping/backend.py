@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter
 
+from mtrmap import __version__
 from mtrmap.checkpoint import WEIGHTS
 from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
 from mtrmap.hardware import _median_seconds, machine, onnxruntime_version
@@ -74,6 +75,7 @@ def choose_backend(
 def _key(path: Path, threads: int) -> str:
     """Hash of everything the choice depends on: machine, versions, threads, weights."""
     parts = {
+        "mtrmap": __version__,  # the candidates and the checks' bounds live in the code
         "machine": machine(),
         "torch": torch.__version__,
         "onnxruntime": onnxruntime_version(),

@@ -170,12 +170,13 @@ class MTrMapper:
     @classmethod
     def _candidates(cls, path: Path, threads: int) -> dict[str, MTrMapper]:
         """The CPU mappers ``backend="auto"`` chooses from: torch fp32, torch bf16 where bf16
-        is native, ONNX Runtime where installed."""
-        out = {"torch-fp32": cls.from_checkpoint(path, backend="torch", precision="fp32")}
+        is native, ONNX Runtime where installed; all timed with the same thread count."""
+        threads = threads or torch.get_num_threads()
+        out = {"torch-fp32": cls.from_checkpoint(path, "cpu", "torch", threads, "fp32")}
         if native_bf16():
-            out["torch-bf16"] = cls.from_checkpoint(path, backend="torch", precision="bf16")
+            out["torch-bf16"] = cls.from_checkpoint(path, "cpu", "torch", threads, "bf16")
         try:
-            out["onnx-fp32"] = cls.from_checkpoint(path, backend="onnx", threads=threads)
+            out["onnx-fp32"] = cls.from_checkpoint(path, "cpu", "onnx", threads)
         except MtrmapError:
             pass  # ONNX Runtime not installed: not a candidate
         return out
@@ -232,14 +233,19 @@ class MTrMapper:
         return out
 
     def result(
-        self, emap: ElevationMap, raw: np.ndarray, unknown: np.ndarray, filled: np.ndarray
+        self,
+        emap: ElevationMap,
+        raw: np.ndarray,
+        unknown: np.ndarray,
+        filled: np.ndarray,
+        hidden: np.ndarray | None = None,
     ) -> MapResult:
         """The MapResult of ``emap`` from the network's (8, H, W) output ``raw`` (NaN at the
         22-cell edge) under the unknown policy: NaN where the receptive field holds an
-        ``unknown`` (H, W) cell."""
+        ``unknown`` (H, W) cell (``hidden``, that mask, when the caller has it already)."""
         trav = raw.copy()
         if unknown.any():
-            trav[:, receptive_field_unknown(unknown)] = np.nan
+            trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
         mtr = MTrMap(
             resolution=emap.resolution,
             origin=emap.origin,

@@ -5,8 +5,8 @@ moved by a few cells, and the sensor has re-observed part of it. ``RollingMTrMap
 recomputes only the output cells whose 45 x 45 receptive field holds an input cell that
 changed by more than ``tolerance_m`` (or became known or unknown, or entered the window):
 
-1. the previous frame's input and network output are shifted into the new window (the
-   origins must differ by whole cells; anything else starts afresh);
+1. the previous frame's input and network output are shifted into the new window (same
+   shape and resolution, origins a whole number of cells apart; anything else starts afresh);
 2. changed input cells are dilated by the 22-cell half receptive field into dirty outputs;
    outputs the unknown policy hides this frame are skipped (an output becomes visible only
    when an unknown cell in its receptive field becomes known, which is a change);
@@ -18,7 +18,9 @@ changed by more than ``tolerance_m`` (or became known or unknown, or entered the
 Because the student has no padding, an output computed on a window equals the one computed
 on the whole map (to float rounding), so with ``tolerance_m = 0`` the result is the full
 recompute's; a tolerance trades exactness for speed where re-observation only adds noise.
-The unknown policy is applied afresh every frame.
+The unknown policy is applied afresh every frame. A cell's reference height moves only when it
+counts as changed, while recomputed windows read the current heights, so what the network saw
+of a cell is within 2 x ``tolerance_m`` of its current height.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.mtrmapper import (
     HALF,
@@ -74,6 +77,11 @@ class RollingMTrMapper:
         block: int = 16,
         fill_holes_cells: int = 0,
     ):
+        if block < 1 or tolerance_m < 0:
+            raise MtrmapError(
+                f"RollingMTrMapper needs block >= 1 cell and tolerance_m >= 0, got block "
+                f"{block}, tolerance_m {tolerance_m}"
+            )
         self.mapper, self.tolerance_m, self.block = mapper, float(tolerance_m), int(block)
         self.fill_holes_cells = fill_holes_cells
         self._last: tuple[ElevationMap, np.ndarray, np.ndarray] | None = None  # map, ref, raw
@@ -88,9 +96,11 @@ class RollingMTrMapper:
         heights, filled = fill_small_holes(emap.heights, self.fill_holes_cells)
         unknown = np.isnan(heights)
         shifted = self._shifted_last(emap)
+        hidden = receptive_field_unknown(unknown)
         if shifted is None:
             raw = self.mapper.raw(heights)
             self.stats = UpdateStats(1.0, 1, True)
+            heights_ref = heights.copy()  # never the caller's buffer, which it may reuse
         else:
             reference, raw = shifted
             changed = _changed(reference, heights, self.tolerance_m)
@@ -98,10 +108,10 @@ class RollingMTrMapper:
             # outputs that changed inputs reach or the last frame did not have, except those
             # the unknown policy hides anyway (they become visible only through a change)
             reach = ndimage.maximum_filter(changed, size=2 * HALF + 1, mode="constant")
-            dirty = (reach | np.isnan(raw[0])) & ~receptive_field_unknown(unknown)
+            dirty = (reach | np.isnan(raw[0])) & ~hidden
             self.stats = self._recompute(raw, heights, unknown, dirty)
-        self._last = (emap, heights if shifted is None else heights_ref, raw)
-        return self.mapper.result(emap, raw, unknown, filled)
+        self._last = (emap, heights_ref, raw)
+        return self.mapper.result(emap, raw, unknown, filled, hidden)
 
     def _shifted_last(self, emap: ElevationMap):
         """The last frame's input heights and raw output in ``emap``'s grid (NaN where the
@@ -111,7 +121,8 @@ class RollingMTrMapper:
         last, heights, raw = self._last
         res = emap.resolution
         offset = (np.asarray(emap.origin) - np.asarray(last.origin)) / res  # (dx, dy) cells
-        if last.resolution != res or np.abs(offset - np.round(offset)).max() > 1e-6:
+        whole_cells = np.abs(offset - np.round(offset)).max() <= 1e-6
+        if last.resolution != res or last.shape != emap.shape or not whole_cells:
             return None
         dc, dr = (int(v) for v in np.round(offset))
         raw = _shift(raw, dr, dc)
@@ -135,6 +146,8 @@ class RollingMTrMapper:
         if sum(_cost(r, c) for r, c in cells) > FULL_COST * _cost(slice(0, out_r), slice(0, out_c)):
             raw[:] = self.mapper.raw(heights)
             return UpdateStats(1.0, 1, True)
+        if not cells:
+            return UpdateStats(0.0, 0, False)
         h_in = fill_unknown(heights)
         done = np.zeros((out_r, out_c), bool)
         for r, c in cells:

@@ -102,7 +102,7 @@ def _mappers(student: Path, results: dict) -> dict[str, MTrMapper]:
     return mappers
 
 
-def _map_rates(mappers, maps, cfg: MultiTCNNConfig, peak: float, repeats: int) -> dict:
+def _map_rates(mappers, maps, cfg: MultiTCNNConfig, peak: dict, repeats: int) -> dict:
     out = {}
     for name, (clean, sensor) in maps.items():
         h, w = clean.shape
@@ -118,10 +118,15 @@ def _map_rates(mappers, maps, cfg: MultiTCNNConfig, peak: float, repeats: int) -
                 fps = 1.0 / _median_seconds(lambda m=m, e=emap: m.map(e), repeats)
                 entry[kind][backend] = {
                     "fps": fps,
-                    "fraction_of_peak": flops * fps / 1e9 / peak,
+                    "fraction_of_peak": flops * fps / 1e9 / _peak_for(backend, peak),
                 }
         out[name] = entry
     return out
+
+
+def _peak_for(backend: str, peak: dict) -> float:
+    """The peak a backend's rate is a share of: the bf16 matmul's for native bf16, else fp32."""
+    return peak.get("matmul_bf16", peak["matmul"]) if backend.endswith("bf16") else peak["matmul"]
 
 
 def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
@@ -139,16 +144,16 @@ def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
         "classified_cells": classified,
         "timing": f"sliding window timed on {TEACHER_CELLS} x {TEACHER_CELLS} classified cells "
         "x 8 headings, scaled by the cells each map classifies ((side - 44)^2)",
-        "cell_headings_per_s": _patch_rate(teacher, (teacher.cfg.patch_cells,) * 2),
+        "cell_headings_per_s": _patch_rate(teacher, (teacher.cfg.patch_cells,) * 2, headings=1),
     }
 
 
-def _patch_rate(model, shape, batch: int = 256, repeats: int = 5) -> float:
-    """Classified (cell, heading) pairs per second for batches of patches of ``shape``."""
+def _patch_rate(model, shape, headings: int, batch: int = 256, repeats: int = 5) -> float:
+    """Classified (cell, heading) pairs per second for batches of patches of ``shape``, each
+    patch classifying ``headings`` headings of its cell (teacher 1, student 8)."""
     x = torch.randn(batch, *shape) * 0.05
     with torch.no_grad():
         seconds = _median_seconds(lambda: model(x), repeats)
-    headings = NUM_DIRECTIONS if shape[0] == RECEPTIVE_FIELD else 1
     return batch * headings / seconds
 
 
@@ -190,13 +195,15 @@ def run_bench(
         "repeats": repeats,
     }
     mappers = _mappers(student, results)
-    results["maps"] = _map_rates(mappers, maps, cfg, peak["matmul"], repeats)
+    results["maps"] = _map_rates(mappers, maps, cfg, peak, repeats)
     results["bf16_native"] = native_bf16()
     first = next(iter(results["maps"].values()))
     best = max(mappers, key=lambda b: first["clean"][b]["fps"])
     results["backend"] = best
     results["student_fps"] = {k: v["clean"][best]["fps"] for k, v in results["maps"].items()}
-    results["student_cell_headings_per_s"] = _patch_rate(load_model(student), (45, 45))
+    results["student_cell_headings_per_s"] = _patch_rate(
+        load_model(student), (RECEPTIVE_FIELD, RECEPTIVE_FIELD), headings=NUM_DIRECTIONS
+    )
     teacher_path = Path(teacher) if teacher else _teacher_of(student)
     if teacher_path is not None:
         results["teacher"] = _teacher_rates(teacher_path, maps, res)
@@ -233,7 +240,10 @@ def format_bench(r: dict) -> str:
         f"measured fp32 peak: matmul {peak['matmul']:.1f} GFLOP/s, dense 3x3 conv "
         f"{peak['conv3x3_w16']:.1f} GFLOP/s; student {r['model']['macs_per_cell']:,} "
         "multiply-adds per output cell",
-        f"maps per second (median of {r['repeats']}), in brackets the share of the matmul peak:",
+        f"maps per second (median of {r['repeats']}), in brackets the share of the measured "
+        "matmul peak (fp32; bf16's own where bf16 is native"
+        + (f": {peak['matmul_bf16']:.0f} GFLOP/s" if "matmul_bf16" in peak else "")
+        + "):",
         f"{'map':>8} {'GFLOP':>6} {'input':>7} "
         + " ".join(f"{b:>17}" for b in backends)
         + f" {'teacher':>9}",
