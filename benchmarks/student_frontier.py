@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mtrmap.hardware import _median_seconds, machine, machine_line, peak_gflops
+from mtrmap.hardware import machine, machine_line, median_seconds, peak_gflops
 from mtrmap.mapping.export import export_model, session_from_file
 from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig, macs_per_cell, macs_per_map
 
@@ -48,8 +48,8 @@ def variant_rates(cfg: MultiTCNNConfig, sides: tuple[int, ...], repeats: int, pe
             xt = torch.from_numpy(x)
             flops = 2 * macs_per_map(cfg, n, n)
             with torch.no_grad():
-                t_torch = _median_seconds(lambda xt=xt: model(xt), repeats)
-            t_onnx = _median_seconds(lambda x=x: session.run(None, {"heights": x}), repeats)
+                t_torch = median_seconds(lambda xt=xt: model(xt), repeats)
+            t_onnx = median_seconds(lambda x=x: session.run(None, {"heights": x}), repeats)
             out[str(n)] = {
                 backend: {
                     "fps": 1 / t,
@@ -103,7 +103,7 @@ def main() -> None:
         )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(results, indent=2, default=list) + "\n")
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
 
 
 if __name__ == "__main__":

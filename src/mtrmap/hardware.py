@@ -99,12 +99,13 @@ def machine_line(m: dict | None = None) -> str:
     """One line: CPU, cores and the ISA that matters (the best one present)."""
     m = m or machine()
     best = ", ".join(m["isa"][-3:]) or "no AVX2"
-    cap = "" if m["onednn_max_cpu_isa"].startswith("default") else ", oneDNN capped at "
-    cap += m["onednn_max_cpu_isa"] if cap else ""
+    isa_cap = m["onednn_max_cpu_isa"]
+    cap = "" if isa_cap.startswith("default") else f", oneDNN capped at {isa_cap}"
     return f"{m['cpu']}, {m['cores']} cores ({best}{cap})"
 
 
-def _median_seconds(fn, repeats: int) -> float:
+def median_seconds(fn, repeats: int) -> float:
+    """Median wall time of ``repeats`` calls of ``fn`` after one warm-up call (seconds)."""
     fn()  # warm-up
     times = []
     for _ in range(repeats):
@@ -127,14 +128,14 @@ def peak_gflops(repeats: int = 7) -> dict[str, float]:
     a = torch.randn(n, n)
     b = torch.randn(n, n)
     with torch.no_grad():
-        t_mm = _median_seconds(lambda: a @ b, repeats)
+        t_mm = median_seconds(lambda: a @ b, repeats)
         conv = torch.nn.Conv2d(16, 16, 3).eval()
         x = torch.randn(1, 16, 500, 500).contiguous(memory_format=torch.channels_last)
-        t_conv = _median_seconds(lambda: conv(x), repeats)
+        t_conv = median_seconds(lambda: conv(x), repeats)
     conv_flops = 2 * 16 * 16 * 9 * 498 * 498
     peak = {"matmul": 2 * n**3 / t_mm / 1e9, "conv3x3_w16": conv_flops / t_conv / 1e9}
     if native_bf16():  # AMX / AVX-512 BF16: bf16 rates are compared with the bf16 peak
         a16, b16 = a.bfloat16(), b.bfloat16()
         with torch.no_grad():
-            peak["matmul_bf16"] = 2 * n**3 / _median_seconds(lambda: a16 @ b16, repeats) / 1e9
+            peak["matmul_bf16"] = 2 * n**3 / median_seconds(lambda: a16 @ b16, repeats) / 1e9
     return peak

@@ -25,7 +25,7 @@ from scipy.ndimage import gaussian_filter
 from mtrmap import __version__
 from mtrmap.checkpoint import WEIGHTS
 from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
-from mtrmap.hardware import _median_seconds, machine, onnxruntime_version
+from mtrmap.hardware import machine, median_seconds, onnxruntime_version
 
 ONNX_MAX_DP = 1e-3
 BF16_MAX_DP = 0.1
@@ -110,7 +110,7 @@ def _measure(mappers: dict[str, Mapper]) -> BackendChoice:
         if name != "torch-fp32" and not ok:
             rejected[name] = f"max |dP| {dp:.3g}, same class on {agree:.2%}"
             continue
-        fps[name] = 1.0 / _median_seconds(lambda m=m: m.probabilities(timing), 3)
+        fps[name] = 1.0 / median_seconds(lambda m=m: m.probabilities(timing), 3)
     best = max(fps, key=fps.get)
     backend, precision = best.split("-")
     return BackendChoice(backend, precision, fps, rejected)

@@ -38,9 +38,9 @@ from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import NUM_DIRECTIONS, ElevationMap
 from mtrmap.hardware import (
-    _median_seconds,
     machine,
     machine_line,
+    median_seconds,
     native_bf16,
     onnxruntime_version,
     peak_gflops,
@@ -115,7 +115,7 @@ def _map_rates(mappers, maps, cfg: MultiTCNNConfig, peak: dict, repeats: int) ->
         for kind, emap in (("clean", clean), ("sensor", sensor)):
             entry[kind] = {}
             for backend, m in mappers.items():
-                fps = 1.0 / _median_seconds(lambda m=m, e=emap: m.map(e), repeats)
+                fps = 1.0 / median_seconds(lambda m=m, e=emap: m.map(e), repeats)
                 entry[kind][backend] = {
                     "fps": fps,
                     "fraction_of_peak": flops * fps / 1e9 / _peak_for(backend, peak),
@@ -133,7 +133,7 @@ def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
     teacher = load_model(teacher_path)
     robot = from_dict(RobotSpec, read_meta(teacher_path)["robot"], where="teacher robot")
     small = test_map(RECEPTIVE_FIELD - 1 + TEACHER_CELLS, res)
-    seconds = _median_seconds(lambda: sliding_window_teacher(teacher, small, robot), 2)
+    seconds = median_seconds(lambda: sliding_window_teacher(teacher, small, robot), 2)
     per_cell = seconds / TEACHER_CELLS**2
     classified = {
         name: (clean.shape[0] - RECEPTIVE_FIELD + 1) * (clean.shape[1] - RECEPTIVE_FIELD + 1)
@@ -153,7 +153,7 @@ def _patch_rate(model, shape, headings: int, batch: int = 256, repeats: int = 5)
     patch classifying ``headings`` headings of its cell (teacher 1, student 8)."""
     x = torch.randn(batch, *shape) * 0.05
     with torch.no_grad():
-        seconds = _median_seconds(lambda: model(x), repeats)
+        seconds = median_seconds(lambda: model(x), repeats)
     return batch * headings / seconds
 
 
