@@ -157,6 +157,12 @@ def load_map_from_args(path: str, args: argparse.Namespace):
         index=args.index,
         height_scale=args.height_scale,
     )
+    return resample_from_args(emap, args)
+
+
+def resample_from_args(emap, args: argparse.Namespace):
+    """``emap`` at the ``--resample`` cell size (itself without the option); an error where that
+    would make an unreasonably large map."""
     if args.resample is None:
         return emap
     scale = emap.resolution / args.resample

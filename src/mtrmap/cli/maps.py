@@ -9,11 +9,13 @@ import numpy as np
 
 from mtrmap.cli.common import (
     NATURAL,
+    MtrmapError,
     add_fill_holes_arg,
     add_map_reading_args,
     check_output_file,
     check_output_folder,
     load_map_from_args,
+    resample_from_args,
     resolve_model,
 )
 
@@ -29,21 +31,15 @@ def cmd_demo(args: argparse.Namespace) -> None:
 def cmd_map(args: argparse.Namespace) -> None:
     import time
 
-    from mtrmap.mapping.mtrmapper import MTrMapper, check_memory, save_mtrmap
+    from mtrmap.mapping.mtrmapper import check_memory, save_mtrmap
 
+    if _is_bag_run(args):
+        return cmd_map_bag(args)
     check_output_file(args.out, "--out")
     check_output_file(args.png, "--png")
     emap = load_map_from_args(args.elevation, args)
     check_memory(emap.shape)  # before the model is loaded (and, with auto, timed)
-    backend = "onnx" if args.providers and args.backend == "auto" else args.backend
-    mapper = MTrMapper.from_checkpoint(
-        resolve_model(args.model),
-        args.device,
-        backend,
-        args.threads,
-        args.precision,
-        providers=args.providers,
-    )
+    mapper = _load_mapper(args)
     start = time.perf_counter()
     result = mapper.map(emap, fill_holes_cells=args.fill_holes)
     seconds = time.perf_counter() - start
@@ -58,6 +54,88 @@ def cmd_map(args: argparse.Namespace) -> None:
 
         save_figure(plot_mtrmap(result.mtrmap, emap, title=Path(args.elevation).name), args.png)
         print(f"figure -> {args.png}")
+
+
+def _load_mapper(args: argparse.Namespace):
+    from mtrmap.mapping.mtrmapper import MTrMapper
+
+    backend = "onnx" if args.providers and args.backend == "auto" else args.backend
+    return MTrMapper.from_checkpoint(
+        resolve_model(args.model),
+        args.device,
+        backend,
+        args.threads,
+        args.precision,
+        providers=args.providers,
+    )
+
+
+def _is_bag_run(args: argparse.Namespace) -> bool:
+    """A bag in and a bag (not an .npz) out: map every GridMap message."""
+    from mtrmap.io import detect_format
+
+    path = Path(args.elevation)
+    if Path(args.out).suffix.lower() == ".npz" or not path.exists():
+        return False
+    return detect_format(path) in ("ros1", "ros2")
+
+
+def cmd_map_bag(args: argparse.Namespace) -> None:
+    """``mtrmap map RUN.bag --out OUT_BAG``: every GridMap message, into a bag of the same kind."""
+    import sys
+
+    from tqdm import tqdm
+
+    from mtrmap.io.gridmap_stream import check_output_bag, map_gridmap_bag
+    from mtrmap.io.npz import check_resolution
+
+    _refuse_single_map_options(args)
+    src, out = Path(args.elevation), Path(args.out)
+    check_output_bag(src, out)
+    check_output_file(out, "--out")
+    mapper = _load_mapper(args)
+
+    def to_mtrmap(emap):
+        if args.resolution is not None:
+            check_resolution(src, emap.resolution, args.resolution)
+        emap = resample_from_args(emap, args)
+        return mapper.map(emap, fill_holes_cells=args.fill_holes).mtrmap
+
+    summary = map_gridmap_bag(
+        src,
+        out,
+        to_mtrmap,
+        layer=args.layer or "elevation",
+        topic=args.topic,
+        progress=lambda items, total: tqdm(items, total=total, desc="mapping", unit="msg"),
+    )
+    ms = np.asarray(summary.mapping_s) * 1000
+    print(
+        f"{summary.written} GridMap message(s) mapped: {ms.mean():.0f} ms mean, "
+        f"{np.median(ms):.0f} ms median per message ({1000 / ms.mean():.2f} messages/s) "
+        f"-> {out}"
+    )
+    if summary.interrupted:
+        print(
+            f"interrupted after {summary.written} of {summary.total} messages: {out} is a valid "
+            f"bag of {summary.written}",
+            file=sys.stderr,
+        )
+        raise KeyboardInterrupt
+
+
+def _refuse_single_map_options(args: argparse.Namespace) -> None:
+    for given, option, why in (
+        (args.png, "--png", "draws one map"),
+        (args.index, "--index", "picks one message"),
+        (args.height_range, "--height-range", "applies to PNG files"),
+        (args.height_scale, "--height-scale", "applies to arrays of numbers"),
+    ):
+        if given:
+            raise MtrmapError(
+                f"{option} {why}; with a bag --out every GridMap message is mapped into a bag: "
+                f"drop {option}, or write one message's MTrMap with --out OUT.npz"
+            )
 
 
 def cmd_export(args: argparse.Namespace) -> None:
@@ -104,13 +182,23 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser(
         "map",
-        help="generate an MTrMap (8 directional maps) from an elevation map",
+        help="generate an MTrMap (8 directional maps) from an elevation map or a bag of them",
         description="Reads any format load_elevation reads and writes OUT.npz with "
         "trav (8, H, W) = P(traversable) per heading k*45 deg (NaN where unknown), "
-        "resolution, origin, headings_rad, model_id and the filled-cells layer.",
+        "resolution, origin, headings_rad, model_id and the filled-cells layer. "
+        "Bag mode: with a ROS 1 .bag or ROS 2 bag folder in and a bag path out (not .npz), "
+        "maps EVERY GridMap message of the topic (--topic, or the only one) in order and "
+        "writes a bag of the same kind (ROS 1 .bag; ROS 2 folder, same sqlite3/mcap storage): "
+        "per message the same header, info, bag timestamp and layers, plus trav_k0..trav_k7 "
+        "and observed (least observed share of the footprint over the headings, or 1 where "
+        "known). --layer, --resample, --fill-holes and --backend apply per message. The bag "
+        "is written beside OUT and renamed onto it when complete: Ctrl-C leaves a valid bag "
+        "of the messages mapped so far, a bad message leaves nothing. OUT must not exist.",
     )
-    p.add_argument("elevation", help="elevation map file")
-    p.add_argument("--out", required=True, help="MTrMap .npz to write")
+    p.add_argument("elevation", help="elevation map file, or a bag (see bag mode)")
+    p.add_argument(
+        "--out", required=True, help="MTrMap .npz to write, or a bag (.bag / ROS 2 folder)"
+    )
     p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
     p.add_argument("--png", help="also draw the 8-direction figure here")
     p.add_argument(

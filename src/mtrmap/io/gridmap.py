@@ -89,25 +89,35 @@ def _damaged_bag_errors() -> tuple[type[BaseException], ...]:
     )
 
 
+def gridmap_connections(reader, path: Path, topic: str | None = None) -> list:
+    """The open ``reader``'s connections of the GridMap topic ``topic`` (the only GridMap topic
+    if omitted); an error naming the topics it has otherwise."""
+    conns = [c for c in reader.connections if c.msgtype == GRID_MAP_TYPE]
+    if topic is not None:
+        conns = [c for c in conns if c.topic == topic]
+    topics = sorted({c.topic for c in conns})
+    if not conns:
+        found = sorted({(c.topic, c.msgtype) for c in reader.connections})
+        raise MtrmapError(
+            f"{path} has no grid_map_msgs/GridMap topic"
+            + (f" named {topic!r}" if topic else "")
+            + f"; topics: {found}"
+            + (
+                "; pass one of its GridMap topics (--topic)"
+                if topic and any(c.msgtype == GRID_MAP_TYPE for c in reader.connections)
+                else "; expected a bag recorded with the map topic (grid_map_msgs/GridMap)"
+            )
+        )
+    if len(topics) > 1:
+        raise MtrmapError(f"{path} has several GridMap topics {topics}: pass topic=NAME (--topic)")
+    return conns
+
+
 def read_gridmap_message(path: Path, topic: str | None = None, index: int = 0):
     """The ``index``-th GridMap message on ``topic`` (the only GridMap topic if omitted)."""
     try:
         with _open_reader(path) as reader:
-            conns = [c for c in reader.connections if c.msgtype == GRID_MAP_TYPE]
-            if topic is not None:
-                conns = [c for c in conns if c.topic == topic]
-            topics = sorted({c.topic for c in conns})
-            if not conns:
-                found = sorted({(c.topic, c.msgtype) for c in reader.connections})
-                raise MtrmapError(
-                    f"{path} has no grid_map_msgs/GridMap topic"
-                    + (f" named {topic!r}" if topic else "")
-                    + f"; topics: {found}"
-                )
-            if len(topics) > 1:
-                raise MtrmapError(
-                    f"{path} has several GridMap topics {topics}: pass topic=NAME (--topic)"
-                )
+            conns = gridmap_connections(reader, path, topic)
             for n, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
                 if n == index:
                     return reader.deserialize(raw, conn.msgtype)
@@ -165,6 +175,16 @@ def read_gridmap(
     return emap
 
 
+def matrix_array(matrix: np.ndarray, types) -> object:
+    """grid_map's (n_x, n_y) layer ``matrix`` as a column-major ``Float32MultiArray`` (data
+    offset 0, for start indices 0) of the typestore ``types`` (``typestore.types``)."""
+    Array = types["std_msgs/msg/Float32MultiArray"]
+    Layout, Dim = types["std_msgs/msg/MultiArrayLayout"], types["std_msgs/msg/MultiArrayDimension"]
+    n_x, n_y = matrix.shape
+    dims = [Dim("column_index", n_y, n_x * n_y), Dim("row_index", n_x, n_x)]
+    return Array(Layout(dims, 0), np.ascontiguousarray(matrix.T, np.float32).ravel())
+
+
 def elevation_to_gridmap(layers: dict[str, np.ndarray], grid, typestore, stamp_ns: int = 0):
     """A ROS 2 GridMap message of (H, W) ``layers`` on ``grid`` (an ElevationMap or MTrMap).
 
@@ -176,18 +196,11 @@ def elevation_to_gridmap(layers: dict[str, np.ndarray], grid, typestore, stamp_n
     Pose, Point = types["geometry_msgs/msg/Pose"], types["geometry_msgs/msg/Point"]
     Quaternion = types["geometry_msgs/msg/Quaternion"]
     Info, GridMap = types["grid_map_msgs/msg/GridMapInfo"], types[GRID_MAP_TYPE]
-    Array = types["std_msgs/msg/Float32MultiArray"]
-    Layout, Dim = types["std_msgs/msg/MultiArrayLayout"], types["std_msgs/msg/MultiArrayDimension"]
     rows, cols = grid.shape
     x0, x1, y0, y1 = grid.extent
     pose = Pose(Point((x0 + x1) / 2, (y0 + y1) / 2, 0.0), Quaternion(0.0, 0.0, 0.0, 1.0))
     info = Info(grid.resolution, cols * grid.resolution, rows * grid.resolution, pose)
-    data = []
-    for values in layers.values():
-        matrix = np.asarray(values, np.float32).T[::-1, ::-1]  # (n_x, n_y)
-        n_x, n_y = matrix.shape
-        dims = [Dim("column_index", n_y, n_x * n_y), Dim("row_index", n_x, n_x)]
-        data.append(Array(Layout(dims, 0), np.ascontiguousarray(matrix.T).ravel()))
+    data = [matrix_array(np.asarray(v, np.float32).T[::-1, ::-1], types) for v in layers.values()]
     header = Header(Time(stamp_ns // 10**9, stamp_ns % 10**9), grid.frame_id)
     return GridMap(header, info, list(layers), [], data, 0, 0)
 
