@@ -166,12 +166,16 @@ def test_every_message_is_mapped_into_a_bag_of_the_same_kind(tmp_path, kind, map
         assert (b.outer_start_index, b.inner_start_index) == (0, 0)
         for layer in a.layers:
             np.testing.assert_array_equal(layer_matrix(b, layer), layer_matrix(a, layer))
-        alone = mapper.map(gridmap_to_elevation(a), fill_holes_cells=0).mtrmap.trav
+        mtr = mapper.map(gridmap_to_elevation(a), fill_holes_cells=0).mtrmap
+        alone, shares = mtr.trav, getattr(mtr, "observed", None)
         trav = np.stack([gridmap_to_elevation(b, name).heights for name in DIRECTION_NAMES])
         np.testing.assert_array_equal(np.isnan(trav), np.isnan(alone))
         np.testing.assert_allclose(trav, alone, atol=1e-5)
         observed = gridmap_to_elevation(b, "observed").heights
-        np.testing.assert_array_equal(observed, np.isfinite(alone).any(axis=0))
+        if shares is None:  # a mapper that does not say: known or not
+            np.testing.assert_array_equal(observed, np.isfinite(alone).any(axis=0))
+        else:
+            np.testing.assert_array_equal(observed, shares.min(axis=0))
         assert 0 < observed.mean() < 1  # the hole and the edge are unknown
 
 
