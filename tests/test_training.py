@@ -230,3 +230,39 @@ def test_torchrun_ddp_on_two_cpu_processes(dataset, tmp_path):
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     assert (out / "best" / "model.safetensors").is_file()
+
+
+def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, tmp_path):
+    """sensor.fraction of the crops read lidar views of their tile (unknown cells and all),
+    the views are simulated once and reused by a rerun, and a lidar crop supervises only the
+    headings whose footprint it observed enough."""
+    from mtrmap.data.dataset import Dataset
+    from mtrmap.models.multitcnn import MultiTCNNConfig
+    from mtrmap.robot import RobotSpec
+    from mtrmap.train.distill import distillation_crops, training_crops
+    from mtrmap.train.sensor_views import SensorTrainingConfig, SensorViews
+    from mtrmap.train.teacher import manifest_sha256
+
+    sensor = SensorTrainingConfig(fraction=0.5, views_per_tile=2, poses=(3, 4), step_m=(0.5, 1.0))
+    cfg = StudentConfig(
+        model=MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True),
+        train=TrainConfig(epochs=2, batch_size=8, lr=3e-3, lr_min=1.5e-4),
+        crops_per_tile=20,
+        sensor=sensor,
+    )
+    run = tmp_path / "s"
+    distill(dataset, teacher / "best", run, cfg)
+    ds = Dataset(dataset)
+    n_train = len({t.index for t in ds.tiles if t.split == "train"})
+    views = sorted((run / "lidar_views").glob("tile_*.npz"))
+    assert len(views) == 2 * n_train
+    folder = SensorViews(run / "lidar_views", sensor, {"dataset_sha256": manifest_sha256(dataset)})
+    crops = distillation_crops(ds, cfg, cfg.train.seed, folder, RobotSpec())
+    lidar = crops["view"] >= 0
+    assert lidar.sum() == 10 * n_train
+    x = training_crops(ds, crops, cfg, folder)
+    assert np.isnan(x[lidar]).any() and not np.isnan(x[~lidar]).any()
+    assert crops["supervise"][~lidar].all() and not crops["supervise"][lidar].all()
+    mtimes = [p.stat().st_mtime_ns for p in views]
+    distill(dataset, teacher / "best", run, cfg)  # finished: resumes, simulates nothing
+    assert [p.stat().st_mtime_ns for p in views] == mtimes

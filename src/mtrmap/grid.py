@@ -334,16 +334,28 @@ class MTrMap(_Grid):
             NaN where unknown (unknown input or outside the receptive field).
         resolution, origin, frame_id: as :class:`ElevationMap`.
         model_id: identifier of the model that produced it ("" if none).
+        observed: optional (8, H, W) float32, the observed share of the robot's footprint at
+            each cell and heading (the terrain that decides trav there; README, "Unknown
+            policy"); None for maps made without it.
     """
 
     trav: np.ndarray = field(default=None, kw_only=True)  # type: ignore[assignment]
     model_id: str = field(default="", kw_only=True)
+    observed: np.ndarray | None = field(default=None, kw_only=True)
 
     def __post_init__(self) -> None:
         trav = np.asarray(self.trav, dtype=np.float32)
         if trav.ndim != 3 or trav.shape[0] != NUM_DIRECTIONS:
             raise MtrmapError(f"an MTrMap needs trav of shape (8, H, W), got {trav.shape}")
         object.__setattr__(self, "trav", np.ascontiguousarray(trav))
+        if self.observed is not None:
+            observed = np.asarray(self.observed, dtype=np.float32)
+            if observed.shape != trav.shape:
+                raise MtrmapError(
+                    f"an MTrMap's observed layer must have trav's shape {trav.shape}, got "
+                    f"{observed.shape}"
+                )
+            object.__setattr__(self, "observed", np.ascontiguousarray(observed))
         object.__setattr__(self, "resolution", _check_resolution(self.resolution))
         object.__setattr__(self, "origin", tuple(float(v) for v in self.origin))
 

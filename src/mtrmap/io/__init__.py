@@ -154,7 +154,7 @@ def is_mtrmap_file(path: str | Path) -> bool:
 
 
 def load_mtrmap(path: str | Path) -> MTrMap:
-    """Read an MTrMap ``.npz`` (keys trav, resolution, origin, model_id)."""
+    """Read an MTrMap ``.npz`` (keys trav, resolution, origin, model_id, observed if there)."""
     path = Path(path)
     with np.load(path, allow_pickle=False) as data:
         if "trav" not in data.files:
@@ -164,6 +164,7 @@ def load_mtrmap(path: str | Path) -> MTrMap:
             origin=tuple(data["origin"]),
             trav=data["trav"],
             model_id=str(data["model_id"]) if "model_id" in data.files else "",
+            observed=data["observed"] if "observed" in data.files else None,
         )
 
 

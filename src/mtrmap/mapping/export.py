@@ -66,7 +66,10 @@ def export_onnx(
         raise missing_extra("onnx", "train") from err
     model = load_model(checkpoint, "cpu")
     path = Path(path or Path(checkpoint) / ONNX_NAME)
-    x = (np.random.default_rng(0).normal(size=(1, *check_shape)) * 0.1).astype(np.float32)
+    rng = np.random.default_rng(0)
+    x = (rng.normal(size=(1, *check_shape)) * 0.1).astype(np.float32)
+    if model.cfg.mask_input:  # check the unknown-cell path too
+        x[rng.random(x.shape) < 0.2] = np.nan
     with atomic_path(path) as tmp:
         write_onnx(model, tmp)
         stamp_weights(tmp, weights_sha256(checkpoint))

@@ -3,10 +3,19 @@
     mapper = MTrMapper.from_checkpoint("runs/student/best")   # or .from_pretrained()
     mtr = mapper(elevation_map)                              # MTrMap, trav (8, H, W)
 
-Unknown in, unknown out: a cell is NaN if any input cell of its 45 x 45 receptive field is
-unknown, or if it is within 22 cells of the map edge. ``fill_holes_cells`` fills small holes
-(connected unknown regions up to that many cells) with their nearest known heights before
-inference, and the result's ``filled`` layer marks them.
+The unknown policy depends on the student:
+
+- A student with the unknown-mask input (``mask_input``, the shipped v0.3) reads NaN heights
+  as unknown. A cell and heading gets P(traversable) when at least ``observed_threshold``
+  (default 0.5) of the robot's footprint there was observed (:mod:`mtrmap.mapping.observed`),
+  else NaN; the map is padded with unknown cells, so this covers the map edge too. The
+  result carries the observed fraction (``observed``, (8, H, W)).
+- A clean-map student (the paper's input): a cell is NaN if any input cell of its 45 x 45
+  receptive field is unknown, or if it is within 22 cells of the map edge.
+
+``fill_holes_cells`` fills small holes (connected unknown regions up to that many cells) with
+their nearest known heights before inference, and the result's ``filled`` layer marks them
+(filled cells do not count as observed).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import save_npz
 from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
+from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
 from mtrmap.mapping.onnx_runtime import onnx_session
 from mtrmap.memory import available_memory_bytes, format_bytes
 from mtrmap.outputs import RECEPTIVE_FIELD, traversable_probability
@@ -44,7 +54,7 @@ BLOCK_CELLS = 1024
 # float32 outputs, the filled heights, the unknown masks and their filter, hole filling's
 # nearest-cell indices, and the compressed .npz being written (measured with /usr/bin/time:
 # 125 on a 4000^2 map with --fill-holes, peak RSS less that of a 500^2 map).
-BYTES_PER_CELL = 180
+BYTES_PER_CELL = 220  # + the (8, H, W) float32 observed fraction of mask-input students
 BLOCK_BYTES = 400 * 2**20  # the network's activations on one block, with headroom
 
 
@@ -153,7 +163,12 @@ class MTrMapper:
         onnx_session=None,
         threads: int = 0,
         precision: str = "auto",
+        mask_input: bool = False,
+        footprint_m: tuple[float, float] = (0.82, 0.69),
+        observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
     ):
+        if not 0 <= observed_threshold <= 1:
+            raise MtrmapError(f"observed_threshold must be in [0, 1], got {observed_threshold}")
         if precision not in ("auto", "fp32", "bf16"):
             raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
         if precision == "auto":
@@ -162,6 +177,8 @@ class MTrMapper:
         self.model, self.resolution, self.model_id = model, float(resolution), model_id
         self.device, self.session, self.precision = str(device), onnx_session, precision
         self.threads = threads
+        self.mask_input, self.footprint_m = bool(mask_input), tuple(footprint_m)
+        self.observed_threshold = float(observed_threshold)
 
     @classmethod
     def from_checkpoint(
@@ -172,6 +189,7 @@ class MTrMapper:
         threads: int = 0,
         precision: str = "auto",
         providers: tuple[str, ...] | None = None,
+        observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
     ) -> MTrMapper:
         """A mapper for a student checkpoint.
 
@@ -188,6 +206,8 @@ class MTrMapper:
                 CUDA), else fp32. bf16 scored the same test accuracy as fp32 (README).
             providers: ONNX Runtime execution providers, in order of preference (default CPU);
                 giving them means the ONNX backend.
+            observed_threshold: mask-input students: the share of the robot's footprint that
+                must be observed for an output (module docstring).
 
         Without PyTorch (the runtime install) "auto" is ONNX Runtime, and "torch" is an error
         that names the extra to install.
@@ -202,13 +222,21 @@ class MTrMapper:
         if providers and backend != "onnx":
             raise MtrmapError("ONNX Runtime providers need the onnx backend (--backend onnx)")
         model_id = f"{path.name}:{meta.get('teacher_sha256', '')[:8]}"
+        robot = meta.get("robot", {})
+        policy = {
+            "mask_input": bool(meta.get("model", {}).get("mask_input", False)),
+            "footprint_m": (robot.get("length_m", 0.82), robot.get("width_m", 0.69)),
+            "observed_threshold": observed_threshold,
+        }
         if backend == "onnx":
             session = onnx_session(path, threads=threads, providers=providers)
-            return cls(None, meta["resolution"], model_id, device, session, threads, precision)
+            return cls(
+                None, meta["resolution"], model_id, device, session, threads, precision, **policy
+            )
         from mtrmap.models.registry import load_model
 
         model = load_model(path, device)
-        return cls(model, meta["resolution"], model_id, device, None, threads, precision)
+        return cls(model, meta["resolution"], model_id, device, None, threads, precision, **policy)
 
     @classmethod
     def _resolve_backend(
@@ -255,12 +283,21 @@ class MTrMapper:
         backend: str | None = None,
         threads: int = 0,
         precision: str = "auto",
+        observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
     ) -> MTrMapper:
         """The student shipped with mtrmap (see the model card)."""
-        return cls.from_checkpoint(pretrained_student(), device, backend, threads, precision)
+        return cls.from_checkpoint(
+            pretrained_student(),
+            device,
+            backend,
+            threads,
+            precision,
+            observed_threshold=observed_threshold,
+        )
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
-        """(16, H - 44, W - 44) logits of a NaN-free (H, W) height array."""
+        """(16, H - 44, W - 44) logits of an (H, W) height array (NaN-free unless the student
+        reads the unknown mask)."""
         x = np.ascontiguousarray(heights[None], np.float32)
         if self.session is not None:
             return self.session.run(None, {"heights": x})[0][0]
@@ -273,7 +310,7 @@ class MTrMapper:
             return self.model(torch.from_numpy(x).to(device)).float().cpu().numpy()[0]
 
     def probabilities(self, heights: np.ndarray) -> np.ndarray:
-        """(8, H - 44, W - 44) P(traversable) of a NaN-free (H, W) height array."""
+        """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`)."""
         return traversable_probability(self.logits(heights))
 
     def check(self, emap: ElevationMap) -> None:
@@ -311,11 +348,20 @@ class MTrMapper:
             ) from err
 
     def raw(self, heights: np.ndarray) -> np.ndarray:
-        """(8, H, W) network output of (H, W) heights, NaN at the 22-cell edge (unknown
-        heights are filled first, :func:`fill_unknown`); blocks of :data:`BLOCK_CELLS`."""
+        """(8, H, W) network output of (H, W) heights in blocks of :data:`BLOCK_CELLS`.
+
+        A mask-input student reads unknown cells as such and the map is padded with unknown
+        cells, so every cell has an output; a clean-map student gets unknown heights filled
+        (:func:`fill_unknown`) and leaves the 22-cell edge NaN."""
+        if self.mask_input:
+            padded = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
+            return self._blocks(padded)[:, HALF:-HALF, HALF:-HALF]
+        return self._blocks(fill_unknown(heights))
+
+    def _blocks(self, heights: np.ndarray) -> np.ndarray:
+        """(8, H, W) network output, NaN at the 22-cell edge."""
         rows, cols = heights.shape
         out = np.full((8, rows, cols), np.nan, np.float32)
-        heights = fill_unknown(heights)
         for r0 in range(HALF, rows - HALF, BLOCK_CELLS):
             r1 = min(r0 + BLOCK_CELLS, rows - HALF)
             for c0 in range(HALF, cols - HALF, BLOCK_CELLS):
@@ -343,11 +389,16 @@ class MTrMapper:
         filled: np.ndarray,
         hidden: np.ndarray | None = None,
     ) -> MapResult:
-        """The MapResult of ``emap`` from the network's (8, H, W) output ``raw`` (NaN at the
-        22-cell edge) under the unknown policy: NaN where the receptive field holds an
-        ``unknown`` (H, W) cell (``hidden``, that mask, when the caller has it already)."""
+        """The MapResult of ``emap`` from the network's (8, H, W) output ``raw`` under the
+        unknown policy (module docstring). ``unknown``: (H, W) cells without a height the
+        network read; ``hidden``: the clean-map policy's mask, when the caller has it already.
+        """
         trav = raw.copy()
-        if unknown.any():
+        observed = None
+        if self.mask_input:
+            observed = self.observed(unknown | filled)
+            trav[observed < self.observed_threshold] = np.nan
+        elif unknown.any():
             trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
         mtr = MTrMap(
             resolution=emap.resolution,
@@ -355,8 +406,26 @@ class MTrMapper:
             frame_id=emap.frame_id,
             trav=trav,
             model_id=self.model_id,
+            observed=observed,
         )
         return MapResult(mtr, filled)
+
+    def observed(self, unobserved: np.ndarray) -> np.ndarray:
+        """(8, H, W) observed share of the robot's footprint per cell and heading, from the
+        (H, W) cells without an observed height; in blocks of :data:`BLOCK_CELLS` (every
+        footprint lies within the 22-cell halo, so the blocks agree with one pass)."""
+        rows, cols = unobserved.shape
+        known = np.pad(~unobserved, HALF)
+        out = np.empty((8, rows, cols), np.float32)
+        length, width = self.footprint_m
+        for r0 in range(0, rows, BLOCK_CELLS):
+            r1 = min(r0 + BLOCK_CELLS, rows)
+            for c0 in range(0, cols, BLOCK_CELLS):
+                c1 = min(c0 + BLOCK_CELLS, cols)
+                block = known[r0 : r1 + 2 * HALF, c0 : c1 + 2 * HALF]
+                frac = observed_fraction(block, self.resolution, length, width)
+                out[:, r0:r1, c0:c1] = frac[:, HALF:-HALF, HALF:-HALF]
+        return out
 
     def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
         return self.map(emap, fill_holes_cells).mtrmap
@@ -364,7 +433,7 @@ class MTrMapper:
 
 def save_mtrmap(result: MapResult, path: str | Path) -> None:
     """Write OUT.npz: trav (8, H, W), resolution, origin, headings_rad, channel names, model_id,
-    filled (H, W)."""
+    filled (H, W), and observed (8, H, W) where the mapper's policy gives it."""
     m = result.mtrmap
     save_npz(
         path,
@@ -377,5 +446,6 @@ def save_mtrmap(result: MapResult, path: str | Path) -> None:
             "model_id": np.array(m.model_id),
             "frame_id": np.array(m.frame_id),
             "filled": result.filled,
+            **({} if m.observed is None else {"observed": m.observed}),
         },
     )

@@ -96,7 +96,10 @@ class RollingMTrMapper:
         heights, filled = fill_small_holes(emap.heights, self.fill_holes_cells)
         unknown = np.isnan(heights)
         shifted = self._shifted_last(emap)
-        hidden = receptive_field_unknown(unknown)
+        # a mask-input student's policy (the footprint's observed share) hides nothing here
+        hidden = (
+            np.zeros_like(unknown) if self.mapper.mask_input else receptive_field_unknown(unknown)
+        )
         if shifted is None:
             raw = self.mapper.raw(heights)
             self.stats = UpdateStats(1.0, 1, True)
@@ -126,9 +129,10 @@ class RollingMTrMapper:
             return None
         dc, dr = (int(v) for v in np.round(offset))
         raw = _shift(raw, dr, dc)
-        edge = np.ones(emap.shape, bool)
-        edge[HALF:-HALF, HALF:-HALF] = False
-        raw[:, edge] = np.nan  # outputs the new window's edge cannot have
+        if not self.mapper.mask_input:  # a mask-input student maps the edge as well
+            edge = np.ones(emap.shape, bool)
+            edge[HALF:-HALF, HALF:-HALF] = False
+            raw[:, edge] = np.nan  # outputs the new window's edge cannot have
         return _shift(heights, dr, dc), raw
 
     def _recompute(self, raw, heights, unknown, dirty) -> UpdateStats:
@@ -136,9 +140,12 @@ class RollingMTrMapper:
         rectangle of dirty tiles (:func:`_boxes`, grown to multiples of ``QUANTUM``), or one
         for the whole map when that is cheaper (``FULL_COST``)."""
         rows, cols = heights.shape
-        out_r, out_c = rows - 2 * HALF, cols - 2 * HALF
+        if self.mapper.mask_input:  # outputs everywhere, from the map padded with unknown cells
+            lo, out_r, out_c = 0, rows, cols
+        else:  # outputs inside the 22-cell edge, from the map with unknown heights filled
+            lo, out_r, out_c = HALF, rows - 2 * HALF, cols - 2 * HALF
         b = self.block
-        tiles = _tile_any(dirty[HALF : rows - HALF, HALF : cols - HALF], b)
+        tiles = _tile_any(dirty[lo : lo + out_r, lo : lo + out_c], b)
         cells = [
             (_quantised(r.start * b, r.stop * b, out_r), _quantised(c.start * b, c.stop * b, out_c))
             for r, c in _boxes(tiles)
@@ -148,11 +155,14 @@ class RollingMTrMapper:
             return UpdateStats(1.0, 1, True)
         if not cells:
             return UpdateStats(0.0, 0, False)
-        h_in = fill_unknown(heights)
+        if self.mapper.mask_input:
+            h_in = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
+        else:
+            h_in = fill_unknown(heights)
         done = np.zeros((out_r, out_c), bool)
         for r, c in cells:
             window = h_in[r.start : r.stop + 2 * HALF, c.start : c.stop + 2 * HALF]
-            raw[:, HALF + r.start : HALF + r.stop, HALF + c.start : HALF + c.stop] = (
+            raw[:, lo + r.start : lo + r.stop, lo + c.start : lo + c.stop] = (
                 self.mapper.probabilities(window)
             )
             done[r, c] = True

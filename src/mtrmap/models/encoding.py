@@ -44,6 +44,35 @@ class GradientEncoding(nn.Module):
             return (diffs - self.mu) / self.sigma
 
 
+class MaskedGradientEncoding(GradientEncoding):
+    """(B, H, W) metres, NaN = unknown -> (B, 9, H - 2, W - 2): the 8 normalised differences and
+    the known mask of the centre cell.
+
+    What an unknown cell contributes: a difference whose centre or neighbour is unknown is 0,
+    the encoding's mean (mu = 0 after normalisation), so an unknown neighbour neither fakes a
+    step nor a slope; channel 8 (1 known, 0 unknown) tells the network which zeros are
+    unknown. On a complete map channel 8 is all ones and channels 0-7 equal
+    :class:`GradientEncoding`'s.
+    """
+
+    def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
+        super().__init__(mu_m, sigma_m)
+        neighbours = difference_kernels().clamp(min=0.0)  # +1 at neighbour k only
+        self.register_buffer("neighbours", neighbours, persistent=False)
+
+    def forward(self, heights: torch.Tensor) -> torch.Tensor:
+        h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
+        with torch.autocast(h.device.type, enabled=False):
+            h = h.float()
+            known = ~torch.isnan(h)
+            h = torch.where(known, h, torch.zeros_like(h))
+            k = known.float()
+            diffs = (nn.functional.conv2d(h, self.kernels) - self.mu) / self.sigma
+            centre = k[:, :, 1:-1, 1:-1]
+            pair_known = nn.functional.conv2d(k, self.neighbours) * centre  # (B, 8, ...)
+            return torch.cat([diffs * pair_known, centre], dim=1)
+
+
 def neighbour_differences(heights) -> torch.Tensor:
     """Raw (unnormalised) differences, (B, 8, H-2, W-2) metres: for statistics."""
     return GradientEncoding(0.0, 1.0)(torch.as_tensor(heights, dtype=torch.float32))

@@ -27,7 +27,7 @@ from torch import nn
 
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
-from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding
+from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding, MaskedGradientEncoding
 from mtrmap.outputs import RECEPTIVE_FIELD
 
 
@@ -43,6 +43,10 @@ class MultiTCNNConfig:
         groups: groups of every hidden 3x3 conv after the stem; > 1 adds a 1x1 conv after
             each to mix the groups (``groups == width``: depthwise separable).
         grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
+        mask_input: read NaN heights as unknown: the encoding zeroes every difference that
+            touches an unknown cell and adds the known mask as a 9th channel
+            (:class:`~mtrmap.models.encoding.MaskedGradientEncoding`), so the student maps
+            robot-made maps with gaps. False: the paper's input (NaN-free heights only).
 
     The receptive field, 3 + 2 * (sum of the dilations of all 3x3 convs), must be 45.
     """
@@ -53,6 +57,7 @@ class MultiTCNNConfig:
     groups: int = 1
     grad_mu_m: float = 0.0
     grad_sigma_m: float = DEFAULT_SIGMA_M
+    mask_input: bool = False
 
     def __post_init__(self):
         if self.width < 1 or self.residual_blocks < 0 or min(self.hdc_dilations, default=1) < 1:
@@ -102,8 +107,14 @@ class ResidualBlock(nn.Module):
         return self.act(y + _crop(x, 2))
 
 
+def input_channels(cfg: MultiTCNNConfig) -> int:
+    """Channels of the encoding the stem reads: 8 differences, plus the known mask."""
+    return 8 + int(cfg.mask_input)
+
+
 class MultiTCNN(nn.Module):
-    """(B, H, W) heights (m) -> (B, 16, H - 44, W - 44) logits, H, W >= 45."""
+    """(B, H, W) heights (m) -> (B, 16, H - 44, W - 44) logits, H, W >= 45 (NaN = unknown
+    with ``mask_input``; otherwise the heights must be NaN-free)."""
 
     def __init__(self, cfg: MultiTCNNConfig = MultiTCNNConfig()):
         super().__init__()
@@ -115,8 +126,9 @@ class MultiTCNN(nn.Module):
             )
         self.cfg = cfg
         w, g = cfg.width, cfg.groups
-        self.encode = GradientEncoding(cfg.grad_mu_m, cfg.grad_sigma_m)
-        self.stem = nn.Sequential(nn.Conv2d(8, w, 3), nn.ReLU(inplace=True))
+        encoding = MaskedGradientEncoding if cfg.mask_input else GradientEncoding
+        self.encode = encoding(cfg.grad_mu_m, cfg.grad_sigma_m)
+        self.stem = nn.Sequential(nn.Conv2d(input_channels(cfg), w, 3), nn.ReLU(inplace=True))
         self.blocks = nn.Sequential(*[ResidualBlock(w, g) for _ in range(cfg.residual_blocks)])
         head = []
         for d in cfg.hdc_dilations:
@@ -151,10 +163,12 @@ def _layer_costs(cfg: MultiTCNNConfig) -> list[tuple[int, int]]:
     w, g = cfg.width, cfg.groups
     hidden = 9 * w * w // g + (w * w if g > 1 else 0)
     extra = RECEPTIVE_FIELD - 1 - 2  # the encoding's output is 42 cells larger than the final
-    costs = [(8 * 9, extra)]  # encoding: a fixed 3x3 conv, 1 -> 8 channels
+    c = input_channels(cfg)
+    encoding = 8 * 9 * (2 if cfg.mask_input else 1)  # differences (and which pairs are known)
+    costs = [(encoding, extra)]  # the encoding: fixed 3x3 convs
     for i, d in enumerate(cfg.dilations):
         extra -= 2 * d
-        costs.append((8 * 9 * w if i == 0 else hidden, extra))
+        costs.append((c * 9 * w if i == 0 else hidden, extra))
     costs.append((w * 2 * NUM_DIRECTIONS, 0))
     return costs
 

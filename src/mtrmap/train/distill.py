@@ -49,6 +49,7 @@ from mtrmap.robot import RobotSpec
 from mtrmap.terrain.tile import kind_weight_table
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
+from mtrmap.train.sensor_views import SensorTrainingConfig, SensorViews
 from mtrmap.train.teacher import manifest_sha256
 
 
@@ -74,6 +75,8 @@ class StudentConfig:
             single patches).
         supervise_stride: supervised output cells are every ``stride``-th cell of the crop.
         soft_label_chunk: crops per cached soft-label chunk.
+        sensor: privileged distillation on simulated lidar maps (``sensor.fraction`` of the
+            crops; 0 = the paper's clean maps); needs ``model.mask_input``.
     """
 
     model: MultiTCNNConfig = field(default_factory=MultiTCNNConfig)
@@ -89,6 +92,7 @@ class StudentConfig:
     supervise_stride: int = 4
     soft_label_chunk: int = 256
     max_val_samples: int = 20_000
+    sensor: SensorTrainingConfig = field(default_factory=SensorTrainingConfig)
 
     def __post_init__(self) -> None:
         require(
@@ -102,6 +106,11 @@ class StudentConfig:
             soft_label_chunk="[1, inf)",
             max_val_samples="[0, inf)",
         )
+        if self.sensor.enabled and not self.model.mask_input:
+            raise MtrmapError(
+                "student.sensor.fraction > 0 trains on lidar maps with unknown cells, which "
+                "needs a student that reads the unknown mask: set student.model.mask_input: true"
+            )
 
     @property
     def crop_cells(self) -> int:
@@ -135,27 +144,51 @@ def supervised_positions(cfg: StudentConfig) -> np.ndarray:
     return np.arange(stride // 2, cfg.crop_outputs, stride)
 
 
-def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, np.ndarray]:
-    """Top-left (row0, col0) of ``crops_per_tile`` crops in every training tile: a share
-    ``feature_crop_fraction`` centred on terrain features, the rest uniform (or weighted by
-    the terrain type of their centre cell, ``crop_kind_weights``)."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
+def training_tiles(ds: Dataset) -> list[int]:
     tiles = sorted({t.index for t in ds.tiles if t.split == "train"})
     if not tiles:
         raise MtrmapError(f"{ds.root} has no training tiles to distil on")
-    out = {"tile_index": [], "row0": [], "col0": []}
-    c = cfg.crop_cells
+    return tiles
+
+
+def distillation_crops(
+    ds: Dataset,
+    cfg: StudentConfig,
+    seed: int,
+    views: SensorViews | None = None,
+    robot: RobotSpec | None = None,
+) -> dict[str, np.ndarray]:
+    """``crops_per_tile`` crops in every training tile, by their top-left (row0, col0).
+
+    Clean crops: a share ``feature_crop_fraction`` centred on terrain features, the rest
+    uniform (or weighted by the terrain type of their centre cell, ``crop_kind_weights``).
+    With ``views`` (privileged distillation), a share ``sensor.fraction`` of each tile's
+    crops reads one of its lidar views instead (``view`` >= 0; -1 = clean), centred where
+    some heading's footprint is at least ``sensor.min_observed`` observed (and weighted by
+    kind). ``supervise`` (N, 8, g, g) is False for the supervised cells and headings of a
+    lidar crop whose footprint is less observed than that.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
+    tiles = training_tiles(ds)
+    out = {"tile_index": [], "row0": [], "col0": [], "view": [], "supervise": []}
+    c, pos = cfg.crop_cells, supervised_positions(cfg) + RECEPTIVE_FIELD // 2
+    n_sensor = int(round(cfg.crops_per_tile * cfg.sensor.fraction)) if views else 0
     for tile in tiles:
         emap, kind_map, kind_names = ds.tile(tile)
         heights = emap.heights
         rows, cols = heights.shape[0] - c + 1, heights.shape[1] - c + 1
         if min(rows, cols) < 1:
             raise MtrmapError(f"tile {tile} is smaller than a {c}-cell crop")
-        n_feature = int(round(cfg.crops_per_tile * cfg.feature_crop_fraction))
-        n_uniform = cfg.crops_per_tile - n_feature
-        if cfg.crop_kind_weights:
-            w = _kind_weights(kind_map, kind_names, cfg.crop_kind_weights)
-            flat = rng.choice(rows * cols, n_uniform, p=_centres(w, c, rows, cols))
+        n_clean = cfg.crops_per_tile - n_sensor
+        n_feature = int(round(n_clean * cfg.feature_crop_fraction))
+        n_uniform = n_clean - n_feature
+        kind_w = (
+            _kind_weights(kind_map, kind_names, cfg.crop_kind_weights)
+            if cfg.crop_kind_weights
+            else None
+        )
+        if kind_w is not None:
+            flat = rng.choice(rows * cols, n_uniform, p=_centres(kind_w, c, rows, cols))
             row0, col0 = flat // cols, flat % cols
         else:
             row0, col0 = rng.integers(0, rows, n_uniform), rng.integers(0, cols, n_uniform)
@@ -164,10 +197,41 @@ def distillation_crops(ds: Dataset, cfg: StudentConfig, seed: int) -> dict[str, 
                 rows * cols, n_feature, p=_centres(_feature_weights(heights), c, rows, cols)
             )
             row0, col0 = np.concatenate([row0, flat // cols]), np.concatenate([col0, flat % cols])
-        out["tile_index"].append(np.full(row0.size, tile))
-        out["row0"].append(row0)
-        out["col0"].append(col0)
+        g = len(pos)
+        parts = [
+            (row0, col0, np.full(row0.size, -1), np.ones((row0.size, NUM_DIRECTIONS, g, g), bool))
+        ]
+        for view, n in enumerate(np.array_split(np.arange(n_sensor), cfg.sensor.views_per_tile)):
+            if n.size:
+                parts.append(
+                    _sensor_crops(views, tile, view, n.size, emap, robot, kind_w, cfg, rng)
+                )
+        for key, values in zip(
+            ("row0", "col0", "view", "supervise"), zip(*parts, strict=True), strict=True
+        ):
+            out[key].append(np.concatenate(values))
+        out["tile_index"].append(np.full(sum(p[0].size for p in parts), tile))
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def _sensor_crops(views, tile, view, n, emap, robot, kind_w, cfg, rng):
+    """(row0, col0, view, supervise) of ``n`` crops reading lidar view ``view`` of ``tile``."""
+    c, pos = cfg.crop_cells, supervised_positions(cfg) + RECEPTIVE_FIELD // 2
+    rows, cols = emap.shape[0] - c + 1, emap.shape[1] - c + 1
+    observed = views.observed(tile, view, emap.resolution, robot)  # (8, H, W)
+    seen = observed.max(axis=0) >= cfg.sensor.min_observed
+    w = seen * (1.0 if kind_w is None else kind_w)
+    if not w[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].any():
+        raise MtrmapError(
+            f"lidar view {view} of tile {tile} observed no footprint to "
+            f"{cfg.sensor.min_observed:.0%}: lower student.sensor.min_observed or use more poses"
+        )
+    flat = rng.choice(rows * cols, n, p=_centres(w, c, rows, cols))
+    row0, col0 = flat // cols, flat % cols
+    r = row0[:, None, None] + pos[None, :, None]
+    q = col0[:, None, None] + pos[None, None, :]
+    supervise = observed[:, r, q].transpose(1, 0, 2, 3) >= cfg.sensor.min_observed
+    return row0, col0, np.full(n, view), supervise
 
 
 def _centres(weights: np.ndarray, c: int, rows: int, cols: int) -> np.ndarray:
@@ -315,14 +379,18 @@ def pattern_weights(grid: np.ndarray, balance: float, cap: float) -> np.ndarray:
     return w.astype(np.float32)
 
 
-def training_crops(ds: Dataset, crops: dict, cfg: StudentConfig) -> np.ndarray:
-    """(N, C, C) crops given by their top-left corners."""
+def training_crops(
+    ds: Dataset, crops: dict, cfg: StudentConfig, views: SensorViews | None = None
+) -> np.ndarray:
+    """(N, C, C) crops given by their top-left corners: of the clean tile, or of its lidar
+    view ``crops["view"]`` where that is >= 0 (NaN = unknown)."""
     c = cfg.crop_cells
     out = np.empty((len(crops["row0"]), c, c), np.float32)
     idx = np.arange(c)
-    for tile in np.unique(crops["tile_index"]):
-        sel = np.nonzero(crops["tile_index"] == tile)[0]
-        h = ds.tile(int(tile))[0].heights
+    view = crops.get("view", np.full(len(crops["row0"]), -1))
+    for tile, v in sorted(set(zip(crops["tile_index"].tolist(), view.tolist(), strict=True))):
+        sel = np.nonzero((crops["tile_index"] == tile) & (view == v))[0]
+        h = ds.tile(int(tile))[0].heights if v < 0 else views.heights(int(tile), int(v))
         r = crops["row0"][sel, None] + idx
         q = crops["col0"][sel, None] + idx
         out[sel] = h[r[:, :, None], q[:, None, :]]
@@ -362,8 +430,11 @@ def kl_loss(
 ) -> tuple[torch.Tensor, float]:
     """Sum over directions of KL(teacher || student), averaged over supervised cells.
 
-    logits: (B, 16, S, S); soft: (B, 8, S, S) teacher P(traversable), NaN = unsupervised;
+    logits: (B, 16, S, S); soft: (B, 8, S, S) teacher P(traversable), NaN = unsupervised
+    (per cell and direction: a lidar crop supervises only the headings it observed);
     weight: optional (B, S, S) per-cell weight of the average (pattern balancing).
+    A cell's directions without a label count as missing, so the loss is the weighted mean
+    over supervised (cell, direction) pairs times 8.
     Returns the loss and the share of (cell, direction) pairs where both agree on the class.
     """
     log_q = direction_log_probs(logits)  # (B, 8, 2, S, S)
@@ -371,10 +442,10 @@ def kl_loss(
     p = torch.nan_to_num(soft, nan=0.5).clamp(1e-6, 1 - 1e-6)
     p2 = torch.stack([p, 1 - p], dim=2)
     kl = (p2 * (p2.log() - log_q)).sum(dim=2)  # (B, 8, S, S)
-    cells = mask.all(dim=1).float()  # (B, S, S)
+    pairs = mask.float()
     if weight is not None:
-        cells = cells * weight
-    loss = (kl.sum(dim=1) * cells).sum() / cells.sum().clamp(min=1e-6)
+        pairs = pairs * weight[:, None]
+    loss = (kl * pairs).sum() / (pairs.sum() / NUM_DIRECTIONS).clamp(min=1e-6)
     agree = ((log_q[:, :, 0].exp() >= 0.5) == (p >= 0.5))[mask].float().mean()
     return loss, float(agree)
 
@@ -428,22 +499,30 @@ def distill(
     ds = Dataset(data)
     robot = from_dict(RobotSpec, teacher_meta["robot"], where="teacher robot")
     teacher = load_model(teacher_path, device)
-    crops = distillation_crops(ds, cfg, cfg.train.seed)
+    dataset_sha = manifest_sha256(data)
+    views = None
+    if cfg.sensor.enabled:
+        views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha})
+        views.build(ds, training_tiles(ds), cfg.train.seed, robot)
+    crops = distillation_crops(ds, cfg, cfg.train.seed, views, robot)
     key = {
         "teacher_sha256": teacher_sha256(teacher_path),
-        "dataset_sha256": manifest_sha256(data),
+        "dataset_sha256": dataset_sha,
         "crops": [cfg.crops_per_tile, cfg.crop_outputs, cfg.supervise_stride, cfg.soft_label_chunk]
         + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else [])
-        + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else []),
+        + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else [])
+        + ([to_dict(cfg.sensor)] if cfg.sensor.enabled else []),
         "seed": cfg.train.seed,
     }
-    grid = soft_labels(ds, crops, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
+    part = {k: crops[k] for k in ("tile_index", "row0", "col0")}
+    grid = soft_labels(ds, part, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
     weight = None
-    if cfg.pattern_balance:
+    if cfg.pattern_balance:  # the pattern of the clean terrain, whatever the crop observed
         w = pattern_weights(grid, cfg.pattern_balance, cfg.pattern_weight_max)
         weight = dense_labels(w, cfg, fill=0.0)
+    grid = np.where(crops["supervise"], grid, np.nan).astype(np.float32)
     task = DistillTask(
-        training_crops(ds, crops, cfg),
+        training_crops(ds, crops, cfg, views),
         dense_labels(grid, cfg),
         _val_set(ds, cfg.max_val_samples),
         weight,

@@ -1,0 +1,207 @@
+"""Privileged distillation on simulated lidar maps (UMTraDistill extended; README, "Maps as
+robots see them").
+
+The teacher keeps seeing the clean terrain and its soft labels come from it; the student sees
+what a robot's lidar would have made of the same crop. For every training tile,
+``views_per_tile`` lidar maps are simulated (:func:`mtrmap.sensing.scan.scan_terrain`), each
+from its own random trajectory with a randomised sensor (preset, mount height, range noise,
+dropout, pose drift, fusion). They are cached beside the run, one ``.npz`` per view, written
+atomically and keyed by the config and dataset, so an interrupted run resumes and a changed
+config never mixes in.
+
+A share ``fraction`` of the training crops then takes its input from one of these maps,
+centred where the robot saw enough to be asked (some heading's footprint at least
+``min_observed`` observed); a supervised cell and heading whose footprint is less observed than
+that carries no loss, since the unknown policy would never show its output.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mtrmap.config import require, to_dict
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_path, atomic_write_bytes
+from mtrmap.grid import ElevationMap
+from mtrmap.mapping.observed import observed_fraction
+from mtrmap.robot import RobotSpec
+
+_VIEW_STREAM = 0x5E45
+
+
+@dataclass(frozen=True)
+class SensorTrainingConfig:
+    """Which lidar maps the student trains on (all ranges [min, max], drawn uniformly per view).
+
+    Attributes:
+        fraction: share of the training crops whose input is a lidar map (0: the paper's
+            clean maps only).
+        views_per_tile: lidar maps per training tile, each its own trajectory and sensor.
+        poses: poses per trajectory (one lidar turn each).
+        step_m: distance between poses (m).
+        lidars: presets drawn from (:data:`mtrmap.sensing.lidar.LIDAR_PRESETS`).
+        mount_z_m: optical centre above the ground (m); the robot's is 0.645.
+        noise_scale: factor on the preset's range noise.
+        dropout: probability that a return is lost.
+        drift_xy_std_m: pose-estimate random walk per pose (m).
+        mean_fusion_prob: probability that a view fuses with the mean (else max).
+        min_observed: crops are centred, and cells supervised per heading, only where the
+            footprint is at least this observed.
+    """
+
+    fraction: float = 0.0
+    views_per_tile: int = 3
+    poses: tuple[int, int] = (6, 16)
+    step_m: tuple[float, float] = (0.6, 1.5)
+    lidars: tuple[str, ...] = ("vlp16", "os1-32")
+    mount_z_m: tuple[float, float] = (0.45, 0.9)
+    noise_scale: tuple[float, float] = (0.5, 2.0)
+    dropout: tuple[float, float] = (0.0, 0.1)
+    drift_xy_std_m: tuple[float, float] = (0.0, 0.01)
+    mean_fusion_prob: float = 0.7
+    min_observed: float = 0.25
+
+    def __post_init__(self) -> None:
+        require(
+            self,
+            fraction="[0, 1]",
+            views_per_tile="[1, 1000]",
+            mean_fusion_prob="[0, 1]",
+            min_observed="[0, 1]",
+        )
+        from mtrmap.sensing.lidar import LIDAR_PRESETS
+
+        for name in self.lidars:
+            if name not in LIDAR_PRESETS:
+                raise MtrmapError(
+                    f"SensorTrainingConfig.lidars: no preset {name!r} (presets: "
+                    f"{', '.join(LIDAR_PRESETS)})"
+                )
+        if not self.lidars:
+            raise MtrmapError("SensorTrainingConfig.lidars needs at least one preset")
+        for name in ("poses", "step_m", "mount_z_m", "noise_scale", "dropout", "drift_xy_std_m"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise MtrmapError(
+                    f"SensorTrainingConfig.{name} must be a range [min, max] with "
+                    f"0 <= min <= max, got {[lo, hi]}"
+                )
+        if self.poses[0] < 1 or self.step_m[1] <= 0 or self.mount_z_m[0] <= 0:
+            raise MtrmapError(
+                "SensorTrainingConfig needs at least 1 pose, a positive step_m and a mount "
+                "above the ground"
+            )
+        if self.dropout[1] >= 1:
+            raise MtrmapError("SensorTrainingConfig.dropout must stay below 1")
+
+    @property
+    def enabled(self) -> bool:
+        return self.fraction > 0
+
+
+@dataclass(frozen=True)
+class ViewSpec:
+    """One randomised lidar view of a tile (what :func:`draw_view` drew)."""
+
+    lidar: dict = field(default_factory=dict)
+    scan: dict = field(default_factory=dict)
+    poses: int = 0
+    step_m: float = 0.0
+
+
+def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator):
+    """(lidar, scan config, pose count, step) of one randomised view."""
+    from mtrmap.sensing.lidar import lidar_preset
+    from mtrmap.sensing.scan import ScanConfig
+
+    base = lidar_preset(str(rng.choice(cfg.lidars)))
+    lidar = replace(
+        base,
+        mount_z_m=float(rng.uniform(*cfg.mount_z_m)),
+        range_noise_std_m=base.range_noise_std_m * float(rng.uniform(*cfg.noise_scale)),
+        dropout_prob=float(rng.uniform(*cfg.dropout)),
+    )
+    scan = ScanConfig(
+        fusion="mean" if rng.random() < cfg.mean_fusion_prob else "max",
+        drift_xy_std_m=float(rng.uniform(*cfg.drift_xy_std_m)),
+    )
+    poses = int(rng.integers(cfg.poses[0], cfg.poses[1] + 1))
+    return lidar, scan, poses, float(rng.uniform(*cfg.step_m))
+
+
+def view_heights(
+    terrain: ElevationMap, cfg: SensorTrainingConfig, seed: int, tile: int, view: int, robot
+) -> tuple[np.ndarray, dict]:
+    """(H, W) float32 heights of one lidar view of ``terrain`` (NaN = no return) and what was
+    drawn for it; a pure function of (seed, tile, view)."""
+    from mtrmap.sensing.scan import scan_terrain
+    from mtrmap.sensing.trajectory import random_trajectory
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_VIEW_STREAM, tile, view)))
+    lidar, scan, count, step = draw_view(cfg, rng)
+    poses = random_trajectory(terrain, count, rng, step_m=step)
+    smap = scan_terrain(terrain, poses, lidar, scan, rng, robot)
+    drawn = {"lidar": lidar.name, "mount_z_m": lidar.mount_z_m, "poses": count, "step_m": step}
+    drawn.update(fusion=scan.fusion, known=smap.known_fraction)
+    return smap.elevation.heights, drawn
+
+
+class SensorViews:
+    """The cached lidar views of a dataset's training tiles (see the module docstring)."""
+
+    def __init__(self, folder: Path, cfg: SensorTrainingConfig, key: dict):
+        self.folder, self.cfg = Path(folder), cfg
+        self.folder.mkdir(parents=True, exist_ok=True)
+        key_path = self.folder / "key.json"
+        text = json.dumps({**key, "sensor": to_dict(cfg)}, sort_keys=True)
+        if key_path.is_file() and key_path.read_text() != text:
+            raise MtrmapError(
+                f"{self.folder} holds lidar views of another config or dataset; use another --out"
+            )
+        atomic_write_bytes(key_path, text.encode())
+
+    def path(self, tile: int, view: int) -> Path:
+        return self.folder / f"tile_{tile:05d}_view_{view:02d}.npz"
+
+    def build(self, ds, tiles, seed: int, robot: RobotSpec) -> None:
+        """Simulate every missing view (progress bar); finished ones are kept."""
+        todo = [
+            (t, v)
+            for t in tiles
+            for v in range(self.cfg.views_per_tile)
+            if self._read(self.path(t, v)) is None
+        ]
+        for tile, view in tqdm(todo, desc="lidar views", unit="view"):
+            heights, drawn = view_heights(ds.tile(tile)[0], self.cfg, seed, tile, view, robot)
+            with atomic_path(self.path(tile, view)) as tmp:
+                with open(tmp, "wb") as f:
+                    np.savez_compressed(f, heights=heights, drawn=np.array(json.dumps(drawn)))
+
+    def _read(self, path: Path) -> np.ndarray | None:
+        """A view's heights, or None when missing or damaged (a cache: it is made again)."""
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return data["heights"].astype(np.float32)
+        except (OSError, ValueError, KeyError, EOFError) as err:
+            tqdm.write(f"{path} is damaged ({err}); simulating it again")
+            return None
+
+    def heights(self, tile: int, view: int) -> np.ndarray:
+        heights = self._read(self.path(tile, view))
+        if heights is None:
+            raise MtrmapError(f"lidar view {self.path(tile, view)} is missing; rerun to make it")
+        return heights
+
+    def observed(self, tile: int, view: int, resolution: float, robot: RobotSpec) -> np.ndarray:
+        """(8, H, W) footprint observed fraction of a view (8.8 MB for a 21 m tile, so it is
+        computed when asked, not kept)."""
+        known = np.isfinite(self.heights(tile, view))
+        return observed_fraction(known, resolution, robot.length_m, robot.width_m)

@@ -1,0 +1,132 @@
+"""Maps as robots see them: the unknown-mask student, the footprint policy and privileged
+distillation on lidar maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+from mtrmap.config import to_dict
+from mtrmap.errors import MtrmapError
+from mtrmap.grid import ElevationMap
+from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
+from mtrmap.mapping.observed import footprint_offsets, observed_fraction
+from mtrmap.mapping.rolling import RollingMTrMapper
+from mtrmap.models.encoding import GradientEncoding, MaskedGradientEncoding
+from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
+from mtrmap.robot import RobotSpec
+from mtrmap.train.checkpoint import save_checkpoint
+from mtrmap.train.distill import StudentConfig
+from mtrmap.train.sensor_views import SensorTrainingConfig
+
+MASKED = MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True)
+
+
+def test_masked_encoding_zeroes_what_touches_unknown_and_adds_the_mask():
+    h = torch.randn(2, 30, 40) * 0.1
+    plain, masked = GradientEncoding()(h), MaskedGradientEncoding()(h)
+    assert masked.shape == (2, 9, 28, 38)
+    assert torch.equal(masked[:, :8], plain) and bool((masked[:, 8] == 1).all())
+    h[0, 10, 10] = float("nan")
+    enc = MaskedGradientEncoding()(h)
+    assert torch.isfinite(enc).all()
+    # the unknown cell is the centre of output (9, 9) and a neighbour of the 8 cells around it
+    assert enc[0, 8, 9, 9] == 0 and bool((enc[0, :8, 9, 9] == 0).all())
+    assert enc[0, 0, 9, 8] == 0  # its west neighbour's east difference (k = 0)
+    assert enc[0, 4, 9, 8] != 0  # ... but not that cell's west difference
+    assert enc[0, 8, 9, 8] == 1
+
+
+def test_observed_fraction_equals_the_rasterised_footprint_sum(rng):
+    known = rng.random((70, 93)) < 0.6
+    res, length, width = 0.04, 0.82, 0.69
+    got = observed_fraction(known, res, length, width)
+    m = 30
+    padded = np.pad(known, m).astype(np.float64)
+    for k in range(8):
+        cells = np.array(footprint_offsets(res, length, width, k))
+        kernel = np.zeros((2 * m + 1, 2 * m + 1))
+        kernel[cells[:, 0] + m, cells[:, 1] + m] = 1
+        want = ndimage.correlate(padded, kernel, mode="constant")[m:-m, m:-m] / len(cells)
+        np.testing.assert_allclose(got[k], want, atol=1e-6)
+    # the footprint lies behind the cell: heading 0 (east) sees only cells west of it
+    assert all(dc <= 0 for _, dc in footprint_offsets(res, length, width, 0))
+    assert all(dr + dc <= 1 for dr, dc in footprint_offsets(res, length, width, 1))
+
+
+@pytest.fixture(scope="module")
+def masked_student(tmp_path_factory):
+    torch.manual_seed(0)
+    model = MultiTCNN(MASKED)
+    path = tmp_path_factory.mktemp("masked") / "student"
+    meta = {
+        "kind": "student",
+        "model": to_dict(MASKED),
+        "resolution": 0.04,
+        "robot": to_dict(RobotSpec()),
+    }
+    save_checkpoint(path, model, meta)
+    return path
+
+
+def _terrain(rng, shape=(120, 150)):
+    h = ndimage.gaussian_filter(rng.normal(size=shape), 4).astype(np.float32) * 0.3
+    return ElevationMap.from_array(h, 0.04)
+
+
+def test_footprint_policy_gives_values_where_the_footprint_was_seen(masked_student, rng, tmp_path):
+    emap = _terrain(rng)
+    heights = emap.heights.copy()
+    heights[:, 100:] = np.nan  # the east part was never seen
+    heights[::3, :] = np.nan  # lidar rings: every third row missing
+    mapper = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")
+    result = mapper.map(emap.replace(heights=heights))
+    trav, observed = result.mtrmap.trav, result.mtrmap.observed
+    assert observed.shape == trav.shape == (8, 120, 150)
+    assert np.array_equal(np.isnan(trav), observed < 0.5)
+    # rings alone leave 2/3 of every footprint: known everywhere, also at the map edge
+    # where the footprint stays on the map (heading east at the west edge is off the map)
+    assert np.isfinite(trav[:, 30:90, 30:75]).all()
+    assert np.isfinite(trav[4, 30:90, 2]).all() and np.isnan(trav[0, 30:90, 2]).all()
+    # deep in the unseen part: unknown for every heading
+    assert np.isnan(trav[:, :, 125:]).all()
+    # heading east (k = 0) looks back west: cells just past the seen edge still have it
+    assert np.isfinite(trav[0, 30:90, 102]).all() and np.isnan(trav[4, 30:90, 102]).all()
+    save_mtrmap(result, tmp_path / "m.npz")
+    with np.load(tmp_path / "m.npz") as data:
+        assert np.array_equal(data["observed"], observed)
+    strict = MTrMapper.from_checkpoint(masked_student, backend="torch", observed_threshold=1.0)
+    assert np.isnan(strict.map(emap.replace(heights=heights)).mtrmap.trav[:, 30:90, 30:75]).all()
+
+
+def test_masked_student_onnx_and_rolling_equal_the_torch_full_map(masked_student, rng):
+    emap = _terrain(rng)
+    heights = emap.heights.copy()
+    heights[rng.random(heights.shape) < 0.3] = np.nan
+    emap = emap.replace(heights=heights)
+    ref = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")(emap)
+    onnx = MTrMapper.from_checkpoint(masked_student, backend="onnx")(emap)
+    assert np.array_equal(np.isnan(ref.trav), np.isnan(onnx.trav))
+    assert np.nanmax(np.abs(ref.trav - onnx.trav)) < 1e-4
+    rolling = RollingMTrMapper(MTrMapper.from_checkpoint(masked_student, backend="torch"), 0.0)
+    rolling.update(emap)
+    moved = heights.copy()
+    moved[40:50, 60:70] += 0.2  # a change in the middle: only its neighbourhood is recomputed
+    frame = rolling.update(emap.replace(heights=moved)).mtrmap
+    assert rolling.stats.recomputed_fraction < 0.5
+    full = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")
+    want = full(emap.replace(heights=moved)).trav
+    assert np.array_equal(np.isnan(frame.trav), np.isnan(want))
+    assert np.nanmax(np.abs(frame.trav - want)) < 2e-2  # bf16 where native, else < 1e-5
+
+
+def test_sensor_training_needs_the_mask_input_and_sane_ranges():
+    with pytest.raises(MtrmapError, match="mask_input"):
+        StudentConfig(sensor=SensorTrainingConfig(fraction=0.5))
+    StudentConfig(model=MASKED, sensor=SensorTrainingConfig(fraction=0.5))
+    with pytest.raises(MtrmapError, match="poses"):
+        SensorTrainingConfig(poses=(5, 2))
+    with pytest.raises(MtrmapError, match="no preset"):
+        SensorTrainingConfig(lidars=("hdl64",))
