@@ -1,5 +1,6 @@
 """Training: losses fall, resume is exact, foreign or corrupt checkpoints are refused."""
 
+import json
 import math
 
 import numpy as np
@@ -266,3 +267,17 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     mtimes = [p.stat().st_mtime_ns for p in views]
     distill(dataset, teacher / "best", run, cfg)  # finished: resumes, simulates nothing
     assert [p.stat().st_mtime_ns for p in views] == mtimes
+    # scored on lidar maps of the test tiles: the mask student covers every observed sample
+    # (its policy is the observation rule), the clean-map one, even with holes filled, fewer
+    from mtrmap.cli import main
+
+    out = tmp_path / "sensor.json"
+    argv = ["evaluate", "--model", str(run / "best"), "--data", str(dataset), "--sensor"]
+    argv += ["--compare", "default", "--fill-holes", "50", "--trajectories", "2"]
+    assert main([*argv, "--poses", "4", "--json", str(out)]) == 0
+    results = json.loads(out.read_text())
+    mask, clean = results["models"]["model (mask)"], results["models"]["compare1 (clean)"]
+    assert results["observed_samples"] > 0 and mask["coverage"] == 1.0
+    assert clean["coverage"] < 0.9 and clean["fill_holes_cells"] == 50
+    assert 0 <= mask["false_traversable_rate"] <= 1 and "balanced_accuracy" in mask["clean"]
+    assert "geometric" in results["models"]

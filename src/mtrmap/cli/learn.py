@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from mtrmap.checkpoint import read_meta
 from mtrmap.cli.common import (
     COUNT,
     NATURAL,
@@ -19,6 +20,7 @@ from mtrmap.cli.common import (
     resolve_model,
     stage_config,
 )
+from mtrmap.errors import MtrmapError
 
 
 def cmd_train_teacher(args: argparse.Namespace) -> None:
@@ -59,6 +61,10 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     check_output_file(args.json, "--json")
     check_output_file(args.plot, "--plot")
+    if args.sensor:
+        return _evaluate_sensor(args)
+    if args.compare:
+        raise MtrmapError("--compare scores other students on lidar maps: it needs --sensor")
     results = evaluate(
         resolve_model(args.model),
         args.data,
@@ -75,6 +81,36 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     for path, what in ((args.json, "metrics"), (args.plot, "reliability diagram")):
         if path:
             print(f"{what} in {path}")
+
+
+def _evaluate_sensor(args: argparse.Namespace) -> None:
+    from mtrmap.cli.sensing import load_lidar
+    from mtrmap.workflows.sensor_eval import (
+        SensorEvalConfig,
+        evaluate_sensor,
+        format_sensor_table,
+        student_kind,
+    )
+
+    if args.plot or args.teacher or args.baseline_fit:
+        raise MtrmapError(
+            "--sensor scores students and the baseline they carry; it takes no "
+            "--plot, --teacher or --baseline-fit"
+        )
+    lidar = load_lidar(args.sensor)
+    students = {}
+    for i, spec in enumerate([args.model, *args.compare]):
+        path = resolve_model(spec)
+        if read_meta(path).get("kind") != "student":
+            raise MtrmapError(f"{spec}: --sensor scores students; this is not one")
+        kind = student_kind(path)
+        name = f"{'model' if i == 0 else f'compare{i}'} ({kind})"
+        students[name] = (path, 0 if kind == "mask" else args.fill_holes)
+    cfg = SensorEvalConfig(trajectories=args.trajectories, poses=args.poses, seed=args.seed)
+    results = evaluate_sensor(students, args.data, lidar, cfg, args.split, args.json)
+    print(format_sensor_table(results))
+    if args.json:
+        print(f"metrics in {args.json}")
 
 
 def cmd_encoding_stats(args: argparse.Namespace) -> None:
@@ -191,6 +227,31 @@ def add_parsers(sub) -> None:
         help="student: score with bf16 convolutions (the fast mapping path)",
     )
     p.add_argument("--device", default="cpu")
+    sensing = p.add_argument_group(
+        "lidar maps",
+        "--sensor scores on the maps a robot's lidar makes of the split's tiles instead: each "
+        "tile scanned from --trajectories random trajectories of --poses poses; coverage, "
+        "accuracy, balanced accuracy and false-traversable rate on the samples whose "
+        "footprint was at least half observed, beside each student's scores on the clean "
+        "tiles. Clean-map students get --fill-holes, as does the geometric baseline.",
+    )
+    sensing.add_argument(
+        "--sensor",
+        nargs="?",
+        const="vlp16",
+        metavar="PRESET|FILE",
+        help="lidar preset (vlp16 when given alone, os1-32) or a YAML/JSON of SpinningLidar fields",
+    )
+    sensing.add_argument(
+        "--compare",
+        action="append",
+        default=[],
+        metavar="CKPT",
+        help="another student to score on the same lidar maps (repeatable; default = shipped)",
+    )
+    sensing.add_argument("--trajectories", type=COUNT, default=3, help="per tile (3)")
+    sensing.add_argument("--poses", type=COUNT, default=20, help="per trajectory (20)")
+    sensing.add_argument("--seed", type=NATURAL, default=0, help="trajectory and noise seed (0)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(

@@ -16,8 +16,12 @@ teacher:
   model: {token_patch: 5}
   train: {epochs: 8, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
 student:
-  model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10]}
+  model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10], mask_input: true}
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
-  crops_per_tile: 500
+  crops_per_tile: 400
   crop_kind_weights: {narrow_path: 4.0}
   pattern_balance: 0.5
+  # 60 % of the crops read a lidar view of their tile: 4 views per tile, each a random
+  # trajectory of 6-16 poses with a VLP-16 or OS1-32 at a random mount height, noise, dropout
+  # and drift (train/sensor_views.py for the ranges).
+  sensor: {fraction: 0.6, views_per_tile: 4}

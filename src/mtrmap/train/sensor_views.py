@@ -31,6 +31,7 @@ from mtrmap.fsutil import atomic_path, atomic_write_bytes
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.observed import observed_fraction
 from mtrmap.robot import RobotSpec
+from mtrmap.workers import resolve_workers, worker_pool
 
 _VIEW_STREAM = 0x5E45
 
@@ -152,6 +153,18 @@ def view_heights(
     return smap.elevation.heights, drawn
 
 
+def _write_view(job) -> Path:
+    """Simulate one view and write it atomically (a worker's job)."""
+    from mtrmap.data.dataset import Dataset
+
+    root, cfg, seed, tile, view, robot, path = job
+    heights, drawn = view_heights(Dataset(root).tile(tile)[0], cfg, seed, tile, view, robot)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, heights=heights, drawn=np.array(json.dumps(drawn)))
+    return path
+
+
 class SensorViews:
     """The cached lidar views of a dataset's training tiles (see the module docstring)."""
 
@@ -169,19 +182,25 @@ class SensorViews:
     def path(self, tile: int, view: int) -> Path:
         return self.folder / f"tile_{tile:05d}_view_{view:02d}.npz"
 
-    def build(self, ds, tiles, seed: int, robot: RobotSpec) -> None:
-        """Simulate every missing view (progress bar); finished ones are kept."""
+    def build(self, ds, tiles, seed: int, robot: RobotSpec, workers: int = 0) -> None:
+        """Simulate every missing view over ``workers`` processes (0 = every core; progress
+        bar); finished ones are kept, so an interrupted build resumes."""
         todo = [
-            (t, v)
+            (Path(ds.root), self.cfg, seed, t, v, robot, self.path(t, v))
             for t in tiles
             for v in range(self.cfg.views_per_tile)
             if self._read(self.path(t, v)) is None
         ]
-        for tile, view in tqdm(todo, desc="lidar views", unit="view"):
-            heights, drawn = view_heights(ds.tile(tile)[0], self.cfg, seed, tile, view, robot)
-            with atomic_path(self.path(tile, view)) as tmp:
-                with open(tmp, "wb") as f:
-                    np.savez_compressed(f, heights=heights, drawn=np.array(json.dumps(drawn)))
+        workers = min(resolve_workers(workers), len(todo))
+        with tqdm(total=len(todo), desc="lidar views", unit="view") as bar:
+            if workers <= 1:
+                for job in todo:
+                    _write_view(job)
+                    bar.update()
+                return
+            with worker_pool(workers) as pool:
+                for _ in pool.map(_write_view, todo):
+                    bar.update()
 
     def _read(self, path: Path) -> np.ndarray | None:
         """A view's heights, or None when missing or damaged (a cache: it is made again)."""

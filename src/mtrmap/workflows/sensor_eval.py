@@ -1,0 +1,211 @@
+"""Scoring on the maps a robot's lidar makes: ``mtrmap evaluate --sensor``.
+
+Each test tile is scanned from ``trajectories`` random trajectories (:mod:`mtrmap.sensing`,
+the sensor of the command line); every scan is a lidar map with rings, shadows, noise and
+drift. The labels stay the physics labels of the clean tile. A sample (cell, heading) counts
+as *observed* in a scan when at least ``observed_threshold`` of the robot's footprint there got
+a return (:mod:`mtrmap.mapping.observed`, the policy the mask student maps with). On the
+observed samples of every scan:
+
+- coverage: the share that gets a value from the model;
+- accuracy, balanced accuracy and the false-traversable rate (predicted traversable where the
+  simulation says not, over the non-traversable samples) of the samples it covers.
+
+Models: students, each with its own hole filling (``fill_holes``; a mask-input student needs
+none), mapped exactly as ``mtrmap map`` maps; the geometric baseline through the uni patch of
+the same lidar map after the same hole filling as the first clean-map student (a patch with an
+unknown cell gives no value). Each student is also scored on the clean tiles for comparison.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mtrmap.checkpoint import read_meta
+from mtrmap.data.dataset import Dataset
+from mtrmap.data.patches import sample_uni_patches
+from mtrmap.errors import MtrmapError
+from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.mapping.geometric import features
+from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
+from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
+from mtrmap.train.metrics import binary_metrics
+from mtrmap.workflows.baseline import checkpoint_baseline, thresholds_of
+from mtrmap.workflows.evaluate import load_split
+
+_SCAN_STREAM = 0x5CA7
+
+
+@dataclass(frozen=True)
+class SensorEvalConfig:
+    """How the test tiles are scanned: ``trajectories`` per tile of ``poses`` poses,
+    ``step_m`` apart; the unknown policy's ``observed_threshold``."""
+
+    trajectories: int = 3
+    poses: int = 20
+    step_m: float = 1.0
+    observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD
+    seed: int = 0
+
+
+def scan_tiles(samples, lidar, cfg: SensorEvalConfig, robot):
+    """Yield (tile, trajectory, lidar heights (H, W)) for every test tile and trajectory."""
+    from mtrmap.sensing.scan import scan_terrain
+    from mtrmap.sensing.trajectory import random_trajectory
+
+    for t, terrain in samples.tiles.items():
+        for j in range(cfg.trajectories):
+            rng = np.random.default_rng(
+                np.random.SeedSequence(cfg.seed, spawn_key=(_SCAN_STREAM, t, j))
+            )
+            poses = random_trajectory(terrain, cfg.poses, rng, step_m=cfg.step_m)
+            yield t, j, scan_terrain(terrain, poses, lidar, rng=rng, robot=robot).elevation
+
+
+def evaluate_sensor(
+    students: dict[str, tuple[Path, int]],
+    data: str | Path,
+    lidar,
+    cfg: SensorEvalConfig = SensorEvalConfig(),
+    split: str = "test",
+    json_out: str | Path | None = None,
+) -> dict:
+    """Coverage and scores of each student (name -> (checkpoint, fill_holes cells)) and of the
+    geometric baseline on lidar maps of ``split``'s tiles; see the module docstring."""
+    ds = Dataset(data)
+    samples = load_split(ds, split)
+    robot = ds.robot()
+    cols, truth = samples.cols, samples.traversable
+    mappers = {
+        name: (MTrMapper.from_checkpoint(path, observed_threshold=cfg.observed_threshold), fill)
+        for name, (path, fill) in students.items()
+    }
+    baseline_fill, baseline = _baseline(students, mappers)
+    scans = len(samples.tiles) * cfg.trajectories
+    preds = {name: [] for name in [*mappers, "geometric"]}
+    observed_all, truth_all = [], []
+    for t, _, smap in tqdm(scan_tiles(samples, lidar, cfg, robot), total=scans, desc="scans"):
+        sel = np.nonzero(cols["tile_index"] == t)[0]
+        d, r, c = cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]
+        obs = observed_fraction(
+            np.isfinite(smap.heights), smap.resolution, robot.length_m, robot.width_m
+        )
+        observed_all.append(obs[d, r, c] >= cfg.observed_threshold)
+        truth_all.append(truth[sel])
+        for name, (mapper, fill) in mappers.items():
+            preds[name].append(mapper.map(smap, fill_holes_cells=fill).mtrmap.trav[d, r, c])
+        if baseline is not None:
+            filled = smap.replace(heights=fill_small_holes(smap.heights, baseline_fill)[0])
+            part = {k: v[sel] for k, v in cols.items()}
+            patches = sample_uni_patches(
+                part, {t: filled}.__getitem__, baseline["patch_cells"], robot
+            )
+            known = ~np.isnan(patches).any(axis=(1, 2))
+            p = np.full(len(sel), np.nan, np.float32)
+            p[known] = thresholds_of(baseline).predict(
+                features(patches[known], smap.resolution, robot.width_m)
+            )
+            preds["geometric"].append(p)
+    observed, truth_obs = np.concatenate(observed_all), np.concatenate(truth_all)
+    if not observed.any():
+        raise MtrmapError("no sample was observed in any scan: use more --poses or trajectories")
+    results = {
+        "split": split,
+        "dataset": str(data),
+        "lidar": lidar.name,
+        "config": cfg.__dict__,
+        "scans": scans,
+        "samples_per_scan_total": int(len(truth)),
+        "observed_samples": int(observed.sum()),
+        "observed_share": float(observed.mean()),
+        "models": {},
+    }
+    for name, parts in preds.items():
+        if not parts:
+            continue
+        p = np.concatenate(parts)
+        entry = _scores(truth_obs[observed], p[observed])
+        if name in students:
+            path, fill = students[name]
+            entry.update(checkpoint=str(path), fill_holes_cells=fill)
+            entry["clean"] = _scores(truth, _clean_outputs(mappers[name][0], samples))
+        else:
+            entry["fill_holes_cells"] = baseline_fill
+        results["models"][name] = entry
+    if json_out:
+        atomic_write_bytes(Path(json_out), (json.dumps(results, indent=2) + "\n").encode())
+    return results
+
+
+def _baseline(students, mappers):
+    """(fill, entry) of the geometric baseline: the thresholds the first student carries
+    (refitted thresholds come from the run's training data), with the hole filling of the
+    first clean-map student (else none)."""
+    entry = None
+    for path, _ in students.values():
+        if (entry := checkpoint_baseline(path)) is not None:
+            break
+    fills = [fill for mapper, fill in mappers.values() if not mapper.mask_input]
+    return (fills[0] if fills else 0), entry
+
+
+def _clean_outputs(mapper: MTrMapper, samples) -> np.ndarray:
+    cols = samples.cols
+    out = np.full(len(samples.traversable), np.nan, np.float32)
+    for t, emap in samples.tiles.items():
+        sel = cols["tile_index"] == t
+        trav = mapper(emap).trav
+        out[sel] = trav[cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]]
+    return out
+
+
+def _scores(truth: np.ndarray, p: np.ndarray) -> dict:
+    """Coverage, and on the covered samples: accuracy, balanced accuracy, false-traversable
+    rate (share of the simulation's non-traversable samples predicted traversable)."""
+    covered = np.isfinite(p)
+    out = {"samples": int(len(p)), "coverage": float(covered.mean()) if len(p) else 0.0}
+    if not covered.any():
+        return out
+    t, pred = truth[covered], p[covered] >= 0.5
+    m = binary_metrics(t, pred)
+    non = ~t
+    out.update(
+        accuracy=m["accuracy"],
+        balanced_accuracy=m["balanced_accuracy"],
+        false_traversable_rate=float(pred[non].mean()) if non.any() else float("nan"),
+        scored=int(covered.sum()),
+    )
+    return out
+
+
+def format_sensor_table(results: dict) -> str:
+    lines = [
+        f"lidar maps ({results['lidar']}) of {results['scans']} scans of the "
+        f"{results['split']} tiles; {results['observed_samples']} observed samples "
+        f"({results['observed_share']:.1%} of all)",
+        f"{'model':<22} {'fill':>5} {'coverage':>9} {'accuracy':>9} {'balanced':>9} "
+        f"{'false trav':>10} | clean: {'accuracy':>9} {'balanced':>9} {'false trav':>10}",
+    ]
+    for name, m in results["models"].items():
+        clean = m.get("clean", {})
+        lines.append(
+            f"{name:<22} {m['fill_holes_cells']:>5} {m['coverage']:>9.1%} "
+            f"{_pct(m, 'accuracy')} {_pct(m, 'balanced_accuracy')} "
+            f"{_pct(m, 'false_traversable_rate', 10)} | clean: {_pct(clean, 'accuracy')} "
+            f"{_pct(clean, 'balanced_accuracy')} {_pct(clean, 'false_traversable_rate', 10)}"
+        )
+    return "\n".join(lines)
+
+
+def _pct(m: dict, key: str, width: int = 9) -> str:
+    return f"{m[key]:>{width}.2%}" if key in m else f"{'-':>{width}}"
+
+
+def student_kind(path: Path) -> str:
+    """'mask' for a student that reads the unknown mask, else 'clean'."""
+    return "mask" if read_meta(path).get("model", {}).get("mask_input") else "clean"
