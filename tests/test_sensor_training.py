@@ -130,3 +130,30 @@ def test_sensor_training_needs_the_mask_input_and_sane_ranges():
         SensorTrainingConfig(poses=(5, 2))
     with pytest.raises(MtrmapError, match="no preset"):
         SensorTrainingConfig(lidars=("hdl64",))
+
+
+def test_temperature_scaling_recovers_an_overconfidence_and_the_mapper_applies_it(
+    masked_student, rng, tmp_path
+):
+    import json
+    import shutil
+
+    from mtrmap.checkpoint import META
+    from mtrmap.workflows.calibrate import apply_temperature, fit_temperature
+
+    z = rng.normal(0, 2, 40_000)
+    truth = rng.random(z.size) < 1 / (1 + np.exp(-z))
+    overconfident = 1 / (1 + np.exp(-3 * z))
+    t = fit_temperature(truth, overconfident)
+    assert t == pytest.approx(3.0, rel=0.05)
+    np.testing.assert_allclose(
+        apply_temperature(overconfident, t), 1 / (1 + np.exp(-3 * z / t)), atol=1e-5
+    )
+    calibrated = tmp_path / "calibrated"
+    shutil.copytree(masked_student, calibrated)
+    meta = json.loads((calibrated / META).read_text())
+    (calibrated / META).write_text(json.dumps({**meta, "temperature": {"value": 2.0}}))
+    emap = _terrain(rng)
+    plain = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")(emap)
+    hot = MTrMapper.from_checkpoint(calibrated, backend="torch", precision="fp32")(emap)
+    np.testing.assert_allclose(hot.trav, apply_temperature(plain.trav, 2.0), atol=2e-5)

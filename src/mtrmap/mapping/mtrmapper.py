@@ -164,6 +164,7 @@ class MTrMapper:
         threads: int = 0,
         precision: str = "auto",
         mask_input: bool = False,
+        temperature: float = 1.0,
         footprint_m: tuple[float, float] = (0.82, 0.69),
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
     ):
@@ -179,6 +180,7 @@ class MTrMapper:
         self.threads = threads
         self.mask_input, self.footprint_m = bool(mask_input), tuple(footprint_m)
         self.observed_threshold = float(observed_threshold)
+        self.temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
 
     @classmethod
     def from_checkpoint(
@@ -227,6 +229,7 @@ class MTrMapper:
             "mask_input": bool(meta.get("model", {}).get("mask_input", False)),
             "footprint_m": (robot.get("length_m", 0.82), robot.get("width_m", 0.69)),
             "observed_threshold": observed_threshold,
+            "temperature": float(meta.get("temperature", {}).get("value", 1.0)),
         }
         if backend == "onnx":
             session = onnx_session(path, threads=threads, providers=providers)
@@ -311,7 +314,7 @@ class MTrMapper:
 
     def probabilities(self, heights: np.ndarray) -> np.ndarray:
         """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`)."""
-        return traversable_probability(self.logits(heights))
+        return traversable_probability(self.logits(heights), self.temperature)
 
     def check(self, emap: ElevationMap) -> None:
         if abs(emap.resolution - self.resolution) > 1e-6 * self.resolution:

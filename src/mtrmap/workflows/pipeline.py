@@ -33,6 +33,7 @@ from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.teacher import TeacherConfig, train_teacher
 from mtrmap.workflows.baseline import attach_baseline
 from mtrmap.workflows.bench import run_bench
+from mtrmap.workflows.calibrate import attach_temperature
 from mtrmap.workflows.evaluate import evaluate
 from mtrmap.workflows.report import write_report
 
@@ -133,6 +134,7 @@ def _distill(out, cfg, device, workers):
     if not _finished(out / "student", cfg.student):
         distill(out / "data", out / "teacher" / "best", out / "student", cfg.student, device)
     _attach_baseline(out / "student" / "best", out / "data", cfg)
+    attach_temperature(out / "student" / "best", out / "data")
 
 
 def _attach_baseline(checkpoint: Path, data: Path, cfg: PipelineConfig) -> None:

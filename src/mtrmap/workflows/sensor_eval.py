@@ -88,7 +88,7 @@ def evaluate_sensor(
     baseline_fill, baseline = _baseline(students, mappers)
     scans = len(samples.tiles) * cfg.trajectories
     preds = {name: [] for name in [*mappers, "geometric"]}
-    observed_all, truth_all = [], []
+    observed_all, border_all, truth_all = [], [], []
     for t, _, smap in tqdm(scan_tiles(samples, lidar, cfg, robot), total=scans, desc="scans"):
         sel = np.nonzero(cols["tile_index"] == t)[0]
         d, r, c = cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]
@@ -96,6 +96,9 @@ def evaluate_sensor(
             np.isfinite(smap.heights), smap.resolution, robot.length_m, robot.width_m
         )
         observed_all.append(obs[d, r, c] >= cfg.observed_threshold)
+        # the border of the unknown: the footprint behind the cell was seen, the terrain
+        # ahead of it (the footprint of the opposite heading) was not, e.g. behind a drop
+        border_all.append(obs[(d + 4) % 8, r, c] < cfg.observed_threshold)
         truth_all.append(truth[sel])
         for name, (mapper, fill) in mappers.items():
             preds[name].append(mapper.map(smap, fill_holes_cells=fill).mtrmap.trav[d, r, c])
@@ -112,6 +115,7 @@ def evaluate_sensor(
             )
             preds["geometric"].append(p)
     observed, truth_obs = np.concatenate(observed_all), np.concatenate(truth_all)
+    border = observed & np.concatenate(border_all)
     if not observed.any():
         raise MtrmapError("no sample was observed in any scan: use more --poses or trajectories")
     results = {
@@ -123,6 +127,7 @@ def evaluate_sensor(
         "samples_per_scan_total": int(len(truth)),
         "observed_samples": int(observed.sum()),
         "observed_share": float(observed.mean()),
+        "border_samples": int(border.sum()),
         "models": {},
     }
     for name, parts in preds.items():
@@ -130,6 +135,10 @@ def evaluate_sensor(
             continue
         p = np.concatenate(parts)
         entry = _scores(truth_obs[observed], p[observed])
+        entry["border"] = _scores(truth_obs[border], p[border])
+        entry["border"]["confident_false_traversable_rate"] = _confident_false(
+            truth_obs[border], p[border]
+        )
         if name in students:
             path, fill = students[name]
             entry.update(checkpoint=str(path), fill_holes_cells=fill)
@@ -183,6 +192,12 @@ def _scores(truth: np.ndarray, p: np.ndarray) -> dict:
     return out
 
 
+def _confident_false(truth: np.ndarray, p: np.ndarray, confident: float = 0.8) -> float:
+    """Share of the non-traversable samples given P >= ``confident`` (NaN: none to count)."""
+    non = ~truth & np.isfinite(p)
+    return float((p[non] >= confident).mean()) if non.any() else float("nan")
+
+
 def format_sensor_table(results: dict) -> str:
     lines = [
         f"lidar maps ({results['lidar']}) of {results['scans']} scans of the "
@@ -198,6 +213,17 @@ def format_sensor_table(results: dict) -> str:
             f"{_pct(m, 'accuracy')} {_pct(m, 'balanced_accuracy')} "
             f"{_pct(m, 'false_traversable_rate', 10)} | clean: {_pct(clean, 'accuracy')} "
             f"{_pct(clean, 'balanced_accuracy')} {_pct(clean, 'false_traversable_rate', 10)}"
+        )
+    lines.append(
+        f"border of the unknown (footprint seen, terrain ahead not): "
+        f"{results['border_samples']} samples"
+    )
+    for name, m in results["models"].items():
+        b = m["border"]
+        lines.append(
+            f"  {name:<20} coverage {b['coverage']:.1%}, balanced "
+            f"{_pct(b, 'balanced_accuracy', 0)}, false trav {_pct(b, 'false_traversable_rate', 0)}"
+            f", P >= 0.8 where not traversable {b['confident_false_traversable_rate']:.1%}"
         )
     return "\n".join(lines)
 
