@@ -1,0 +1,178 @@
+"""Maps as robots see them: coverage on real lidar snapshots, scores on simulated lidar maps,
+and what the unknown mask and the footprint policy cost.
+
+    python benchmarks/sensor_maps.py --model src/mtrmap/pretrained/student \
+        --clean-student runs/v02_student --data runs/release/data \
+        --json docs/bench/sensor_maps.json > docs/bench/sensor_maps.txt
+
+1. **Stair hall** (``../shared/data/real/elevation_mapping_cupy/elevationMap_{8..11}_*cm.png``,
+   a robot's raw elevation layer at 0.03 m, resampled to the model's 0.04 m as ``mtrmap map
+   --resample 0.04`` does): of the cells whose 0.5 m neighbourhood (a disc of radius 0.5 m) is
+   at least half observed, the share that gets a value at any heading and at all 8, for each
+   model (the clean-map one also with ``--fill-holes 3000``).
+2. **Simulated lidar maps** of the dataset's test tiles (``mtrmap evaluate --sensor``): each
+   tile from 3 random trajectories of 20 poses, with a VLP-16 and with an OS1-32.
+3. **Cost at 20 m** (500 x 500 cells): the mask-input student with its footprint policy against
+   the same network without the mask channel and with the receptive-field rule, PyTorch fp32,
+   median of ``--repeats`` maps each, timed back to back in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy import ndimage
+
+sys.path.insert(0, str(Path(__file__).parent))
+from machine import machine_summary  # noqa: E402
+
+from mtrmap.checkpoint import read_meta  # noqa: E402
+from mtrmap.config import from_dict  # noqa: E402
+from mtrmap.io import load_elevation  # noqa: E402
+from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig  # noqa: E402
+from mtrmap.sensing.lidar import lidar_preset  # noqa: E402
+from mtrmap.workflows.sensor_eval import (  # noqa: E402
+    SensorEvalConfig,
+    evaluate_sensor,
+    format_sensor_table,
+)
+
+REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
+STAIR_HALL = {
+    "elevationMap_8_139cm.png": 1.39,
+    "elevationMap_9_308cm.png": 3.08,
+    "elevationMap_10_277cm.png": 2.77,
+    "elevationMap_11_278cm.png": 2.78,
+}
+
+
+def eligible(known: np.ndarray, resolution: float, radius_m: float = 0.5) -> np.ndarray:
+    """(H, W) bool: cells whose disc of ``radius_m`` is at least half observed (off the map
+    counts as unobserved)."""
+    r = int(round(radius_m / resolution))
+    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = (yy**2 + xx**2 <= r * r).astype(np.float64)
+    seen = ndimage.correlate(known.astype(np.float64), disc, mode="constant")
+    return seen >= 0.5 * disc.sum()
+
+
+def stair_hall(models: dict[str, tuple[MTrMapper, int]]) -> list[dict]:
+    rows = []
+    for name, top in STAIR_HALL.items():
+        raw = load_elevation(
+            REAL / "elevation_mapping_cupy" / name,
+            resolution=0.03,
+            height_range=(0, top),
+            png_layout="grid_map",
+        )
+        emap = raw.resample(0.04)
+        ok = eligible(emap.valid, emap.resolution)
+        row = {
+            "map": name,
+            "cells": int(ok.size),
+            "known_share": float(emap.valid.mean()),
+            "known_share_at_0.03": float(raw.valid.mean()),
+            "eligible": int(ok.sum()),
+        }
+        for label, (mapper, fill) in models.items():
+            trav = mapper.map(emap, fill_holes_cells=fill).mtrmap.trav
+            finite = np.isfinite(trav)
+            row[label] = {
+                "any_heading": float(finite.any(0)[ok].mean()),
+                "all_headings": float(finite.all(0)[ok].mean()),
+                "all_cells_any_heading": float(finite.any(0).mean()),
+            }
+        rows.append(row)
+    return rows
+
+
+def policy_cost(model: Path, repeats: int) -> dict:
+    """Median ms of a 500 x 500 map: the mask student (footprint policy) and the same
+    architecture with random weights without the mask (receptive-field rule), on a map with
+    lidar-like gaps (every third row unknown) and on a complete one."""
+    meta = read_meta(model)
+    cfg = from_dict(MultiTCNNConfig, meta["model"], where="model")
+    clean = MTrMapper(MultiTCNN(replace(cfg, mask_input=False)).eval(), 0.04, precision="fp32")
+    masked = MTrMapper.from_checkpoint(model, backend="torch", precision="fp32")
+    rng = np.random.default_rng(0)
+    heights = ndimage.gaussian_filter(rng.normal(size=(500, 500)), 5).astype(np.float32)
+    gappy = heights.copy()
+    gappy[::3] = np.nan
+    from mtrmap.grid import ElevationMap
+
+    maps = {"complete": ElevationMap.from_array(heights, 0.04)}
+    maps["lidar_rows"] = ElevationMap.from_array(gappy, 0.04)
+    out = {"threads": torch.get_num_threads(), "repeats": repeats}
+    for label, mapper in (("clean_model", clean), ("mask_model_and_policy", masked)):
+        for name, emap in maps.items():
+            mapper.map(emap)  # warm up
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                mapper.map(emap)
+                times.append(time.perf_counter() - start)
+            out[f"{label}/{name}_ms"] = 1000 * statistics.median(times)
+    for name in maps:
+        out[f"ratio/{name}"] = (
+            out[f"mask_model_and_policy/{name}_ms"] / out[f"clean_model/{name}_ms"]
+        )
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", type=Path, required=True, help="mask-input student")
+    parser.add_argument("--clean-student", type=Path, required=True, help="clean-map student")
+    parser.add_argument("--data", type=Path, required=True, help="dataset with a test split")
+    parser.add_argument("--fill-holes", type=int, default=3000)
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    print(machine_summary())
+    mappers = {
+        "mask": (MTrMapper.from_checkpoint(args.model), 0),
+        "clean": (MTrMapper.from_checkpoint(args.clean_student), 0),
+        f"clean_fill{args.fill_holes}": (
+            MTrMapper.from_checkpoint(args.clean_student),
+            args.fill_holes,
+        ),
+    }
+    results = {"machine": machine_summary(), "model": str(args.model)}
+    results["clean_student"] = str(args.clean_student)
+    results["stair_hall"] = stair_hall(mappers)
+    print("stair hall: share of cells with >= half of their 0.5 m disc observed that get a value")
+    for row in results["stair_hall"]:
+        parts = [
+            f"{k} {row[k]['any_heading']:.1%} any / {row[k]['all_headings']:.1%} all"
+            for k in mappers
+        ]
+        print(f"  {row['map']:<28} {row['eligible']:>6} cells: " + "; ".join(parts))
+    students = {"mask": (args.model, 0), "clean": (args.clean_student, args.fill_holes)}
+    results["sensor_eval"] = {}
+    for lidar in ("vlp16", "os1-32"):
+        r = evaluate_sensor(students, args.data, lidar_preset(lidar), SensorEvalConfig())
+        results["sensor_eval"][lidar] = r
+        print(format_sensor_table(r))
+    results["policy_cost"] = policy_cost(args.model, args.repeats)
+    cost = results["policy_cost"]
+    print(
+        f"cost at 20 m (500 x 500, PyTorch fp32, {cost['threads']} threads, median of "
+        f"{cost['repeats']}): clean {cost['clean_model/complete_ms']:.0f} ms, mask + policy "
+        f"{cost['mask_model_and_policy/complete_ms']:.0f} ms (x{cost['ratio/complete']:.2f}); "
+        f"with lidar gaps x{cost['ratio/lidar_rows']:.2f}"
+    )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
