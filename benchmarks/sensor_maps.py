@@ -128,6 +128,70 @@ def policy_cost(model: Path, repeats: int) -> dict:
     return out
 
 
+def plot_figure(path: Path, mappers: dict, data: Path, k: int = 0) -> None:
+    """Two rows: the stair hall (lidar snapshot, the clean-map student, the mask student) and a
+    test tile (terrain, its lidar map, the mask student on both), heading k."""
+    import matplotlib.pyplot as plt
+
+    from mtrmap.data.dataset import Dataset
+    from mtrmap.grid import COMPASS
+    from mtrmap.viz import save_figure
+    from mtrmap.viz.elevation import draw_elevation
+    from mtrmap.viz.style import TRAV_CMAP
+    from mtrmap.workflows.evaluate import load_split
+    from mtrmap.workflows.sensor_eval import scan_tiles
+
+    hall = load_elevation(
+        REAL / "elevation_mapping_cupy" / "elevationMap_8_139cm.png",
+        resolution=0.03,
+        height_range=(0, 1.39),
+        png_layout="grid_map",
+    ).resample(0.04)
+    ds = Dataset(data)
+    samples = load_split(ds, "test")
+    cfg = SensorEvalConfig(trajectories=1)
+    tile, _, lidar_map = next(scan_tiles(samples, lidar_preset("vlp16"), cfg, ds.robot()))
+    terrain = samples.tiles[tile]
+    mask, _ = mappers["mask"]
+    clean, fill = mappers[next(k for k in mappers if k.startswith("clean_fill"))]
+    panels = [
+        ("stair hall: robot's map (0.04 m)", hall, None),
+        (f"v0.2 clean-map student, --fill-holes {fill}", None, clean.map(hall, fill).mtrmap),
+        ("mask student, footprint policy", None, mask(hall)),
+        ("", None, None),
+        (f"test tile {tile}: terrain", terrain, None),
+        ("its VLP-16 map (20 poses)", lidar_map, None),
+        ("mask student on the lidar map", None, mask(lidar_map)),
+        ("mask student on the terrain", None, mask(terrain)),
+    ]
+    fig, axes = plt.subplots(2, 4, figsize=(17, 8.6), dpi=100, constrained_layout=True)
+    image = None
+    for ax, (title, emap, mtr) in zip(axes.ravel(), panels, strict=True):
+        if emap is not None:
+            draw_elevation(ax, emap, colorbar=False)
+        elif mtr is not None:
+            image = ax.imshow(
+                np.ma.masked_invalid(mtr.trav[k]),
+                origin="lower",
+                extent=mtr.extent,
+                cmap=TRAV_CMAP,
+                vmin=0,
+                vmax=1,
+                interpolation="nearest",
+            )
+        else:
+            ax.axis("off")
+        ax.set_title(title, fontsize="small")
+        ax.tick_params(labelsize="x-small")
+    fig.colorbar(
+        image,
+        ax=axes,
+        shrink=0.6,
+        label=f"P(traversable) heading k={k} ({COMPASS[k]}); brown: unknown",
+    )
+    save_figure(fig, path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", type=Path, required=True, help="mask-input student")
@@ -136,6 +200,7 @@ def main() -> None:
     parser.add_argument("--fill-holes", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--figure", type=Path, help="draw the stair hall and a lidar tile here")
     args = parser.parse_args()
     print(machine_summary())
     mappers = {
@@ -172,6 +237,8 @@ def main() -> None:
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
+    if args.figure:
+        plot_figure(args.figure, mappers, args.data)
 
 
 if __name__ == "__main__":

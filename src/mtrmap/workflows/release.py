@@ -53,7 +53,8 @@ def ship(run: Path, target: Path | None = None) -> Path:
     add_onnx(target / "student")
     report = json.loads(report_path.read_text())
     cfg = (run / "pipeline.yaml").read_text()
-    card = model_card(report, cfg, baseline, provenance(target))
+    temperature = read_meta(target / "student").get("temperature")
+    card = model_card(report, cfg, baseline, provenance(target), temperature)
     atomic_write_bytes(target / "MODEL_CARD.md", card.encode())
     shutil.copyfile(report_path, target / "report.json")
     return target
@@ -152,12 +153,77 @@ def robot_line(robot: dict) -> str:
     )
 
 
+def io_line(cfg: dict) -> str:
+    """What the student reads and writes, from its resolved config."""
+    res = cfg["terrain"]["tile"]["resolution_m"]
+    if not cfg["student"]["model"].get("mask_input"):
+        return (
+            f"Input: complete elevation maps at {res:g} m (an output is unknown when any cell of "
+            "its 45 x 45 receptive field is). Output: P(traversable) for 8 headings per cell."
+        )
+    return (
+        f"Input: elevation maps at {res:g} m with NaN where unknown, as a robot's lidar makes "
+        "them (the student reads the unknown mask; no hole filling needed). Output: "
+        "P(traversable) for 8 headings per cell, NaN where less than half of the robot's "
+        "footprint at that cell and heading was observed, and the observed share (`observed`)."
+    )
+
+
+def data_lines(cfg: dict, counts: dict) -> list[str]:
+    """The model card's data paragraph: terrain kinds, samples, lidar views."""
+    from mtrmap.terrain.tile import TileConfig
+
+    tile = cfg["terrain"]["tile"]
+    kinds = tile["kinds"] or TileConfig().kind_names  # empty: every registered kind
+    weights = tile.get("kind_weights") or {}
+    drawn = f"; drawn more often: {', '.join(f'{k} x{v:g}' for k, v in weights.items())}"
+    lines = [
+        f"Procedural tiles ({tile['size_m']:g} m x {tile['size_m']:g} m, "
+        f"{tile['resolution_m']:g} m cells) of {len(kinds)} terrain kinds "
+        f"({', '.join(kinds)}{drawn if weights else ''}), simulated in MuJoCo with the "
+        f"paper's label rules. Samples: {json.dumps(counts)}. Splits are by tile.",
+    ]
+    sensor = cfg["student"].get("sensor", {})
+    if sensor.get("fraction"):
+        lines += [
+            "",
+            f"Privileged distillation: {sensor['fraction']:.0%} of the student's training crops "
+            f"read one of {sensor['views_per_tile']} simulated lidar maps of their tile "
+            f"({', '.join(sensor['lidars'])}; {sensor['poses'][0]}-{sensor['poses'][1]} poses "
+            f"per trajectory; mount {sensor['mount_z_m'][0]:g}-{sensor['mount_z_m'][1]:g} m; "
+            f"range noise x{sensor['noise_scale'][0]:g}-{sensor['noise_scale'][1]:g}; dropout "
+            f"{sensor['dropout'][0]:g}-{sensor['dropout'][1]:g}); the teacher's soft labels "
+            "come from the clean terrain.",
+        ]
+    return lines
+
+
+def calibration_lines(temperature: dict | None) -> list[str]:
+    if not temperature:
+        return []
+    return [
+        "## Calibration",
+        "",
+        f"Temperature scaling: P = sigmoid(logit difference / T), T = {temperature['value']:.3f}, "
+        f"fitted on the {temperature['fitted_on']} ({temperature['samples']} samples; expected "
+        f"calibration error there {temperature['ece_before']:.3f} -> "
+        f"{temperature['ece_after']:.3f}). Stored as `temperature` in the student's "
+        "`checkpoint.json` and applied by MTrMapper on every backend.",
+        "",
+    ]
+
+
 def model_card(
-    report: dict, pipeline_yaml: str, baseline: dict | None = None, provenance: str = ""
+    report: dict,
+    pipeline_yaml: str,
+    baseline: dict | None = None,
+    provenance: str = "",
+    temperature: dict | None = None,
 ) -> str:
     """MODEL_CARD.md from a run's report and resolved config (robot, tiles and resolution
-    included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given
-    and a ``provenance`` note on where the checkpoints' data came from."""
+    included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given,
+    a ``provenance`` note on where the checkpoints' data came from, and the student's
+    calibration (``temperature`` entry)."""
     test, bench, counts = report["test"], report["bench"], report["counts"]
     cfg = yaml.safe_load(pipeline_yaml)
     robot, tile = cfg["simulate"]["sim"]["robot"], cfg["terrain"]["tile"]
@@ -165,14 +231,11 @@ def model_card(
     lines = [
         "# mtrmap shipped model: MultiTCNN student distilled from a UniTraT teacher",
         "",
-        f"Robot: {robot_line(robot)}. Input: elevation maps at {res:g} m. Output: "
-        "P(traversable) for 8 headings per cell.",
+        f"Robot: {robot_line(robot)}. {io_line(cfg)}",
         "",
         "## Data",
         "",
-        f"Procedural tiles ({tile['size_m']:g} m x {tile['size_m']:g} m, {res:g} m cells), "
-        "simulated in MuJoCo with the paper's label rules. "
-        f"Samples: {json.dumps(counts)}. Splits are by tile.",
+        *data_lines(cfg, counts),
         *([provenance, ""] if provenance else []),
         "",
         "## Recipe and seeds",
@@ -192,6 +255,7 @@ def model_card(
         f"Test label balance: {100 * test['teacher']['traversable_fraction']:.1f} % traversable.",
         "",
         *(baseline_section(baseline) if baseline else []),
+        *calibration_lines(temperature),
         "## Speed",
         "",
         f"{bench['machine_line']}, {bench['threads']} threads, backend {bench['backend']}: "
@@ -209,8 +273,8 @@ def model_card(
         "",
         "## Known limits",
         "",
-        "- Trained on procedural terrain only; real sensor noise, vegetation and soft soil are "
-        "not modelled.",
+        "- Trained on procedural terrain (and simulated lidar maps of it); vegetation, soft soil "
+        "and the artefacts of real mapping pipelines beyond the simulated ones are not modelled.",
         f"- One robot ({robot['name']}). Another robot needs its own RobotSpec and a retrain.",
         "- Downhill labels follow the paper's rules: a rear-braked robot that slides slowly down a "
         "steep slope counts as descending it (README, 'What makes downhill traversable').",
