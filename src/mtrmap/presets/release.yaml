@@ -18,7 +18,7 @@ teacher:
 student:
   model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10], mask_input: true}
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: bf16}
-  crops_per_tile: 400
+  crops_per_tile: 500
   crop_kind_weights: {narrow_path: 4.0}
   pattern_balance: 0.5
   # 60 % of the crops read a lidar view of their tile: 4 views per tile, each a random
