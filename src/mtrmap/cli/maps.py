@@ -9,6 +9,7 @@ import numpy as np
 
 from mtrmap.cli.common import (
     NATURAL,
+    SHARE,
     MtrmapError,
     add_fill_holes_arg,
     add_map_reading_args,
@@ -67,6 +68,7 @@ def _load_mapper(args: argparse.Namespace):
         args.threads,
         args.precision,
         providers=args.providers,
+        observed_threshold=args.observed_threshold,
     )
 
 
@@ -223,6 +225,14 @@ def add_parsers(sub) -> None:
         "runs bf16 natively (AMX / AVX-512 BF16, CUDA)",
     )
     add_fill_holes_arg(p)
+    p.add_argument(
+        "--observed-threshold",
+        type=SHARE,
+        default=0.5,
+        metavar="SHARE",
+        help="students that read the unknown mask (the shipped one): a cell and heading gets a "
+        "value when at least this share of the robot's footprint there was observed (0.5)",
+    )
     p.add_argument(
         "--threads", type=NATURAL, default=0, help="CPU threads (0 = the process's default)"
     )
