@@ -136,8 +136,8 @@ def plot_figure(path: Path, mappers: dict, data: Path, k: int = 0) -> None:
     from mtrmap.data.dataset import Dataset
     from mtrmap.grid import COMPASS
     from mtrmap.viz import save_figure
+    from mtrmap.viz.directions import draw_direction
     from mtrmap.viz.elevation import draw_elevation
-    from mtrmap.viz.style import TRAV_CMAP
     from mtrmap.workflows.evaluate import load_split
     from mtrmap.workflows.sensor_eval import scan_tiles
 
@@ -170,15 +170,7 @@ def plot_figure(path: Path, mappers: dict, data: Path, k: int = 0) -> None:
         if emap is not None:
             draw_elevation(ax, emap, colorbar=False)
         elif mtr is not None:
-            image = ax.imshow(
-                np.ma.masked_invalid(mtr.trav[k]),
-                origin="lower",
-                extent=mtr.extent,
-                cmap=TRAV_CMAP,
-                vmin=0,
-                vmax=1,
-                interpolation="nearest",
-            )
+            image = draw_direction(ax, mtr, k)
         else:
             ax.axis("off")
         ax.set_title(title, fontsize="small")

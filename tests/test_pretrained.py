@@ -123,3 +123,35 @@ def test_the_shipped_onnx_export_is_the_shipped_weights():
         with torch.no_grad():
             ref = model(torch.from_numpy(x)).numpy()
         assert np.abs(session.run(None, {"heights": x})[0] - ref).max() < MAX_LOGIT_DIFFERENCE
+
+
+def test_the_edge_of_a_drop_seen_from_above_is_not_confidently_traversable(mapper):
+    """The border of the unknown (README, "Maps as robots see them"): a robot drives toward a
+    0.5 m drop and its lidar sees the top but not the ground below the edge (a shadow). At the
+    edge, heading off the drop, the footprint behind the cell is observed, so the shipped
+    student gives a value, and it must say what the simulation says: not traversable."""
+    from mtrmap.grid import ElevationMap
+    from mtrmap.labels import LabelThresholds
+    from mtrmap.sensing.lidar import lidar_preset
+    from mtrmap.sensing.scan import scan_terrain
+    from mtrmap.sim.config import SimConfig
+    from mtrmap.sim.poses import simulate_poses
+
+    res, size = 0.04, 301  # 12 m; the drop runs along x = 0, the top is x > 0
+    x = (np.arange(size) - size // 2) * res
+    heights = np.tile(np.where(x > 0, 0.5, 0.0), (size, 1)).astype(np.float32)
+    origin = (-(size // 2 + 0.5) * res, -(size // 2 + 0.5) * res)
+    terrain = ElevationMap.from_array(heights, res, origin)
+    poses = np.array([(px, 0.0, math.pi) for px in np.arange(5.0, 1.9, -0.5)])
+    seen = scan_terrain(terrain, poses, lidar_preset("vlp16"), rng=np.random.default_rng(0))
+    edge_col = size // 2 + 2  # 2 cells inside the top
+    rows = np.arange(size // 2 - 25, size // 2 + 26)
+    p = mapper(seen.elevation).trav[4, rows, edge_col]  # heading west: off the drop
+    below = seen.elevation.heights[rows][:, size // 2 - 40 : size // 2 - 4]
+    assert np.isnan(below).mean() > 0.8  # a shadow: the ground below the edge is barely seen
+    assert np.isfinite(p).mean() > 0.9, p  # the top behind the edge was seen: a value
+    sim_cfg = SimConfig()
+    cells = [(float(x[edge_col]), float(y), 180.0) for y in (-0.4, 0.0, 0.4)]
+    labels = [lab for _, lab in simulate_poses(terrain, cells, sim_cfg, LabelThresholds())]
+    assert labels == [0, 0, 0]
+    assert np.nanmax(p) < 0.5, p

@@ -43,14 +43,9 @@ ROS1_DEFINITIONS = {
 
 
 def ros1_typestore():
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from mtrmap.io.gridmap import typestore_with
 
-    store = get_typestore(Stores.ROS1_NOETIC)
-    types = {}
-    for name, text in ROS1_DEFINITIONS.items():
-        types.update(get_types_from_msg(text, name))
-    store.register(types)
-    return store
+    return typestore_with("ROS1_NOETIC", ROS1_DEFINITIONS)
 
 
 def terrain(n: int, rng, res: float = RES) -> ElevationMap:

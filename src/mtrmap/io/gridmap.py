@@ -50,14 +50,20 @@ def is_ros2_bag(path: Path) -> bool:
 
 
 def _typestore():
+    return typestore_with("ROS2_HUMBLE", _ROS2_DEFINITIONS)
+
+
+def typestore_with(store: str, definitions: dict[str, str]):
+    """rosbags' typestore ``store`` (a ``Stores`` name) with the message ``definitions``
+    ({type name: .msg text}) registered."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    typestore = get_typestore(getattr(Stores, store))
     types = {}
-    for name, text in _ROS2_DEFINITIONS.items():
+    for name, text in definitions.items():
         types.update(get_types_from_msg(text, name))
-    store.register(types)
-    return store
+    typestore.register(types)
+    return typestore
 
 
 def _open_reader(path: Path):

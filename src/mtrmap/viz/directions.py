@@ -29,6 +29,20 @@ def _arrow(ax, k: int) -> None:
     )
 
 
+def draw_direction(ax, mtr: MTrMap, k: int):
+    """Draw heading k's P(traversable) into ``ax`` (map-frame metres, unknown brown); returns
+    the image for a colour bar."""
+    return ax.imshow(
+        np.ma.masked_invalid(mtr.trav[k]),
+        origin="lower",
+        extent=mtr.extent,
+        cmap=TRAV_CMAP,
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+    )
+
+
 def plot_mtrmap(mtr: MTrMap, elevation: ElevationMap | None = None, title: str | None = None):
     """The paper's Fig. 6 view of an MTrMap; the centre panel shows ``elevation`` if given."""
     width, height = mtr.size_m
@@ -43,15 +57,7 @@ def plot_mtrmap(mtr: MTrMap, elevation: ElevationMap | None = None, title: str |
     image = None
     for k in range(NUM_DIRECTIONS):
         ax = axes[_PANEL[k]]
-        image = ax.imshow(
-            np.ma.masked_invalid(mtr.trav[k]),
-            origin="lower",
-            extent=mtr.extent,
-            cmap=TRAV_CMAP,
-            vmin=0,
-            vmax=1,
-            interpolation="nearest",
-        )
+        image = draw_direction(ax, mtr, k)
         ax.set_title(f"k={k} {COMPASS[k]} ({np.degrees(HEADINGS_RAD[k]):.0f}°)", fontsize="small")
         ax.tick_params(labelsize="x-small")
         _arrow(ax, k)
