@@ -67,9 +67,9 @@ def test_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
 DIAGONAL_GAP = pytest.mark.xfail(
     strict=True,
     reason="known gap of the shipped student (README, Limitations): on a 0.68 m diagonal path "
-    "it gets both lengthwise headings right but gives 0.59 for one crossways heading (135 deg), "
-    "where the teacher and the simulation say not traversable; strict, so a fixed model turns "
-    "this into a failure to remove",
+    "it gives 0.67 for one lengthwise heading (45 deg) but only 0.50 for the other (225 deg), "
+    "where the simulation says traversable; strict, so a fixed model turns this into a "
+    "failure to remove",
 )
 
 
@@ -125,11 +125,13 @@ def test_the_shipped_onnx_export_is_the_shipped_weights():
         assert np.abs(session.run(None, {"heights": x})[0] - ref).max() < MAX_LOGIT_DIFFERENCE
 
 
-def test_the_edge_of_a_drop_seen_from_above_is_not_confidently_traversable(mapper):
+def test_beyond_the_edge_of_a_drop_seen_from_above_nothing_is_confidently_traversable(mapper):
     """The border of the unknown (README, "Maps as robots see them"): a robot drives toward a
-    0.5 m drop and its lidar sees the top but not the ground below the edge (a shadow). At the
-    edge, heading off the drop, the footprint behind the cell is observed, so the shipped
-    student gives a value, and it must say what the simulation says: not traversable."""
+    0.5 m drop and its lidar sees the top but barely the ground below the edge (a shadow).
+    Heading off the drop, the simulation lets the robot's front end cross the cells up to
+    0.16 m past the edge (its front wheels are still on top) and not the ones beyond, where
+    the wheels would fall. The shipped student must give the first a value and none of the
+    second a P(traversable) >= 0.5: they may be unknown, never confidently traversable."""
     from mtrmap.grid import ElevationMap
     from mtrmap.labels import LabelThresholds
     from mtrmap.sensing.lidar import lidar_preset
@@ -144,14 +146,22 @@ def test_the_edge_of_a_drop_seen_from_above_is_not_confidently_traversable(mappe
     terrain = ElevationMap.from_array(heights, res, origin)
     poses = np.array([(px, 0.0, math.pi) for px in np.arange(5.0, 1.9, -0.5)])
     seen = scan_terrain(terrain, poses, lidar_preset("vlp16"), rng=np.random.default_rng(0))
-    edge_col = size // 2 + 2  # 2 cells inside the top
     rows = np.arange(size // 2 - 25, size // 2 + 26)
-    p = mapper(seen.elevation).trav[4, rows, edge_col]  # heading west: off the drop
     below = seen.elevation.heights[rows][:, size // 2 - 40 : size // 2 - 4]
     assert np.isnan(below).mean() > 0.8  # a shadow: the ground below the edge is barely seen
-    assert np.isfinite(p).mean() > 0.9, p  # the top behind the edge was seen: a value
+    trav = mapper(seen.elevation).trav[4]  # heading west: off the drop
     sim_cfg = SimConfig()
-    cells = [(float(x[edge_col]), float(y), 180.0) for y in (-0.4, 0.0, 0.4)]
-    labels = [lab for _, lab in simulate_poses(terrain, cells, sim_cfg, LabelThresholds())]
-    assert labels == [0, 0, 0]
-    assert np.nanmax(p) < 0.5, p
+    for col, label in (
+        (size // 2 + 2, 1),
+        (size // 2 - 6, 0),
+        (size // 2 - 8, 0),
+        (size // 2 - 10, 0),
+    ):
+        cells = [(float(x[col]), float(y), 180.0) for y in (-0.4, 0.0, 0.4)]
+        got = [lab for _, lab in simulate_poses(terrain, cells, sim_cfg, LabelThresholds())]
+        assert got == [label] * 3, (x[col], got)
+        p = trav[rows, col]
+        if label:
+            assert np.isfinite(p).mean() > 0.9 and (p[np.isfinite(p)] > 0.5).all(), p
+        else:
+            assert not (p >= 0.5).any(), (x[col], p)
