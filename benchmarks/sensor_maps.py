@@ -121,9 +121,13 @@ def policy_cost(model: Path, repeats: int) -> dict:
                 mapper.map(emap)
                 times.append(time.perf_counter() - start)
             out[f"{label}/{name}_ms"] = 1000 * statistics.median(times)
+    # the clean model has no output within 22 cells of the edge; the mask model maps every cell
+    cells = {"clean_model": (500 - 44) ** 2, "mask_model_and_policy": 500**2}
     for name in maps:
-        out[f"ratio/{name}"] = (
-            out[f"mask_model_and_policy/{name}_ms"] / out[f"clean_model/{name}_ms"]
+        ms = {k: out[f"{k}/{name}_ms"] for k in cells}
+        out[f"ratio/{name}"] = ms["mask_model_and_policy"] / ms["clean_model"]
+        out[f"ratio_per_output_cell/{name}"] = (
+            out[f"ratio/{name}"] * cells["clean_model"] / cells["mask_model_and_policy"]
         )
     return out
 
@@ -225,7 +229,9 @@ def main() -> None:
         f"cost at 20 m (500 x 500, PyTorch fp32, {cost['threads']} threads, median of "
         f"{cost['repeats']}): clean {cost['clean_model/complete_ms']:.0f} ms, mask + policy "
         f"{cost['mask_model_and_policy/complete_ms']:.0f} ms (x{cost['ratio/complete']:.2f}); "
-        f"with lidar gaps x{cost['ratio/lidar_rows']:.2f}"
+        f"with lidar gaps x{cost['ratio/lidar_rows']:.2f}; per output cell (the mask model also "
+        f"maps the 22-cell edge) x{cost['ratio_per_output_cell/complete']:.2f} / "
+        f"x{cost['ratio_per_output_cell/lidar_rows']:.2f}"
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
