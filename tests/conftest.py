@@ -78,3 +78,24 @@ def cache_dir(tmp_path, monkeypatch) -> Path:
     """A user cache folder of this test's own (for tests that count what a cache holds)."""
     monkeypatch.setenv("MTRMAP_CACHE_DIR", str(tmp_path / "cache"))
     return tmp_path / "cache"
+
+
+def write_clean_student(path: Path, like: Path) -> Path:
+    """A clean-map student checkpoint at ``path`` (no unknown-mask input: the strict
+    receptive-field rule) with ``like``'s architecture, robot, teacher hash and baseline, and seeded
+    random weights: coverage and the unknown policy do not depend on the weights."""
+    import json
+
+    import torch
+
+    from mtrmap.config import from_dict, to_dict
+    from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
+    from mtrmap.train.checkpoint import save_checkpoint
+
+    meta = json.loads((Path(like) / "checkpoint.json").read_text())
+    cfg = from_dict(MultiTCNNConfig, {**meta["model"], "mask_input": False}, where="test")
+    torch.manual_seed(0)
+    names = ("kind", "resolution", "robot", "teacher_sha256", "geometric_baseline")
+    keep = {k: meta[k] for k in names if k in meta}
+    save_checkpoint(path, MultiTCNN(cfg), {**keep, "model": to_dict(cfg)})
+    return path

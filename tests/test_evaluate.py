@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
+from conftest import write_clean_student
 from mtrmap.cli import main
 from mtrmap.config import save_config
 from mtrmap.data.dataset import MANIFEST, Dataset, save_dataset_tile, sha256_file
@@ -92,6 +93,17 @@ def shipped_copy(tmp_path):
     return tmp_path / "models" / "student", tmp_path / "models" / "teacher"
 
 
+@pytest.fixture
+def clean_copy(shipped_copy):
+    """A clean-map student (the strict receptive-field rule) of the shipped architecture with
+    seeded random weights, beside the shipped teacher."""
+    student, teacher = shipped_copy
+    folder = student.parent.parent / "clean"
+    shutil.copytree(teacher, folder / "teacher")
+    write_clean_student(folder / "student", student)
+    return folder / "student", folder / "teacher"
+
+
 def pretend_trained_on(checkpoint, data):
     """Mark a copied checkpoint as trained on ``data`` (so a baseline may be fitted there)."""
     path = checkpoint / "checkpoint.json"
@@ -133,10 +145,10 @@ def test_without_thresholds_anywhere_it_says_to_pass_baseline_fit(test_only, shi
 
 
 def test_unknown_cells_give_coverage_below_one_and_one_common_sample_set(
-    holed, train_only, shipped_copy
+    holed, train_only, clean_copy
 ):
     data, _ = holed
-    student = shipped_copy[0]
+    student = clean_copy[0]
     pretend_trained_on(student, train_only)
     attach_baseline(student, train_only)
     results = evaluate(student, data, "test")
@@ -152,10 +164,29 @@ def test_unknown_cells_give_coverage_below_one_and_one_common_sample_set(
     assert f"{100 * cov['student']:.1f}%" in format_table(results)
 
 
-def test_the_student_is_unknown_exactly_where_its_field_touches_a_hole(holed, shipped_copy):
+def test_the_shipped_student_is_unknown_exactly_where_its_footprint_is_less_than_half_seen(
+    holed, shipped_copy
+):
+    from mtrmap.mapping.observed import observed_fraction
+
     data, holes = holed
     samples = load_split(Dataset(data), "test")
     prob, _ = student_outputs(shipped_copy[0], samples, "cpu", "fp32")
+    cols = samples.cols
+    seen = np.zeros(len(prob), bool)
+    for t in np.unique(cols["tile_index"]):
+        sel = cols["tile_index"] == t
+        obs = observed_fraction(~holes[int(t)], 0.04, 0.82, 0.69)  # off the tile: unseen
+        seen[sel] = (
+            obs[cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]] >= 0.5
+        )
+    np.testing.assert_array_equal(np.isfinite(prob), seen)
+
+
+def test_the_student_is_unknown_exactly_where_its_field_touches_a_hole(holed, clean_copy):
+    data, holes = holed
+    samples = load_split(Dataset(data), "test")
+    prob, _ = student_outputs(clean_copy[0], samples, "cpu", "fp32")
     half = RECEPTIVE_FIELD // 2
     cols = samples.cols
     touches = np.array(
@@ -168,9 +199,9 @@ def test_the_student_is_unknown_exactly_where_its_field_touches_a_hole(holed, sh
     np.testing.assert_array_equal(np.isnan(prob), touches)
 
 
-def test_filling_holes_as_mtrmap_map_does_restores_coverage(holed, shipped_copy):
+def test_filling_holes_as_mtrmap_map_does_restores_coverage(holed, clean_copy):
     data, _ = holed
-    results = evaluate(shipped_copy[0], data, "test", fill_holes_cells=9)
+    results = evaluate(clean_copy[0], data, "test", fill_holes_cells=9)
     assert results["student"]["coverage"] == 1.0
     assert results["samples_scored"] == results["samples_total"]
 

@@ -273,7 +273,11 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
 
     out = tmp_path / "sensor.json"
     argv = ["evaluate", "--model", str(run / "best"), "--data", str(dataset), "--sensor"]
-    argv += ["--compare", "default", "--fill-holes", "50", "--trajectories", "2"]
+    from conftest import write_clean_student
+    from mtrmap.pretrained import pretrained_student
+
+    clean = write_clean_student(tmp_path / "clean", pretrained_student())
+    argv += ["--compare", str(clean), "--fill-holes", "50", "--trajectories", "2"]
     assert main([*argv, "--poses", "4", "--json", str(out)]) == 0
     results = json.loads(out.read_text())
     mask, clean = results["models"]["model (mask)"], results["models"]["compare1 (clean)"]
