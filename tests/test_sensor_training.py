@@ -157,3 +157,12 @@ def test_temperature_scaling_recovers_an_overconfidence_and_the_mapper_applies_i
     plain = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")(emap)
     hot = MTrMapper.from_checkpoint(calibrated, backend="torch", precision="fp32")(emap)
     np.testing.assert_allclose(hot.trav, apply_temperature(plain.trav, 2.0), atol=2e-5)
+
+
+@pytest.mark.parametrize("shape", [(89, 89), (97, 211), (260, 130)])
+def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
+    from mtrmap.mapping.mtrmapper import complete_map_observed
+
+    want = observed_fraction(np.ones(shape, bool), 0.04, 0.82, 0.69)
+    assert np.array_equal(complete_map_observed(*shape, 0.04, (0.82, 0.69)), want)
+    assert want.min() < 0.5 and (want[:, 22:-22, 22:-22] == 1).all()

@@ -21,6 +21,7 @@ their nearest known heights before inference, and the result's ``filled`` layer 
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -418,6 +419,8 @@ class MTrMapper:
         (H, W) cells without an observed height; in blocks of :data:`BLOCK_CELLS` (every
         footprint lies within the 22-cell halo, so the blocks agree with one pass)."""
         rows, cols = unobserved.shape
+        if not unobserved.any() and min(rows, cols) > 4 * HALF:
+            return complete_map_observed(rows, cols, self.resolution, self.footprint_m)
         known = np.pad(~unobserved, HALF)
         out = np.empty((8, rows, cols), np.float32)
         length, width = self.footprint_m
@@ -432,6 +435,44 @@ class MTrMapper:
 
     def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
         return self.map(emap, fill_holes_cells).mtrmap
+
+
+def complete_map_observed(
+    rows: int, cols: int, resolution: float, footprint_m: tuple[float, float]
+) -> np.ndarray:
+    """(8, rows, cols) observed shares of a map without unknown cells: 1 except where the
+    footprint leaves the map, within 22 cells of the edge. That band depends only on the
+    distance to the edges, so it is copied from a small complete map (one 22-cell band
+    around a 45-cell core) instead of computed over the whole map."""
+    band = HALF
+    small = _small_complete_observed(resolution, tuple(footprint_m))  # (8, 2b + 1, 2b + 1)
+    out = np.ones((8, rows, cols), np.float32)
+    out[:, :band, :] = small[:, :band, band : band + 1]
+    out[:, -band:, :] = small[:, -band:, band : band + 1]
+    out[:, :, :band] = small[:, band : band + 1, :band]
+    out[:, :, -band:] = small[:, band : band + 1, -band:]
+    for rs, cs in (
+        (slice(None, band), slice(None, band)),
+        (slice(None, band), slice(-band, None)),
+        (slice(-band, None), slice(None, band)),
+        (slice(-band, None), slice(-band, None)),
+    ):
+        out[:, rs, cs] = small[:, rs, cs]
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _small_complete_observed(resolution: float, footprint_m: tuple[float, float]) -> np.ndarray:
+    from mtrmap.mapping.observed import footprint_reach
+
+    length, width = footprint_m
+    if footprint_reach(resolution, length, width) > HALF:  # the band would be wider than 22
+        raise MtrmapError("the robot's footprint reaches beyond the 45-cell receptive field")
+    side = 2 * HALF + 1
+    known = np.pad(np.ones((side, side), bool), HALF)
+    frac = observed_fraction(known, resolution, length, width)[:, HALF:-HALF, HALF:-HALF]
+    frac.flags.writeable = False
+    return frac
 
 
 def save_mtrmap(result: MapResult, path: str | Path) -> None:
