@@ -161,8 +161,8 @@ def test_temperature_scaling_recovers_an_overconfidence_and_the_mapper_applies_i
 
 @pytest.mark.parametrize("shape", [(89, 89), (97, 211), (260, 130)])
 def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
-    from mtrmap.mapping.mtrmapper import complete_map_observed
+    from mtrmap.mapping.observed import map_observed
 
     want = observed_fraction(np.ones(shape, bool), 0.04, 0.82, 0.69)
-    assert np.array_equal(complete_map_observed(*shape, 0.04, (0.82, 0.69)), want)
+    assert np.array_equal(map_observed(np.zeros(shape, bool), 0.04, 0.82, 0.69), want)
     assert want.min() < 0.5 and (want[:, 22:-22, 22:-22] == 1).all()

@@ -21,7 +21,6 @@ their nearest known heights before inference, and the result's ``filled`` layer 
 from __future__ import annotations
 
 import contextlib
-import functools
 import importlib.util
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -36,7 +35,7 @@ from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import save_npz
 from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
-from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
+from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, map_observed
 from mtrmap.mapping.onnx_runtime import onnx_session
 from mtrmap.memory import available_memory_bytes, format_bytes
 from mtrmap.outputs import RECEPTIVE_FIELD, traversable_probability
@@ -416,63 +415,12 @@ class MTrMapper:
 
     def observed(self, unobserved: np.ndarray) -> np.ndarray:
         """(8, H, W) observed share of the robot's footprint per cell and heading, from the
-        (H, W) cells without an observed height; in blocks of :data:`BLOCK_CELLS` (every
-        footprint lies within the 22-cell halo, so the blocks agree with one pass)."""
-        rows, cols = unobserved.shape
-        if not unobserved.any() and min(rows, cols) > 4 * HALF:
-            return complete_map_observed(rows, cols, self.resolution, self.footprint_m)
-        known = np.pad(~unobserved, HALF)
-        out = np.empty((8, rows, cols), np.float32)
-        length, width = self.footprint_m
-        for r0 in range(0, rows, BLOCK_CELLS):
-            r1 = min(r0 + BLOCK_CELLS, rows)
-            for c0 in range(0, cols, BLOCK_CELLS):
-                c1 = min(c0 + BLOCK_CELLS, cols)
-                block = known[r0 : r1 + 2 * HALF, c0 : c1 + 2 * HALF]
-                frac = observed_fraction(block, self.resolution, length, width)
-                out[:, r0:r1, c0:c1] = frac[:, HALF:-HALF, HALF:-HALF]
-        return out
+        (H, W) cells without an observed height (:func:`~mtrmap.mapping.observed.map_observed`,
+        in blocks of :data:`BLOCK_CELLS`)."""
+        return map_observed(unobserved, self.resolution, *self.footprint_m, BLOCK_CELLS)
 
     def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
         return self.map(emap, fill_holes_cells).mtrmap
-
-
-def complete_map_observed(
-    rows: int, cols: int, resolution: float, footprint_m: tuple[float, float]
-) -> np.ndarray:
-    """(8, rows, cols) observed shares of a map without unknown cells: 1 except where the
-    footprint leaves the map, within 22 cells of the edge. That band depends only on the
-    distance to the edges, so it is copied from a small complete map (one 22-cell band
-    around a 45-cell core) instead of computed over the whole map."""
-    band = HALF
-    small = _small_complete_observed(resolution, tuple(footprint_m))  # (8, 2b + 1, 2b + 1)
-    out = np.ones((8, rows, cols), np.float32)
-    out[:, :band, :] = small[:, :band, band : band + 1]
-    out[:, -band:, :] = small[:, -band:, band : band + 1]
-    out[:, :, :band] = small[:, band : band + 1, :band]
-    out[:, :, -band:] = small[:, band : band + 1, -band:]
-    for rs, cs in (
-        (slice(None, band), slice(None, band)),
-        (slice(None, band), slice(-band, None)),
-        (slice(-band, None), slice(None, band)),
-        (slice(-band, None), slice(-band, None)),
-    ):
-        out[:, rs, cs] = small[:, rs, cs]
-    return out
-
-
-@functools.lru_cache(maxsize=8)
-def _small_complete_observed(resolution: float, footprint_m: tuple[float, float]) -> np.ndarray:
-    from mtrmap.mapping.observed import footprint_reach
-
-    length, width = footprint_m
-    if footprint_reach(resolution, length, width) > HALF:  # the band would be wider than 22
-        raise MtrmapError("the robot's footprint reaches beyond the 45-cell receptive field")
-    side = 2 * HALF + 1
-    known = np.pad(np.ones((side, side), bool), HALF)
-    frac = observed_fraction(known, resolution, length, width)[:, HALF:-HALF, HALF:-HALF]
-    frac.flags.writeable = False
-    return frac
 
 
 def save_mtrmap(result: MapResult, path: str | Path) -> None:

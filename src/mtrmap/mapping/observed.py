@@ -8,8 +8,9 @@ for the Hunter SE at 4 cm), and the *observed fraction* of a cell and heading is
 those cells with a known height (cells off the map count as unknown). An output is given where
 that share reaches a threshold (default 0.5) and is NaN otherwise.
 
-Every footprint lies inside the student's 45 x 45 receptive field, so a map can be processed in
-blocks with the network's 22-cell halo and get the same fractions.
+A whole map is processed in blocks with a halo of the footprint's reach (21 cells for the
+Hunter SE, inside the student's 22-cell half receptive field) and gets the same fractions
+(:func:`map_observed`).
 
 Cost: one summed-area table for the 4 axis headings (their footprints are axis-aligned boxes)
 and one on the 45-degree lattice for the 4 diagonal ones (there a footprint is a box in
@@ -162,3 +163,55 @@ def _lattice_box_sum(s, n, m, w, s0, s1, t0, t1, rows, cols) -> np.ndarray:
         )
 
     return at(s1 + 1, t1 + 1) - at(s0, t1 + 1) - at(s1 + 1, t0) + at(s0, t0)
+
+
+def map_observed(
+    unobserved: np.ndarray, resolution: float, length_m: float, width_m: float, block: int = 1024
+) -> np.ndarray:
+    """(8, H, W) float32 :func:`observed_fraction` of a whole map, from its (H, W) cells
+    without an observed height, in blocks of ``block`` cells a side with a halo of the
+    footprint's reach (the same numbers as one pass, in bounded memory). A complete map is 1
+    except within that reach of the edge, and the band depends only on the distance to the
+    edges, so it is copied from a small complete map instead of computed over the whole map."""
+    rows, cols = unobserved.shape
+    reach = footprint_reach(resolution, length_m, width_m)
+    if not unobserved.any() and min(rows, cols) > 2 * reach + 1:
+        return _complete_map_observed(rows, cols, resolution, length_m, width_m)
+    known = np.pad(~unobserved, reach)
+    out = np.empty((NUM_DIRECTIONS, rows, cols), np.float32)
+    for r0 in range(0, rows, block):
+        r1 = min(r0 + block, rows)
+        for c0 in range(0, cols, block):
+            c1 = min(c0 + block, cols)
+            frac = observed_fraction(
+                known[r0 : r1 + 2 * reach, c0 : c1 + 2 * reach], resolution, length_m, width_m
+            )
+            out[:, r0:r1, c0:c1] = frac[:, reach : reach + r1 - r0, reach : reach + c1 - c0]
+    return out
+
+
+def _complete_map_observed(rows, cols, resolution, length_m, width_m) -> np.ndarray:
+    """:func:`map_observed` of a (rows, cols) map without unknown cells (both > 2 reach + 1)."""
+    band = footprint_reach(resolution, length_m, width_m)
+    small = _small_complete_observed(resolution, length_m, width_m)  # (8, 2b + 1, 2b + 1)
+    out = np.ones((NUM_DIRECTIONS, rows, cols), np.float32)
+    if band == 0:
+        return out
+    out[:, :band, :] = small[:, :band, band : band + 1]
+    out[:, -band:, :] = small[:, -band:, band : band + 1]
+    out[:, :, :band] = small[:, band : band + 1, :band]
+    out[:, :, -band:] = small[:, band : band + 1, -band:]
+    for rs in (slice(None, band), slice(-band, None)):
+        for cs in (slice(None, band), slice(-band, None)):
+            out[:, rs, cs] = small[:, rs, cs]  # the corners
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _small_complete_observed(resolution: float, length_m: float, width_m: float) -> np.ndarray:
+    """The observed fraction of a complete map of 2 reach + 1 cells a side: its centre cell is
+    the only one whose footprint stays on the map."""
+    side = 2 * footprint_reach(resolution, length_m, width_m) + 1
+    frac = observed_fraction(np.ones((side, side), bool), resolution, length_m, width_m)
+    frac.flags.writeable = False
+    return frac

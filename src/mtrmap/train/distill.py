@@ -171,7 +171,7 @@ def distillation_crops(
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
     tiles = training_tiles(ds)
     out = {"tile_index": [], "row0": [], "col0": [], "view": [], "supervise": []}
-    c, pos = cfg.crop_cells, supervised_positions(cfg) + RECEPTIVE_FIELD // 2
+    c, g = cfg.crop_cells, len(supervised_positions(cfg))
     n_sensor = int(round(cfg.crops_per_tile * cfg.sensor.fraction)) if views else 0
     for tile in tiles:
         emap, kind_map, kind_names = ds.tile(tile)
@@ -197,7 +197,6 @@ def distillation_crops(
                 rows * cols, n_feature, p=_centres(_feature_weights(heights), c, rows, cols)
             )
             row0, col0 = np.concatenate([row0, flat // cols]), np.concatenate([col0, flat % cols])
-        g = len(pos)
         parts = [
             (row0, col0, np.full(row0.size, -1), np.ones((row0.size, NUM_DIRECTIONS, g, g), bool))
         ]

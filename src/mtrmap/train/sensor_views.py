@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -104,16 +104,6 @@ class SensorTrainingConfig:
     @property
     def enabled(self) -> bool:
         return self.fraction > 0
-
-
-@dataclass(frozen=True)
-class ViewSpec:
-    """One randomised lidar view of a tile (what :func:`draw_view` drew)."""
-
-    lidar: dict = field(default_factory=dict)
-    scan: dict = field(default_factory=dict)
-    poses: int = 0
-    step_m: float = 0.0
 
 
 def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator):

@@ -214,15 +214,22 @@ def student_outputs(path: Path, samples: SplitSamples, device, precision: str):
     """((N,) P(traversable) read from each tile's MTrMap, NaN where the map is unknown;
     map cells per second)."""
     mapper = MTrMapper.from_checkpoint(path, device, precision=precision)
+    start = time.perf_counter()
+    prob = mapped_outputs(mapper, samples)
+    cells = sum(emap.heights.size for emap in samples.tiles.values())
+    return prob, cells / max(time.perf_counter() - start, 1e-9)
+
+
+def mapped_outputs(mapper: MTrMapper, samples: SplitSamples) -> np.ndarray:
+    """(N,) P(traversable) of the samples read from ``mapper``'s MTrMap of each tile (holes
+    already filled as requested, like `mtrmap map`), NaN where the map is unknown."""
     cols = samples.cols
     prob = np.full(len(samples.traversable), np.nan, np.float32)
-    cells, start = 0, time.perf_counter()
     for t, emap in samples.tiles.items():
         sel = cols["tile_index"] == t
-        trav = mapper(emap).trav  # holes already filled as requested, like `mtrmap map`
+        trav = mapper(emap).trav
         prob[sel] = trav[cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]]
-        cells += emap.heights.size
-    return prob, cells / max(time.perf_counter() - start, 1e-9)
+    return prob
 
 
 def geometric_outputs(baseline: dict, samples: SplitSamples, robot: RobotSpec) -> np.ndarray:

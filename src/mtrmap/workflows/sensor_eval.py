@@ -36,7 +36,7 @@ from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
 from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
 from mtrmap.train.metrics import binary_metrics
 from mtrmap.workflows.baseline import checkpoint_baseline, thresholds_of
-from mtrmap.workflows.evaluate import load_split
+from mtrmap.workflows.evaluate import load_split, mapped_outputs
 
 _SCAN_STREAM = 0x5CA7
 
@@ -142,7 +142,7 @@ def evaluate_sensor(
         if name in students:
             path, fill = students[name]
             entry.update(checkpoint=str(path), fill_holes_cells=fill)
-            entry["clean"] = _scores(truth, _clean_outputs(mappers[name][0], samples))
+            entry["clean"] = _scores(truth, mapped_outputs(mappers[name][0], samples))
         else:
             entry["fill_holes_cells"] = baseline_fill
         results["models"][name] = entry
@@ -161,16 +161,6 @@ def _baseline(students, mappers):
             break
     fills = [fill for mapper, fill in mappers.values() if not mapper.mask_input]
     return (fills[0] if fills else 0), entry
-
-
-def _clean_outputs(mapper: MTrMapper, samples) -> np.ndarray:
-    cols = samples.cols
-    out = np.full(len(samples.traversable), np.nan, np.float32)
-    for t, emap in samples.tiles.items():
-        sel = cols["tile_index"] == t
-        trav = mapper(emap).trav
-        out[sel] = trav[cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]]
-    return out
 
 
 def _scores(truth: np.ndarray, p: np.ndarray) -> dict:
