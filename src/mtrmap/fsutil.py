@@ -88,6 +88,20 @@ def save_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> None:
     atomic_write_bytes(path, npz_bytes(arrays))
 
 
+def keyed_cache(folder: str | Path, key: dict, holds: str) -> Path:
+    """Claim ``folder`` (made if missing) as a cache of what ``key`` (JSON) describes, by its
+    ``key.json``. Raises MtrmapError "``folder`` holds ``holds``" when it was made for another
+    key, so caches of different runs are never mixed."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    key_path = folder / "key.json"
+    text = json.dumps(key, sort_keys=True)
+    if key_path.is_file() and key_path.read_text() != text:
+        raise MtrmapError(f"{folder} holds {holds}; use another --out")
+    atomic_write_bytes(key_path, text.encode())
+    return folder
+
+
 def user_cache_dir() -> Path:
     """Where mtrmap keeps caches that can be recomputed: ``$MTRMAP_CACHE_DIR``, else
     ``$XDG_CACHE_HOME/mtrmap``, else ``~/.cache/mtrmap``. Never a dataset or run folder, whose

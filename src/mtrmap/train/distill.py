@@ -19,7 +19,6 @@ The distillation runner is the training loop plus one invariant: a trained teach
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +33,7 @@ from mtrmap.config import from_dict, require, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import uni_patches
 from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_path, atomic_write_bytes
+from mtrmap.fsutil import atomic_path, keyed_cache
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
 from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
@@ -272,14 +271,7 @@ def soft_labels(
 ) -> np.ndarray:
     """(N, 8, g, g) teacher P(traversable) on each crop's supervised grid (NaN where the
     teacher's patch leaves the tile), cached in chunks under ``cache``."""
-    cache.mkdir(parents=True, exist_ok=True)
-    key_path = cache / "key.json"
-    key_text = json.dumps(key, sort_keys=True)
-    if key_path.is_file() and key_path.read_text() != key_text:
-        raise MtrmapError(
-            f"{cache} holds soft labels of another teacher or dataset; use another --out"
-        )
-    atomic_write_bytes(key_path, key_text.encode())
+    keyed_cache(cache, key, "soft labels of another teacher or dataset")
     g, n, chunk = len(supervised_positions(cfg)), len(crops["row0"]), cfg.soft_label_chunk
     out = np.empty((n, NUM_DIRECTIONS, g, g), np.float32)
     for start in tqdm(range(0, n, chunk), desc="soft labels", unit="chunk"):

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from mtrmap.config import require, to_dict
 from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_path, atomic_write_bytes
+from mtrmap.fsutil import keyed_cache, save_npz
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.observed import observed_fraction
 from mtrmap.robot import RobotSpec
@@ -149,9 +149,7 @@ def _write_view(job) -> Path:
 
     root, cfg, seed, tile, view, robot, path = job
     heights, drawn = view_heights(Dataset(root).tile(tile)[0], cfg, seed, tile, view, robot)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, heights=heights, drawn=np.array(json.dumps(drawn)))
+    save_npz(path, {"heights": heights, "drawn": np.array(json.dumps(drawn))})
     return path
 
 
@@ -159,15 +157,10 @@ class SensorViews:
     """The cached lidar views of a dataset's training tiles (see the module docstring)."""
 
     def __init__(self, folder: Path, cfg: SensorTrainingConfig, key: dict):
-        self.folder, self.cfg = Path(folder), cfg
-        self.folder.mkdir(parents=True, exist_ok=True)
-        key_path = self.folder / "key.json"
-        text = json.dumps({**key, "sensor": to_dict(cfg)}, sort_keys=True)
-        if key_path.is_file() and key_path.read_text() != text:
-            raise MtrmapError(
-                f"{self.folder} holds lidar views of another config or dataset; use another --out"
-            )
-        atomic_write_bytes(key_path, text.encode())
+        self.cfg = cfg
+        self.folder = keyed_cache(
+            folder, {**key, "sensor": to_dict(cfg)}, "lidar views of another config or dataset"
+        )
 
     def path(self, tile: int, view: int) -> Path:
         return self.folder / f"tile_{tile:05d}_view_{view:02d}.npz"
