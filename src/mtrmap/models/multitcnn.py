@@ -28,6 +28,7 @@ from torch import nn
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
 from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding, MaskedGradientEncoding
+from mtrmap.models.symmetry import SymmetricConv2d
 from mtrmap.outputs import RECEPTIVE_FIELD
 
 
@@ -47,6 +48,10 @@ class MultiTCNNConfig:
             touches an unknown cell and adds the known mask as a 9th channel
             (:class:`~mtrmap.models.encoding.MaskedGradientEncoding`), so the student maps
             robot-made maps with gaps. False: the paper's input (NaN-free heights only).
+        symmetric: tie the weights of every layer so that the 8 outputs commute exactly with
+            the square's 8 symmetries (quarter turns k -> k + 2, mirrors k -> -k;
+            :mod:`~mtrmap.models.symmetry`); the width must be a multiple of 8 (hidden
+            channels are width / 8 fields of the group) and ``groups`` 1. Same cost per cell.
 
     The receptive field, 3 + 2 * (sum of the dilations of all 3x3 convs), must be 45.
     """
@@ -58,6 +63,7 @@ class MultiTCNNConfig:
     grad_mu_m: float = 0.0
     grad_sigma_m: float = DEFAULT_SIGMA_M
     mask_input: bool = False
+    symmetric: bool = False
 
     def __post_init__(self):
         if self.width < 1 or self.residual_blocks < 0 or min(self.hdc_dilations, default=1) < 1:
@@ -67,6 +73,11 @@ class MultiTCNNConfig:
         if self.groups < 1 or self.width % self.groups:
             raise MtrmapError(
                 f"MultiTCNN groups must divide width ({self.width}), got {self.groups}"
+            )
+        if self.symmetric and (self.width % 8 or self.groups != 1):
+            raise MtrmapError(
+                f"a symmetric MultiTCNN needs a width that is a multiple of 8 and groups 1, "
+                f"got width {self.width}, groups {self.groups}"
             )
 
     @property
@@ -84,8 +95,12 @@ def _crop(x: torch.Tensor, cells: int) -> torch.Tensor:
     return x[..., cells:-cells, cells:-cells] if cells else x
 
 
-def conv3x3(width: int, dilation: int, groups: int) -> nn.Module:
-    """An unpadded width -> width 3x3 conv: dense, or grouped followed by a 1x1 mix."""
+def conv3x3(width: int, dilation: int, groups: int, symmetric: bool = False) -> nn.Module:
+    """An unpadded width -> width 3x3 conv: dense, grouped followed by a 1x1 mix, or dense
+    with weights tied by the square's symmetries (``symmetric``: width / 8 regular fields)."""
+    if symmetric:
+        fields = ("regular",) * (width // 8)
+        return SymmetricConv2d(fields, fields, 3, dilation=dilation)
     if groups == 1:
         return nn.Conv2d(width, width, 3, dilation=dilation)
     return nn.Sequential(
@@ -96,10 +111,10 @@ def conv3x3(width: int, dilation: int, groups: int) -> nn.Module:
 class ResidualBlock(nn.Module):
     """Two unpadded 3x3 convs with a centre-cropped identity skip."""
 
-    def __init__(self, width: int, groups: int = 1):
+    def __init__(self, width: int, groups: int = 1, symmetric: bool = False):
         super().__init__()
-        self.conv1 = conv3x3(width, 1, groups)
-        self.conv2 = conv3x3(width, 1, groups)
+        self.conv1 = conv3x3(width, 1, groups, symmetric)
+        self.conv2 = conv3x3(width, 1, groups, symmetric)
         self.act = nn.ReLU(inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -125,16 +140,26 @@ class MultiTCNN(nn.Module):
                 f"1 each) must sum to {(RECEPTIVE_FIELD - 3) // 2}"
             )
         self.cfg = cfg
-        w, g = cfg.width, cfg.groups
+        w, g, sym = cfg.width, cfg.groups, cfg.symmetric
         encoding = MaskedGradientEncoding if cfg.mask_input else GradientEncoding
         self.encode = encoding(cfg.grad_mu_m, cfg.grad_sigma_m)
-        self.stem = nn.Sequential(nn.Conv2d(input_channels(cfg), w, 3), nn.ReLU(inplace=True))
-        self.blocks = nn.Sequential(*[ResidualBlock(w, g) for _ in range(cfg.residual_blocks)])
+        # with ``symmetric`` the encoding's 8 differences follow the directions, the known mask
+        # stays, hidden channels are width / 8 regular fields and the logits follow k
+        fields = ("regular",) * (w // 8)
+        if sym:
+            stem = SymmetricConv2d(("directional",) + ("trivial",) * cfg.mask_input, fields, 3)
+        else:
+            stem = nn.Conv2d(input_channels(cfg), w, 3)
+        self.stem = nn.Sequential(stem, nn.ReLU(inplace=True))
+        self.blocks = nn.Sequential(*[ResidualBlock(w, g, sym) for _ in range(cfg.residual_blocks)])
         head = []
         for d in cfg.hdc_dilations:
-            head += [conv3x3(w, d, g), nn.ReLU(inplace=True)]
+            head += [conv3x3(w, d, g, sym), nn.ReLU(inplace=True)]
         self.hdc = nn.Sequential(*head)
-        self.out = nn.Conv2d(w, 2 * NUM_DIRECTIONS, 1)
+        if sym:
+            self.out = SymmetricConv2d(fields, ("directional_pairs",), 1)
+        else:
+            self.out = nn.Conv2d(w, 2 * NUM_DIRECTIONS, 1)
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         g = self.encode(heights)
