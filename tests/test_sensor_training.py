@@ -166,3 +166,59 @@ def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
     want = observed_fraction(np.ones(shape, bool), 0.04, 0.82, 0.69)
     assert np.array_equal(map_observed(np.zeros(shape, bool), 0.04, 0.82, 0.69), want)
     assert want.min() < 0.5 and (want[:, 22:-22, 22:-22] == 1).all()
+
+
+def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(
+    masked_student, rng, tmp_path
+):
+    import json
+    import shutil
+
+    from mtrmap.checkpoint import META
+    from mtrmap.workflows.calibrate import fit_unseen_penalty
+
+    n = 20_000
+    truth = rng.random(n) < 0.6
+    observed = np.where(rng.random(n) < 0.3, 1.0, rng.uniform(0.5, 1.0, n))
+    z = np.where(truth, 1.5, -1.0) + rng.normal(0, 1.5, n)
+    prob = (1 / (1 + np.exp(-z))).astype(np.float32)
+    p64 = np.clip(prob.astype(np.float64), 1e-7, 1 - 1e-7)
+    z = np.log(p64 / (1 - p64))  # the logits the float32 P carries
+    before = (z[~truth] >= 0).mean()
+    for target in (before, 0.8 * before, 0.5 * before):
+        b = fit_unseen_penalty(truth, prob, observed, target)
+        after = z - b * (1 - observed) >= 0
+        assert after[~truth].mean() <= target + 1e-12
+        # the smallest such b: a little less lets one more false "go" through
+        assert (z - 0.999 * b * (1 - observed) >= 0)[~truth].mean() > target or b == 0.0
+    assert fit_unseen_penalty(truth, prob, observed, before) == 0.0
+    # fully seen samples cannot be moved: an unreachable target gives the largest useful b
+    assert np.isfinite(fit_unseen_penalty(truth, prob, observed, 0.0))
+
+    penalised = tmp_path / "penalised"
+    shutil.copytree(masked_student, penalised)
+    meta = json.loads((penalised / META).read_text())
+    (penalised / META).write_text(json.dumps({**meta, "unseen_penalty": {"value": 2.0}}))
+    emap = _terrain(rng)
+    heights = emap.heights.copy()
+    heights[::3, :] = np.nan
+    heights[:, 110:] = np.nan
+    gappy = emap.replace(heights=heights)
+    plain = MTrMapper.from_checkpoint(masked_student, backend="torch", precision="fp32")
+    strict = MTrMapper.from_checkpoint(penalised, backend="torch", precision="fp32")
+    assert strict.unseen_penalty == 2.0
+    base, got = plain.map(gappy).mtrmap, strict.map(gappy).mtrmap
+    obs = base.observed
+    expect = 1 / (1 + np.exp(-(np.log(base.trav / (1 - base.trav)) - 2.0 * (1 - obs))))
+    np.testing.assert_allclose(got.trav, expect, atol=1e-5)
+    assert np.array_equal(np.isnan(got.trav), np.isnan(base.trav))
+    partial = (obs < 1) & np.isfinite(base.trav)
+    assert partial.sum() > 1000 and (got.trav[partial] < base.trav[partial]).all()
+    # a complete map: the same numbers away from the edge, where the footprint is all seen
+    np.testing.assert_array_equal(
+        strict(emap).trav[:, 30:-30, 30:-30], plain(emap).trav[:, 30:-30, 30:-30]
+    )
+    off = MTrMapper.from_checkpoint(penalised, backend="torch", precision="fp32", unseen_penalty=0)
+    np.testing.assert_array_equal(off.map(gappy).mtrmap.trav, base.trav)
+    with pytest.raises(MtrmapError, match="unseen_penalty"):
+        MTrMapper.from_checkpoint(penalised, unseen_penalty=-1.0)

@@ -39,6 +39,7 @@ POSITIVE = _number(float, lambda v: v > 0, "a number > 0")
 FINITE = _number(float, lambda v: True, "a finite number")
 COUNT = _number(int, lambda v: v >= 1, "an integer >= 1")
 NATURAL = _number(int, lambda v: v >= 0, "an integer >= 0")
+NON_NEGATIVE = _number(float, lambda v: v >= 0, "a number >= 0")
 SHARE = _number(float, lambda v: 0 <= v <= 1, "a share in [0, 1]")
 
 

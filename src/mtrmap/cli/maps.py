@@ -9,6 +9,7 @@ import numpy as np
 
 from mtrmap.cli.common import (
     NATURAL,
+    NON_NEGATIVE,
     SHARE,
     MtrmapError,
     add_fill_holes_arg,
@@ -69,6 +70,7 @@ def _load_mapper(args: argparse.Namespace):
         args.precision,
         providers=args.providers,
         observed_threshold=args.observed_threshold,
+        unseen_penalty=args.unseen_penalty,
     )
 
 
@@ -232,6 +234,15 @@ def add_parsers(sub) -> None:
         metavar="SHARE",
         help="students that read the unknown mask (the shipped one): a cell and heading gets a "
         "value when at least this share of the robot's footprint there was observed (0.5)",
+    )
+    p.add_argument(
+        "--unseen-penalty",
+        type=NON_NEGATIVE,
+        default=None,
+        metavar="LOGITS",
+        help="students that read the unknown mask: logits taken off P(traversable) per unseen "
+        "share of the footprint, so that partly seen cells are conservative (default: the "
+        "value the checkpoint carries, fitted on validation lidar maps; 0 turns it off)",
     )
     p.add_argument(
         "--threads", type=NATURAL, default=0, help="CPU threads (0 = the process's default)"

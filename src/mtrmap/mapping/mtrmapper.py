@@ -9,7 +9,12 @@ The unknown policy depends on the student:
   as unknown. A cell and heading gets P(traversable) when at least ``observed_threshold``
   (default 0.5) of the robot's footprint there was observed (:mod:`mtrmap.mapping.observed`),
   else NaN; the map is padded with unknown cells, so this covers the map edge too. The
-  result carries the observed fraction (``observed``, (8, H, W)).
+  result carries the observed fraction (``observed``, (8, H, W)). Where part of the footprint
+  is unseen, the output is made conservative: ``unseen_penalty`` logits are taken off per
+  unseen share (P -> sigmoid(logit P - penalty * (1 - observed))), the value the checkpoint
+  carries (fitted on validation lidar maps so that they are no more often falsely
+  traversable than the clean terrain, ``workflows/calibrate.py``); complete maps are
+  unchanged away from their edge.
 - A clean-map student (the paper's input): a cell is NaN if any input cell of its 45 x 45
   receptive field is unknown, or if it is within 22 cells of the map edge.
 
@@ -167,9 +172,12 @@ class MTrMapper:
         temperature: float = 1.0,
         footprint_m: tuple[float, float] = (0.82, 0.69),
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
+        unseen_penalty: float = 0.0,
     ):
         if not 0 <= observed_threshold <= 1:
             raise MtrmapError(f"observed_threshold must be in [0, 1], got {observed_threshold}")
+        if not (np.isfinite(unseen_penalty) and unseen_penalty >= 0):
+            raise MtrmapError(f"unseen_penalty must be a finite logit >= 0, got {unseen_penalty}")
         if precision not in ("auto", "fp32", "bf16"):
             raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
         if precision == "auto":
@@ -181,6 +189,7 @@ class MTrMapper:
         self.mask_input, self.footprint_m = bool(mask_input), tuple(footprint_m)
         self.observed_threshold = float(observed_threshold)
         self.temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
+        self.unseen_penalty = float(unseen_penalty)  # logits per unseen share of the footprint
 
     @classmethod
     def from_checkpoint(
@@ -192,6 +201,7 @@ class MTrMapper:
         precision: str = "auto",
         providers: tuple[str, ...] | None = None,
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
+        unseen_penalty: float | None = None,
     ) -> MTrMapper:
         """A mapper for a student checkpoint.
 
@@ -210,6 +220,9 @@ class MTrMapper:
                 giving them means the ONNX backend.
             observed_threshold: mask-input students: the share of the robot's footprint that
                 must be observed for an output (module docstring).
+            unseen_penalty: mask-input students: logits taken off per unseen share of the
+                footprint (module docstring); None: the checkpoint's (``unseen_penalty``,
+                fitted by ``workflows/calibrate.py``), else 0.
 
         Without PyTorch (the runtime install) "auto" is ONNX Runtime, and "torch" is an error
         that names the extra to install.
@@ -230,6 +243,11 @@ class MTrMapper:
             "footprint_m": (robot.get("length_m", 0.82), robot.get("width_m", 0.69)),
             "observed_threshold": observed_threshold,
             "temperature": float(meta.get("temperature", {}).get("value", 1.0)),
+            "unseen_penalty": float(
+                meta.get("unseen_penalty", {}).get("value", 0.0)
+                if unseen_penalty is None
+                else unseen_penalty
+            ),
         }
         if backend == "onnx":
             session = onnx_session(path, threads=threads, providers=providers)
@@ -287,6 +305,7 @@ class MTrMapper:
         threads: int = 0,
         precision: str = "auto",
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
+        unseen_penalty: float | None = None,
     ) -> MTrMapper:
         """The student shipped with mtrmap (see the model card)."""
         return cls.from_checkpoint(
@@ -296,6 +315,7 @@ class MTrMapper:
             threads,
             precision,
             observed_threshold=observed_threshold,
+            unseen_penalty=unseen_penalty,
         )
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
@@ -401,6 +421,8 @@ class MTrMapper:
         if self.mask_input:
             observed = self.observed(unknown | filled)
             trav[observed < self.observed_threshold] = np.nan
+            if self.unseen_penalty:
+                penalise_unseen(trav, observed, self.unseen_penalty)
         elif unknown.any():
             trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
         mtr = MTrMap(
@@ -421,6 +443,16 @@ class MTrMapper:
 
     def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
         return self.map(emap, fill_holes_cells).mtrmap
+
+
+def penalise_unseen(trav: np.ndarray, observed: np.ndarray, penalty: float) -> None:
+    """In place: P -> sigmoid(logit(P) - penalty * (1 - observed)) where part of the footprint
+    was not seen (trav, observed: (8, H, W); NaN stays NaN, fully seen cells stay as they are).
+    """
+    partial = (observed < 1) & np.isfinite(trav)
+    p = np.clip(trav[partial].astype(np.float64), 1e-7, 1 - 1e-7)
+    z = np.log(p / (1 - p)) - penalty * (1 - observed[partial])
+    trav[partial] = 1 / (1 + np.exp(-z))
 
 
 def save_mtrmap(result: MapResult, path: str | Path) -> None:

@@ -77,3 +77,101 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
     """sigmoid(logit(prob) / t) (numpy), for probabilities computed at T = 1."""
     p = np.clip(np.asarray(prob, np.float64), 1e-12, 1 - 1e-12)
     return (1 / (1 + np.exp(-np.log(p / (1 - p)) / t))).astype(np.float32)
+
+
+# --- the unseen penalty -------------------------------------------------------------------
+#
+# On a lidar map a mask-input student is right as often as on the clean terrain where it
+# says "not traversable", but falsely traversable more often (shadows and gaps hide what would
+# stop the robot); its probabilities stay calibrated on average, so temperature scaling does
+# not move the decision. A robot should not be exposed to more false "go" because its map has
+# gaps. The penalty b takes b * (1 - observed) logits off a partly seen cell (observed: the
+# share of its footprint that was seen, mapping/observed.py), and is the smallest b with which
+# the validation lidar maps are falsely traversable no more often than the same model on the
+# clean tiles at the same samples. Complete maps do not change away from their edge.
+
+UNSEEN_KEY = "unseen_penalty"
+UNSEEN_LIDARS = ("vlp16", "os1-32")
+
+
+def fit_unseen_penalty(
+    truth: np.ndarray, prob: np.ndarray, observed: np.ndarray, target: float
+) -> float:
+    """The smallest b >= 0 with which the false-traversable rate of ``prob`` (N,) P at b = 0,
+    after P -> sigmoid(logit P - b (1 - observed)), is at most ``target``; ``truth`` (N,) bool,
+    ``observed`` (N,) share in [0, 1]. Exact: a non-traversable sample stays falsely traversable
+    while b <= logit(P) / (1 - observed)."""
+    p = np.clip(np.asarray(prob, np.float64), 1e-7, 1 - 1e-7)
+    z = np.log(p / (1 - p))[~np.asarray(truth, bool)]
+    u = (1 - np.asarray(observed, np.float64))[~np.asarray(truth, bool)]
+    if not len(z):
+        return 0.0
+    allowed = int(np.floor(target * len(z) + 1e-9))  # false "go" the target allows
+    stuck = int(((u <= 0) & (z >= 0)).sum())  # fully seen: no penalty moves these
+    movable = np.sort(z[(u > 0) & (z >= 0)] / u[(u > 0) & (z >= 0)])[::-1]
+    keep = max(allowed - stuck, 0)  # movable samples that may stay falsely traversable
+    if keep >= len(movable):
+        return 0.0
+    return float(np.nextafter(movable[keep], np.inf))  # just above the (keep+1)-th largest
+
+
+def attach_unseen_penalty(
+    student: Path, data: Path, split: str = "val", lidars: tuple[str, ...] = UNSEEN_LIDARS
+) -> dict:
+    """Fit the unseen penalty of a mask-input student on lidar maps of ``split``'s tiles
+    (:mod:`mtrmap.workflows.sensor_eval`'s scans, every lidar of ``lidars``) and store it in
+    its ``checkpoint.json`` (unless it carries one); empty for clean-map students and datasets
+    without that split."""
+    from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.sensing.lidar import lidar_preset
+    from mtrmap.workflows.baseline import split_sizes
+    from mtrmap.workflows.evaluate import load_split, mapped_outputs
+    from mtrmap.workflows.sensor_eval import SensorEvalConfig, lidar_samples
+
+    student = Path(student)
+    meta = read_meta(student)
+    if UNSEEN_KEY in meta or not meta.get("model", {}).get("mask_input"):
+        return meta.get(UNSEEN_KEY, {})
+    ds = Dataset(data)
+    if not split_sizes(ds).get(split):
+        return {}
+    samples = load_split(ds, split)
+    mapper = MTrMapper.from_checkpoint(student, unseen_penalty=0.0)
+    clean = mapped_outputs(mapper, samples)
+    cfg = SensorEvalConfig()
+    parts = {"truth": [], "prob": [], "clean": [], "observed": []}
+    for lidar in lidars:
+        for scan in lidar_samples(samples, lidar_preset(lidar), cfg, ds.robot(), "unseen penalty"):
+            d, r, c = scan.where
+            prob = mapper.map(scan.heights).mtrmap.trav[d, r, c]
+            seen = (scan.observed >= cfg.observed_threshold) & np.isfinite(prob)
+            seen &= np.isfinite(clean[scan.sel])
+            for key, value in (
+                ("truth", samples.traversable[scan.sel]),
+                ("prob", prob),
+                ("clean", clean[scan.sel]),
+                ("observed", scan.observed),
+            ):
+                parts[key].append(value[seen])
+    truth, prob, clean_p, observed = (np.concatenate(parts[k]) for k in parts)
+    target = float((clean_p[~truth] >= 0.5).mean()) if (~truth).any() else 0.0
+    b = fit_unseen_penalty(truth, prob, observed, target)
+    entry = {
+        "value": b,
+        "fitted_on": f"{split} split of {data}, lidar maps ({', '.join(lidars)})",
+        "samples": int(len(truth)),
+        "clean_false_traversable_rate": target,
+        "false_traversable_rate_before": float((prob[~truth] >= 0.5).mean()),
+        "false_traversable_rate_after": _false_rate(truth, prob, observed, b),
+    }
+    text = json.dumps({**meta, UNSEEN_KEY: entry}, indent=2) + "\n"
+    atomic_write_bytes(student / META, text.encode())
+    return entry
+
+
+def _false_rate(truth, prob, observed, b) -> float:
+    from mtrmap.mapping.mtrmapper import penalise_unseen
+
+    p = np.asarray(prob, np.float32)[None, None].copy()
+    penalise_unseen(p, np.asarray(observed, np.float32)[None, None], b)
+    return float((p[0, 0][~truth] >= 0.5).mean()) if (~truth).any() else float("nan")

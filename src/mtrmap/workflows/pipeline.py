@@ -33,7 +33,7 @@ from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.teacher import TeacherConfig, train_teacher
 from mtrmap.workflows.baseline import attach_baseline
 from mtrmap.workflows.bench import run_bench
-from mtrmap.workflows.calibrate import attach_temperature
+from mtrmap.workflows.calibrate import attach_temperature, attach_unseen_penalty
 from mtrmap.workflows.evaluate import evaluate
 from mtrmap.workflows.report import write_report
 
@@ -135,6 +135,7 @@ def _distill(out, cfg, device, workers):
         distill(out / "data", out / "teacher" / "best", out / "student", cfg.student, device)
     _attach_baseline(out / "student" / "best", out / "data", cfg)
     attach_temperature(out / "student" / "best", out / "data")
+    attach_unseen_penalty(out / "student" / "best", out / "data")  # mask-input students only
 
 
 def _attach_baseline(checkpoint: Path, data: Path, cfg: PipelineConfig) -> None:

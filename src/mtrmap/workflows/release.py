@@ -53,8 +53,15 @@ def ship(run: Path, target: Path | None = None) -> Path:
     add_onnx(target / "student")
     report = json.loads(report_path.read_text())
     cfg = (run / "pipeline.yaml").read_text()
-    temperature = read_meta(target / "student").get("temperature")
-    card = model_card(report, cfg, baseline, provenance(target), temperature)
+    student_meta = read_meta(target / "student")
+    card = model_card(
+        report,
+        cfg,
+        baseline,
+        provenance(target),
+        student_meta.get("temperature"),
+        student_meta.get("unseen_penalty"),
+    )
     atomic_write_bytes(target / "MODEL_CARD.md", card.encode())
     shutil.copyfile(report_path, target / "report.json")
     return target
@@ -198,9 +205,21 @@ def data_lines(cfg: dict, counts: dict) -> list[str]:
     return lines
 
 
-def calibration_lines(temperature: dict | None) -> list[str]:
+def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> list[str]:
     if not temperature:
         return []
+    unseen_lines = []
+    if unseen:
+        unseen_lines = [
+            f"Unseen penalty: where part of the footprint is unseen, P = sigmoid(logit - b (1 - "
+            f"observed)), b = {unseen['value']:.2f}, fitted on the {unseen['fitted_on']} "
+            f"({unseen['samples']} samples): false-traversable rate there "
+            f"{unseen['false_traversable_rate_before']:.1%} -> "
+            f"{unseen['false_traversable_rate_after']:.1%}, the model's own on the clean tiles "
+            f"at the same samples {unseen['clean_false_traversable_rate']:.1%}. Stored as "
+            "`unseen_penalty`; `mtrmap map --unseen-penalty 0` turns it off.",
+            "",
+        ]
     return [
         "## Calibration",
         "",
@@ -210,6 +229,7 @@ def calibration_lines(temperature: dict | None) -> list[str]:
         f"{temperature['ece_after']:.3f}). Stored as `temperature` in the student's "
         "`checkpoint.json` and applied by MTrMapper on every backend.",
         "",
+        *unseen_lines,
     ]
 
 
@@ -219,11 +239,12 @@ def model_card(
     baseline: dict | None = None,
     provenance: str = "",
     temperature: dict | None = None,
+    unseen: dict | None = None,
 ) -> str:
     """MODEL_CARD.md from a run's report and resolved config (robot, tiles and resolution
     included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given,
     a ``provenance`` note on where the checkpoints' data came from, and the student's
-    calibration (``temperature`` entry)."""
+    calibration (``temperature`` and ``unseen_penalty`` entries)."""
     test, bench, counts = report["test"], report["bench"], report["counts"]
     cfg = yaml.safe_load(pipeline_yaml)
     robot, tile = cfg["simulate"]["sim"]["robot"], cfg["terrain"]["tile"]
@@ -255,7 +276,7 @@ def model_card(
         f"Test label balance: {100 * test['teacher']['traversable_fraction']:.1f} % traversable.",
         "",
         *(baseline_section(baseline) if baseline else []),
-        *calibration_lines(temperature),
+        *calibration_lines(temperature, unseen),
         "## Speed",
         "",
         f"{bench['machine_line']}, {bench['threads']} threads, backend {bench['backend']}: "

@@ -67,6 +67,37 @@ def scan_tiles(samples, lidar, cfg: SensorEvalConfig, robot):
             yield t, j, scan_terrain(terrain, poses, lidar, rng=rng, robot=robot).elevation
 
 
+@dataclass(frozen=True)
+class LidarScan:
+    """One scan of a tile and the split's samples on it.
+
+    tile: tile index; sel: (n,) indices of the tile's samples in the split; heights: the lidar
+    map (ElevationMap, NaN unseen); where: (d, r, c) (n,) heading bin, row, col of each sample;
+    observed / observed_ahead: (n,) observed share of the footprint at the sample's heading
+    and at the opposite heading (the terrain ahead).
+    """
+
+    tile: int
+    sel: np.ndarray
+    heights: object
+    where: tuple[np.ndarray, np.ndarray, np.ndarray]
+    observed: np.ndarray
+    observed_ahead: np.ndarray
+
+
+def lidar_samples(samples, lidar, cfg: SensorEvalConfig, robot, progress: str = "scans"):
+    """Yield a :class:`LidarScan` for every tile and trajectory of :func:`scan_tiles`."""
+    cols = samples.cols
+    scans = len(samples.tiles) * cfg.trajectories
+    for t, _, smap in tqdm(scan_tiles(samples, lidar, cfg, robot), total=scans, desc=progress):
+        sel = np.nonzero(cols["tile_index"] == t)[0]
+        d, r, c = cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]
+        obs = observed_fraction(
+            np.isfinite(smap.heights), smap.resolution, robot.length_m, robot.width_m
+        )
+        yield LidarScan(t, sel, smap, (d, r, c), obs[d, r, c], obs[(d + 4) % 8, r, c])
+
+
 def evaluate_sensor(
     students: dict[str, tuple[Path, int]],
     data: str | Path,
@@ -88,20 +119,19 @@ def evaluate_sensor(
     baseline_fill, baseline = _baseline(students, mappers)
     scans = len(samples.tiles) * cfg.trajectories
     preds = {name: [] for name in [*mappers, "geometric"]}
+    clean = {name: mapped_outputs(mapper, samples) for name, (mapper, _) in mappers.items()}
+    clean_at = {name: [] for name in mappers}  # the clean tiles at each scan's samples
     observed_all, border_all, truth_all = [], [], []
-    for t, _, smap in tqdm(scan_tiles(samples, lidar, cfg, robot), total=scans, desc="scans"):
-        sel = np.nonzero(cols["tile_index"] == t)[0]
-        d, r, c = cols["direction"][sel].astype(int), cols["row"][sel], cols["col"][sel]
-        obs = observed_fraction(
-            np.isfinite(smap.heights), smap.resolution, robot.length_m, robot.width_m
-        )
-        observed_all.append(obs[d, r, c] >= cfg.observed_threshold)
+    for scan in lidar_samples(samples, lidar, cfg, robot):
+        t, sel, smap, (d, r, c) = scan.tile, scan.sel, scan.heights, scan.where
+        observed_all.append(scan.observed >= cfg.observed_threshold)
         # the border of the unknown: the footprint behind the cell was seen, the terrain
         # ahead of it (the footprint of the opposite heading) was not, e.g. behind a drop
-        border_all.append(obs[(d + 4) % 8, r, c] < cfg.observed_threshold)
+        border_all.append(scan.observed_ahead < cfg.observed_threshold)
         truth_all.append(truth[sel])
         for name, (mapper, fill) in mappers.items():
             preds[name].append(mapper.map(smap, fill_holes_cells=fill).mtrmap.trav[d, r, c])
+            clean_at[name].append(clean[name][sel])
         if baseline is not None:
             filled = smap.replace(heights=fill_small_holes(smap.heights, baseline_fill)[0])
             part = {k: v[sel] for k, v in cols.items()}
@@ -142,7 +172,12 @@ def evaluate_sensor(
         if name in students:
             path, fill = students[name]
             entry.update(checkpoint=str(path), fill_holes_cells=fill)
-            entry["clean"] = _scores(truth, mapped_outputs(mappers[name][0], samples))
+            entry["clean"] = _scores(truth, clean[name])
+            # the same model on the clean tiles, at the samples each scan observed
+            entry["clean_observed"] = _scores(
+                truth_obs[observed], np.concatenate(clean_at[name])[observed]
+            )
+            entry["unseen_penalty"] = mappers[name][0].unseen_penalty
         else:
             entry["fill_holes_cells"] = baseline_fill
         results["models"][name] = entry
@@ -194,15 +229,27 @@ def format_sensor_table(results: dict) -> str:
         f"{results['split']} tiles; {results['observed_samples']} observed samples "
         f"({results['observed_share']:.1%} of all)",
         f"{'model':<22} {'fill':>5} {'coverage':>9} {'accuracy':>9} {'balanced':>9} "
-        f"{'false trav':>10} | clean: {'accuracy':>9} {'balanced':>9} {'false trav':>10}",
+        f"{'false trav':>10} | clean: {'accuracy':>9} {'balanced':>9} {'false trav':>10} "
+        f"| clean, same samples: {'balanced':>9} {'false trav':>10}",
     ]
     for name, m in results["models"].items():
-        clean = m.get("clean", {})
+        clean, same = m.get("clean", {}), m.get("clean_observed", {})
         lines.append(
             f"{name:<22} {m['fill_holes_cells']:>5} {m['coverage']:>9.1%} "
             f"{_pct(m, 'accuracy')} {_pct(m, 'balanced_accuracy')} "
             f"{_pct(m, 'false_traversable_rate', 10)} | clean: {_pct(clean, 'accuracy')} "
-            f"{_pct(clean, 'balanced_accuracy')} {_pct(clean, 'false_traversable_rate', 10)}"
+            f"{_pct(clean, 'balanced_accuracy')} {_pct(clean, 'false_traversable_rate', 10)} "
+            f"| clean, same samples: {_pct(same, 'balanced_accuracy')} "
+            f"{_pct(same, 'false_traversable_rate', 10)}"
+        )
+    penalties = [
+        f"{name} {m['unseen_penalty']:.2f}"
+        for name, m in results["models"].items()
+        if m.get("unseen_penalty")
+    ]
+    if penalties:
+        lines.append(
+            f"unseen penalty (logits per unseen share of the footprint): {', '.join(penalties)}"
         )
     lines.append(
         f"border of the unknown (footprint seen, terrain ahead not): "
