@@ -218,6 +218,9 @@ def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(
     np.testing.assert_array_equal(
         strict(emap).trav[:, 30:-30, 30:-30], plain(emap).trav[:, 30:-30, 30:-30]
     )
+    # the rolling mapper keeps unpenalised outputs between frames and penalises in result()
+    rolled = RollingMTrMapper(strict, 0.0).update(gappy).mtrmap.trav
+    np.testing.assert_allclose(rolled, got.trav, atol=1e-5)
     off = MTrMapper.from_checkpoint(penalised, backend="torch", precision="fp32", unseen_penalty=0)
     np.testing.assert_array_equal(off.map(gappy).mtrmap.trav, base.trav)
     with pytest.raises(MtrmapError, match="unseen_penalty"):

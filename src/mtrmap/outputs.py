@@ -12,13 +12,18 @@ import numpy as np
 RECEPTIVE_FIELD = 45  # cells: the student's output at a cell sees this square of input around it
 
 
-def traversable_probability(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+def traversable_probability(
+    logits: np.ndarray, temperature: float = 1.0, shift: np.ndarray | None = None
+) -> np.ndarray:
     """(16, h, w) logits -> (8, h, w) float32 P(traversable) (numpy; see the module docstring),
-    sigmoid((l[2k] - l[2k+1]) / temperature). At temperature 1 the same numbers as
+    sigmoid((l[2k] - l[2k+1]) / temperature - shift), ``shift`` (8, h, w) logits or None. At
+    temperature 1 and no shift the same numbers as
     :func:`mtrmap.models.multitcnn.traversable_probability` to ~1e-7."""
     d = np.asarray(logits[0::2], np.float32) - np.asarray(logits[1::2], np.float32)
     if temperature != 1.0:  # the calibration the checkpoint carries (workflows/calibrate.py)
         d = d / np.float32(temperature)
+    if shift is not None:  # the unseen penalty (mapping/mtrmapper.py)
+        d -= shift
     # a stable sigmoid: exp of non-positive numbers only, so nothing overflows
     e = np.exp(-np.abs(d))
     return np.where(d >= 0, 1 / (1 + e), e / (1 + e)).astype(np.float32)

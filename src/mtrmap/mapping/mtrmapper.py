@@ -332,9 +332,10 @@ class MTrMapper:
         with torch_threads(self.threads), torch.no_grad(), autocast:
             return self.model(torch.from_numpy(x).to(device)).float().cpu().numpy()[0]
 
-    def probabilities(self, heights: np.ndarray) -> np.ndarray:
-        """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`)."""
-        return traversable_probability(self.logits(heights), self.temperature)
+    def probabilities(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+        """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`),
+        ``shift`` (8, H - 44, W - 44) logits taken off first (or None)."""
+        return traversable_probability(self.logits(heights), self.temperature, shift)
 
     def check(self, emap: ElevationMap) -> None:
         if abs(emap.resolution - self.resolution) > 1e-6 * self.resolution:
@@ -363,26 +364,36 @@ class MTrMapper:
         try:
             heights, filled = fill_small_holes(emap.heights, fill_holes_cells)
             unknown = np.isnan(heights)
-            return self.result(emap, self.raw(heights), unknown, filled)
+            if not self.mask_input:
+                return self.result(emap, self.raw(heights), unknown, filled)
+            # the unseen penalty is applied to the logits, before the sigmoid: one pass
+            observed = self.observed(unknown | filled)
+            shift = None
+            if self.unseen_penalty:
+                shift = np.float32(self.unseen_penalty) * (np.float32(1) - observed)
+            raw = self.raw(heights, shift)
+            return self.result(emap, raw, unknown, filled, observed=observed, penalised=True)
         except MemoryError as err:  # another process took the memory the estimate counted on
             raise MtrmapError(
                 f"ran out of memory mapping a {emap.shape[1]} x {emap.shape[0]}-cell map; crop "
                 "it or free memory"
             ) from err
 
-    def raw(self, heights: np.ndarray) -> np.ndarray:
+    def raw(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H, W) network output of (H, W) heights in blocks of :data:`BLOCK_CELLS`.
 
         A mask-input student reads unknown cells as such and the map is padded with unknown
-        cells, so every cell has an output; a clean-map student gets unknown heights filled
-        (:func:`fill_unknown`) and leaves the 22-cell edge NaN."""
+        cells, so every cell has an output (``shift``: (8, H, W) logits taken off, or None); a
+        clean-map student gets unknown heights filled (:func:`fill_unknown`) and leaves the
+        22-cell edge NaN."""
         if self.mask_input:
             padded = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
-            return self._blocks(padded)[:, HALF:-HALF, HALF:-HALF]
+            return self._blocks(padded, shift)[:, HALF:-HALF, HALF:-HALF]
         return self._blocks(fill_unknown(heights))
 
-    def _blocks(self, heights: np.ndarray) -> np.ndarray:
-        """(8, H, W) network output, NaN at the 22-cell edge."""
+    def _blocks(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+        """(8, H, W) network output, NaN at the 22-cell edge; ``shift`` (8, H - 44, W - 44)
+        logits of the cells inside it, or None."""
         rows, cols = heights.shape
         out = np.full((8, rows, cols), np.nan, np.float32)
         for r0 in range(HALF, rows - HALF, BLOCK_CELLS):
@@ -390,14 +401,19 @@ class MTrMapper:
             for c0 in range(HALF, cols - HALF, BLOCK_CELLS):
                 c1 = min(c0 + BLOCK_CELLS, cols - HALF)
                 block = heights[r0 - HALF : r1 + HALF, c0 - HALF : c1 + HALF]
-                out[:, r0:r1, c0:c1] = self._probabilities_or_memory_error(block)
+                part = (
+                    None
+                    if shift is None
+                    else shift[:, r0 - HALF : r1 - HALF, c0 - HALF : c1 - HALF]
+                )
+                out[:, r0:r1, c0:c1] = self._probabilities_or_memory_error(block, part)
         return out
 
-    def _probabilities_or_memory_error(self, heights: np.ndarray) -> np.ndarray:
+    def _probabilities_or_memory_error(self, heights: np.ndarray, shift=None) -> np.ndarray:
         """:meth:`probabilities`, with an allocator failure of torch or ONNX Runtime raised as
         the MemoryError it is (they raise RuntimeError / their own errors)."""
         try:
-            return self.probabilities(heights)
+            return self.probabilities(heights, shift)
         except RuntimeError as err:
             text = str(err)
             if "alloc" in text.lower() or "out of memory" in text.lower():
@@ -411,18 +427,22 @@ class MTrMapper:
         unknown: np.ndarray,
         filled: np.ndarray,
         hidden: np.ndarray | None = None,
+        observed: np.ndarray | None = None,
+        penalised: bool = False,
     ) -> MapResult:
         """The MapResult of ``emap`` from the network's (8, H, W) output ``raw`` under the
         unknown policy (module docstring). ``unknown``: (H, W) cells without a height the
-        network read; ``hidden``: the clean-map policy's mask, when the caller has it already.
+        network read; ``hidden``: the clean-map policy's mask, ``observed``: the mask-input
+        policy's (8, H, W) shares, when the caller has them already; ``penalised``: ``raw``
+        has the unseen penalty already (:meth:`map` applies it to the logits).
         """
-        trav = raw.copy()
-        observed = None
+        trav = raw if penalised else raw.copy()
         if self.mask_input:
-            observed = self.observed(unknown | filled)
-            trav[observed < self.observed_threshold] = np.nan
-            if self.unseen_penalty:
+            if observed is None:
+                observed = self.observed(unknown | filled)
+            if self.unseen_penalty and not penalised:
                 penalise_unseen(trav, observed, self.unseen_penalty)
+            trav[observed < self.observed_threshold] = np.nan
         elif unknown.any():
             trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
         mtr = MTrMap(
@@ -447,12 +467,17 @@ class MTrMapper:
 
 def penalise_unseen(trav: np.ndarray, observed: np.ndarray, penalty: float) -> None:
     """In place: P -> sigmoid(logit(P) - penalty * (1 - observed)) where part of the footprint
-    was not seen (trav, observed: (8, H, W); NaN stays NaN, fully seen cells stay as they are).
-    """
-    partial = (observed < 1) & np.isfinite(trav)
-    p = np.clip(trav[partial].astype(np.float64), 1e-7, 1 - 1e-7)
-    z = np.log(p / (1 - p)) - penalty * (1 - observed[partial])
-    trav[partial] = 1 / (1 + np.exp(-z))
+    was not seen (trav, observed: (8, H, W) float32; NaN stays NaN, fully seen cells stay as
+    they are). :meth:`MTrMapper.map` does the same on the logits, for less."""
+    with np.errstate(divide="ignore"):  # P = 0 or 1: logit -inf / inf, and back
+        z = np.log(trav)
+        z -= np.log1p(-trav)
+    z -= np.float32(penalty) * (np.float32(1) - observed)
+    np.negative(z, out=z)
+    np.exp(z, out=z)
+    z += 1
+    np.reciprocal(z, out=z)
+    np.copyto(trav, z, where=observed < 1)
 
 
 def save_mtrmap(result: MapResult, path: str | Path) -> None:
