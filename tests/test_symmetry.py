@@ -118,8 +118,12 @@ def test_symmetric_student_exports_to_onnx_as_plain_convolutions(tmp_path):
     )
     net = MultiTCNN(cfg).eval()
     export_model(net, tmp_path / "s.onnx")
-    ops = {n.op_type for n in onnx.load(str(tmp_path / "s.onnx")).graph.node}
-    assert "Conv" in ops and not ops & {"Gather", "GatherElements", "ReduceMean"}  # tying folded
+    graph = onnx.load(str(tmp_path / "s.onnx")).graph
+    constants = {i.name for i in graph.initializer}
+    constants |= {o for n in graph.node if n.op_type == "Constant" for o in n.output}
+    convs = [n for n in graph.node if n.op_type == "Conv"]
+    assert len(convs) == 7  # stem, 2 block convs, 3 dilated, output: plain convolutions
+    assert all(n.input[1] in constants for n in convs)  # whose kernels are stored, not computed
     heights = (np.random.default_rng(0).normal(size=(1, 80, 90)) * 0.1).astype(np.float32)
     heights[0, 3:9] = np.nan
     assert max_difference(net, tmp_path / "s.onnx", heights) < 1e-4

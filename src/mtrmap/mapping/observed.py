@@ -31,6 +31,10 @@ from mtrmap.errors import MtrmapError
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
 
 DEFAULT_OBSERVED_THRESHOLD = 0.5
+# The tables count modulo 2^16: a box sum is a difference of four entries, exact in modular
+# arithmetic as long as the box holds fewer than 2^16 cells, and uint16 halves the memory the
+# tables stream through (the cost of the policy is memory traffic, not arithmetic).
+SAT_DTYPE = np.uint16
 
 
 @functools.lru_cache(maxsize=32)
@@ -72,6 +76,11 @@ def _boxes(resolution: float, length_m: float, width_m: float) -> tuple[tuple[in
         expected = full if k % 2 == 0 else _same_parity_points(*box)
         if len(cells) != expected:  # not a (lattice) box: would need another summation
             raise AssertionError(f"footprint {k} is not a box: {len(cells)} of {expected} cells")
+        if len(cells) >= np.iinfo(SAT_DTYPE).max:
+            raise MtrmapError(
+                f"the robot's footprint holds {len(cells)} cells at {resolution:g} m, more than "
+                "the observed-share tables count; use a coarser map"
+            )
         out.append((*box, len(cells)))
     return tuple(out)
 
@@ -81,6 +90,7 @@ def _same_parity_points(a0: int, a1: int, b0: int, b1: int) -> int:
     return sum(1 for a in range(a0, a1 + 1) for b in range(b0, b1 + 1) if (a - b) % 2 == 0)
 
 
+@functools.lru_cache(maxsize=32)
 def footprint_reach(resolution: float, length_m: float, width_m: float) -> int:
     """The largest |drow| or |dcol| of any heading's footprint, cells."""
     return max(
@@ -102,7 +112,7 @@ def observed_fraction(
     rows, cols = known.shape
     boxes = _boxes(float(resolution), float(length_m), float(width_m))
     m = footprint_reach(float(resolution), float(length_m), float(width_m))
-    padded = np.pad(known, m).astype(np.int32)  # off the map: unknown
+    padded = np.pad(known, m).astype(SAT_DTYPE)  # off the map: unknown
     out = np.empty((NUM_DIRECTIONS, rows, cols), np.float32)
     axis_sat = _sat(padded)
     lattice_sat, lattice_width = _lattice_sat(padded)
@@ -113,13 +123,14 @@ def observed_fraction(
             total = _lattice_box_sum(
                 lattice_sat, lattice_width, m, padded.shape[1], a0, a1, b0, b1, rows, cols
             )
-        np.divide(total, cells, out=out[k], casting="unsafe")
+        np.divide(total, np.float32(cells), out=out[k], dtype=np.float32)
     return out
 
 
 def _sat(a: np.ndarray) -> np.ndarray:
-    """Summed-area table with a leading zero row and column: S[i, j] = a[:i, :j].sum()."""
-    s = np.zeros((a.shape[0] + 1, a.shape[1] + 1), np.int32)
+    """Summed-area table with a leading zero row and column: S[i, j] = a[:i, :j].sum(), modulo
+    2^16 (:data:`SAT_DTYPE`)."""
+    s = np.zeros((a.shape[0] + 1, a.shape[1] + 1), SAT_DTYPE)
     np.cumsum(a, axis=1, out=s[1:, 1:])
     for i in range(2, s.shape[0]):  # down the rows: ~5x faster than numpy's cumsum on axis 0
         np.add(s[i], s[i - 1], out=s[i])
@@ -142,7 +153,7 @@ def _lattice_sat(padded: np.ndarray) -> tuple[np.ndarray, int]:
     the lattice's side N."""
     h, w = padded.shape
     n = h + w - 1
-    lattice = np.zeros((n, n), np.int32)
+    lattice = np.zeros((n, n), SAT_DTYPE)
     item = lattice.itemsize
     view = as_strided(lattice[0, w - 1 :], shape=(h, w), strides=((n + 1) * item, (n - 1) * item))
     view[...] = padded

@@ -15,33 +15,36 @@ NEIGHBOUR_STEPS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), 
 DEFAULT_SIGMA_M = 0.0641  # the paper's sigma: 6.41 cm
 
 
-def difference_kernels() -> torch.Tensor:
-    """(8, 1, 3, 3) kernels with +1 at neighbour k and -1 at the centre."""
-    kernels = torch.zeros(8, 1, 3, 3)
-    for k, (dr, dc) in enumerate(NEIGHBOUR_STEPS):
-        kernels[k, 0, 1 + dr, 1 + dc] = 1.0
-        kernels[k, 0, 1, 1] = -1.0
-    return kernels
+def differences(h: torch.Tensor) -> torch.Tensor:
+    """(B, 1, H, W) -> (B, 8, H - 2, W - 2): channel k is h(cell + step_k) - h(cell), by slicing
+    (exact, and a fraction of a 1-channel convolution's time; NaN where either is NaN)."""
+    rows, cols = h.shape[-2:]
+    centre = h[..., 1 : rows - 1, 1 : cols - 1]
+    return torch.cat(
+        [
+            h[..., 1 + dr : rows - 1 + dr, 1 + dc : cols - 1 + dc] - centre
+            for dr, dc in NEIGHBOUR_STEPS
+        ],
+        dim=1,
+    )
 
 
 class GradientEncoding(nn.Module):
     """(B, H, W) metres -> (B, 8, H - 2, W - 2) normalised neighbour differences.
 
-    Computed as one fixed 3 x 3 convolution (each output is 1 * h_n - 1 * h_c, exact) and
-    always in fp32, even under bf16 autocast: heights need more than bf16's 8 mantissa bits.
+    Always in fp32, even under bf16 autocast: heights need more than bf16's 8 mantissa bits.
     """
 
     def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
         super().__init__()
         self.register_buffer("mu", torch.tensor(float(mu_m)))
         self.register_buffer("sigma", torch.tensor(float(sigma_m)))
-        self.register_buffer("kernels", difference_kernels(), persistent=False)
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
-            diffs = nn.functional.conv2d(h.float(), self.kernels)
-            return (diffs - self.mu) / self.sigma
+            # in place: a fresh (B, 8, H, W) tensor per step costs more than the arithmetic
+            return differences(h.float()).sub_(self.mu).div_(self.sigma)
 
 
 class MaskedGradientEncoding(GradientEncoding):
@@ -55,22 +58,15 @@ class MaskedGradientEncoding(GradientEncoding):
     :class:`GradientEncoding`'s.
     """
 
-    def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
-        super().__init__(mu_m, sigma_m)
-        neighbours = difference_kernels().clamp(min=0.0)  # +1 at neighbour k only
-        self.register_buffer("neighbours", neighbours, persistent=False)
-
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
             h = h.float()
-            known = ~torch.isnan(h)
-            h = torch.where(known, h, torch.zeros_like(h))
-            k = known.float()
-            diffs = (nn.functional.conv2d(h, self.kernels) - self.mu) / self.sigma
-            centre = k[:, :, 1:-1, 1:-1]
-            pair_known = nn.functional.conv2d(k, self.neighbours) * centre  # (B, 8, ...)
-            return torch.cat([diffs * pair_known, centre], dim=1)
+            diffs = differences(h).sub_(self.mu).div_(self.sigma)  # NaN where a cell is unknown
+            diffs = torch.nan_to_num_(diffs, nan=0.0)
+            rows, cols = h.shape[-2:]
+            known = (~torch.isnan(h[..., 1 : rows - 1, 1 : cols - 1])).float()
+            return torch.cat([diffs, known], dim=1)
 
 
 def neighbour_differences(heights) -> torch.Tensor:
