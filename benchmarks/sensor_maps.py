@@ -14,7 +14,7 @@ and what the unknown mask and the footprint policy cost.
    tile from 3 random trajectories of 20 poses, with a VLP-16 and with an OS1-32.
 3. **Cost at 20 m** (500 x 500 cells): the mask-input student with its footprint policy against
    the same network without the mask channel and with the receptive-field rule, PyTorch fp32,
-   median of ``--repeats`` maps each, timed back to back in one process.
+   ``--repeats`` rounds timed in alternation in one process, medians.
 """
 
 from __future__ import annotations
@@ -96,9 +96,11 @@ def stair_hall(models: dict[str, tuple[MTrMapper, int]]) -> list[dict]:
 
 
 def policy_cost(model: Path, repeats: int) -> dict:
-    """Median ms of a 500 x 500 map: the mask student (footprint policy) and the same
-    architecture with random weights without the mask (receptive-field rule), on a map with
-    lidar-like gaps (every third row unknown) and on a complete one."""
+    """Median ms of a 500 x 500 map: the mask student (footprint policy, unseen penalty) and
+    the same architecture with random weights without the mask (receptive-field rule), on a
+    map with lidar-like gaps (every third row unknown) and on a complete one. The two are
+    timed in alternation, and the ratio is the median of the per-round ratios: this machine's
+    speed drifts by 20 % and more within a process, and alternation cancels the drift."""
     meta = read_meta(model)
     cfg = from_dict(MultiTCNNConfig, meta["model"], where="model")
     clean = MTrMapper(MultiTCNN(replace(cfg, mask_input=False)).eval(), 0.04, precision="fp32")
@@ -111,21 +113,24 @@ def policy_cost(model: Path, repeats: int) -> dict:
 
     maps = {"complete": ElevationMap.from_array(heights, 0.04)}
     maps["lidar_rows"] = ElevationMap.from_array(gappy, 0.04)
-    out = {"threads": torch.get_num_threads(), "repeats": repeats}
-    for label, mapper in (("clean_model", clean), ("mask_model_and_policy", masked)):
-        for name, emap in maps.items():
-            mapper.map(emap)  # warm up
-            times = []
-            for _ in range(repeats):
-                start = time.perf_counter()
-                mapper.map(emap)
-                times.append(time.perf_counter() - start)
-            out[f"{label}/{name}_ms"] = 1000 * statistics.median(times)
+    mappers = {"clean_model": clean, "mask_model_and_policy": masked}
+    out = {"threads": torch.get_num_threads(), "repeats": repeats, "interleaved": True}
     # the clean model has no output within 22 cells of the edge; the mask model maps every cell
     cells = {"clean_model": (500 - 44) ** 2, "mask_model_and_policy": 500**2}
-    for name in maps:
-        ms = {k: out[f"{k}/{name}_ms"] for k in cells}
-        out[f"ratio/{name}"] = ms["mask_model_and_policy"] / ms["clean_model"]
+    for name, emap in maps.items():
+        times = {label: [] for label in mappers}
+        for mapper in mappers.values():
+            mapper.map(emap)  # warm up
+        for _ in range(repeats):
+            for label, mapper in mappers.items():
+                start = time.perf_counter()
+                mapper.map(emap)
+                times[label].append(time.perf_counter() - start)
+        for label in mappers:
+            out[f"{label}/{name}_ms"] = 1000 * statistics.median(times[label])
+        pairs = zip(times["mask_model_and_policy"], times["clean_model"], strict=True)
+        ratios = [m / c for m, c in pairs]
+        out[f"ratio/{name}"] = statistics.median(ratios)
         out[f"ratio_per_output_cell/{name}"] = (
             out[f"ratio/{name}"] * cells["clean_model"] / cells["mask_model_and_policy"]
         )
@@ -194,11 +199,15 @@ def main() -> None:
     parser.add_argument("--clean-student", type=Path, required=True, help="clean-map student")
     parser.add_argument("--data", type=Path, required=True, help="dataset with a test split")
     parser.add_argument("--fill-holes", type=int, default=3000)
-    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--cost-only", action="store_true", help="only part 3, the cost")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--figure", type=Path, help="draw the stair hall and a lidar tile here")
     args = parser.parse_args()
     print(machine_summary())
+    results = {"machine": machine_summary(), "model": str(args.model)}
+    if args.cost_only:
+        return report_cost(results, args)
     mappers = {
         "mask": (MTrMapper.from_checkpoint(args.model), 0),
         "clean": (MTrMapper.from_checkpoint(args.clean_student), 0),
@@ -207,7 +216,6 @@ def main() -> None:
             args.fill_holes,
         ),
     }
-    results = {"machine": machine_summary(), "model": str(args.model)}
     results["clean_student"] = str(args.clean_student)
     results["stair_hall"] = stair_hall(mappers)
     print("stair hall: share of cells with >= half of their 0.5 m disc observed that get a value")
@@ -223,20 +231,26 @@ def main() -> None:
         r = evaluate_sensor(students, args.data, lidar_preset(lidar), SensorEvalConfig())
         results["sensor_eval"][lidar] = r
         print(format_sensor_table(r))
-    results["policy_cost"] = policy_cost(args.model, args.repeats)
-    cost = results["policy_cost"]
+    report_cost(results, args)
+    if args.figure:
+        plot_figure(args.figure, mappers, args.data)
+
+
+def report_cost(results: dict, args: argparse.Namespace) -> None:
+    results["policy_cost"] = cost = policy_cost(args.model, args.repeats)
     print(
-        f"cost at 20 m (500 x 500, PyTorch fp32, {cost['threads']} threads, median of "
-        f"{cost['repeats']}): clean {cost['clean_model/complete_ms']:.0f} ms, mask + policy "
-        f"{cost['mask_model_and_policy/complete_ms']:.0f} ms (x{cost['ratio/complete']:.2f}); "
-        f"with lidar gaps x{cost['ratio/lidar_rows']:.2f}; per output cell (the mask model also "
-        f"maps the 22-cell edge) x{cost['ratio_per_output_cell/complete']:.2f} / "
+        f"cost at 20 m (500 x 500, PyTorch fp32, {cost['threads']} threads, {cost['repeats']} "
+        f"alternating rounds, medians): complete map: clean {cost['clean_model/complete_ms']:.0f}"
+        f" ms, mask + policy {cost['mask_model_and_policy/complete_ms']:.0f} ms "
+        f"(x{cost['ratio/complete']:.2f}); every third row unknown: clean "
+        f"{cost['clean_model/lidar_rows_ms']:.0f} ms, mask + policy "
+        f"{cost['mask_model_and_policy/lidar_rows_ms']:.0f} ms (x{cost['ratio/lidar_rows']:.2f})"
+        f"; per output cell (the mask model also maps the 22-cell edge) "
+        f"x{cost['ratio_per_output_cell/complete']:.2f} / "
         f"x{cost['ratio_per_output_cell/lidar_rows']:.2f}"
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
-    if args.figure:
-        plot_figure(args.figure, mappers, args.data)
 
 
 if __name__ == "__main__":
