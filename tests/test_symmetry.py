@@ -127,3 +127,46 @@ def test_symmetric_student_exports_to_onnx_as_plain_convolutions(tmp_path):
     heights = (np.random.default_rng(0).normal(size=(1, 80, 90)) * 0.1).astype(np.float32)
     heights[0, 3:9] = np.nan
     assert max_difference(net, tmp_path / "s.onnx", heights) < 1e-4
+
+
+def test_a_symmetric_mask_student_maps_turned_lidar_maps_exactly_turned(tmp_path):
+    """Through the whole mapper: NaN padding of the edge, the footprint policy (observed
+    shares per heading) and the unseen penalty all commute with the square's symmetries."""
+    import json
+
+    from mtrmap.checkpoint import META
+    from mtrmap.config import to_dict
+    from mtrmap.grid import ElevationMap
+    from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.robot import RobotSpec
+    from mtrmap.train.checkpoint import save_checkpoint
+
+    cfg = MultiTCNNConfig(
+        residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True, symmetric=True
+    )
+    torch.manual_seed(3)
+    meta = {
+        "kind": "student",
+        "model": to_dict(cfg),
+        "resolution": 0.04,
+        "robot": to_dict(RobotSpec()),
+    }
+    save_checkpoint(tmp_path / "s", MultiTCNN(cfg), meta)
+    saved = json.loads((tmp_path / "s" / META).read_text())
+    (tmp_path / "s" / META).write_text(json.dumps({**saved, "unseen_penalty": {"value": 1.5}}))
+    mapper = MTrMapper.from_checkpoint(tmp_path / "s", backend="torch", precision="fp32")
+    rng = np.random.default_rng(0)
+    heights = (rng.normal(size=(91, 91)).cumsum(0).cumsum(1) * 0.002).astype(np.float32)
+    heights[::3, 20:70] = np.nan  # lidar-like rings over part of the map
+    heights[60:, :25] = np.nan  # and a region never seen
+    base = mapper(ElevationMap.from_array(heights, 0.04))
+    k = np.arange(8)
+    for turns, mirror in [(t, m) for t in range(4) for m in (False, True)][1:]:
+        h = np.rot90(heights, -turns)
+        want = np.rot90(base.trav[(k - 2 * turns) % 8], -turns, axes=(1, 2))
+        if mirror:
+            h, want = h[::-1], want[(-k) % 8][:, ::-1]
+        got = mapper(ElevationMap.from_array(np.ascontiguousarray(h), 0.04)).trav
+        assert np.array_equal(np.isnan(got), np.isnan(want))
+        assert np.nanmax(np.abs(got - want)) < 1e-5
+    assert np.isfinite(base.trav).mean() > 0.5 and np.isnan(base.trav).any()

@@ -468,7 +468,12 @@ class DistillTask:
         crops, directions, trav = self.val
         p = student_probabilities(model, crops, device)[np.arange(len(directions)), directions]
         m = binary_metrics(trav, p >= 0.5)
-        return {"accuracy": m["accuracy"], "balanced_accuracy": m["balanced_accuracy"]}
+        q = np.clip(p.astype(np.float64), 1e-6, 1 - 1e-6)
+        return {
+            "accuracy": m["accuracy"],
+            "balanced_accuracy": m["balanced_accuracy"],
+            "log_likelihood": float(np.mean(np.where(trav, np.log(q), np.log1p(-q)))),
+        }
 
 
 def _val_set(ds: Dataset, limit: int):
@@ -529,4 +534,6 @@ def distill(
         "robot": to_dict(robot),
         "resolution": teacher_meta["resolution"],
     }
+    # best/ is the epoch with the highest validation balanced accuracy; the log-likelihood is
+    # logged beside it (README, "Exact symmetry", for what each would select)
     return Trainer(model, task, cfg.train, out, meta, device).fit()

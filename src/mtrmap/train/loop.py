@@ -156,6 +156,7 @@ class Trainer:
             "scheduler": self.sched.state_dict(),
             "step": self.step,
             "best": self.best,
+            "select_metric": self.select_metric,
         }
         save_checkpoint(self.out / name, self.model, self._meta(metrics), state)
 
@@ -176,6 +177,10 @@ class Trainer:
         self.opt.load_state_dict(state["optimizer"])
         self.sched.load_state_dict(state["scheduler"])
         self.step, self.best = int(state["step"]), float(state["best"])
+        if state.get("select_metric", "balanced_accuracy") != self.select_metric:
+            # a run begun under another selection rule: its best is no score of this metric,
+            # so the next validation sets best/ afresh
+            self.best = -math.inf
         _truncate_log(self.out / "log.csv", self.step)  # drop rows the killed run wrote later
 
     # --- the loop -------------------------------------------------------------------------

@@ -156,6 +156,10 @@ def attach_unseen_penalty(
     truth, prob, clean_p, observed = (np.concatenate(parts[k]) for k in parts)
     target = float((clean_p[~truth] >= 0.5).mean()) if (~truth).any() else 0.0
     b = fit_unseen_penalty(truth, prob, observed, target)
+    for _ in range(100):  # the fit is exact in float64; the mapper applies it in float32
+        if _false_rate(truth, prob, observed, b) <= target or b == 0.0:
+            break
+        b = b * 1.0001 + 1e-6
     entry = {
         "value": b,
         "fitted_on": f"{split} split of {data}, lidar maps ({', '.join(lidars)})",

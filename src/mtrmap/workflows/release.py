@@ -163,16 +163,24 @@ def robot_line(robot: dict) -> str:
 def io_line(cfg: dict) -> str:
     """What the student reads and writes, from its resolved config."""
     res = cfg["terrain"]["tile"]["resolution_m"]
+    symmetric = (
+        " The 8 maps turn and mirror exactly with the terrain (weights tied by the square's "
+        "symmetries)."
+        if cfg["student"]["model"].get("symmetric")
+        else ""
+    )
     if not cfg["student"]["model"].get("mask_input"):
         return (
             f"Input: complete elevation maps at {res:g} m (an output is unknown when any cell of "
             "its 45 x 45 receptive field is). Output: P(traversable) for 8 headings per cell."
+            + symmetric
         )
     return (
         f"Input: elevation maps at {res:g} m with NaN where unknown, as a robot's lidar makes "
         "them (the student reads the unknown mask; no hole filling needed). Output: "
         "P(traversable) for 8 headings per cell, NaN where less than half of the robot's "
         "footprint at that cell and heading was observed, and the observed share (`observed`)."
+        + symmetric
     )
 
 
