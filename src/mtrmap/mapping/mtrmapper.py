@@ -330,7 +330,9 @@ class MTrMapper:
         bf16 = self.precision == "bf16"
         autocast = torch.autocast(device.type, torch.bfloat16, enabled=bf16)
         with torch_threads(self.threads), torch.no_grad(), autocast:
-            return self.model(torch.from_numpy(x).to(device)).float().cpu().numpy()[0]
+            out = self.model(torch.from_numpy(x).to(device)).float()
+            # the network computes channels-last; the probabilities read the logits by channel
+            return out.contiguous().cpu().numpy()[0]
 
     def probabilities(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`),
