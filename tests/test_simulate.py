@@ -204,3 +204,28 @@ def test_ray_backend_gives_the_local_result(tiles, tmp_path):
 
     assert {n["NodeManagerAddress"] for n in ray.nodes()} == {"127.0.0.1"}
     ray.shutdown()
+
+
+def test_one_process_simulating_two_datasets_never_reuses_the_first_terrain(tmp_path):
+    """In-process runs (one worker, or one shard) keep the last tile's MuJoCo model for the next
+    shard of that tile; a second dataset whose tile 0 is another terrain, or whose physics is
+    another, must be simulated on its own terrain and physics (a cache keyed by the tile index
+    alone once labelled a boxes tile with the stairs tile simulated before it)."""
+    import dataclasses
+
+    from mtrmap.sim.config import PhysicsConfig, SimConfig
+
+    cfg = SimulateConfig(plan=PlanConfig(samples=24, shard_size=250, edge_margin_m=1.2))
+    runs = {}
+    for kind in ("stairs", "boxes"):
+        write_tiles(tmp_path / kind, TileConfig(size_m=5.0, kinds=(kind,), blocks=1), 1, 0, 1)
+        simulate_dataset(tmp_path / kind, tmp_path / f"{kind}_data", cfg, workers=1)
+        runs[kind] = Dataset(tmp_path / f"{kind}_data").samples()
+    assert set(runs["stairs"]["kind"]) == {"stairs"} and set(runs["boxes"]["kind"]) == {"boxes"}
+    slow = dataclasses.replace(PhysicsConfig(), timestep_s=0.002)
+    fine = dataclasses.replace(cfg, sim=SimConfig(physics=slow))
+    simulate_dataset(tmp_path / "boxes", tmp_path / "boxes_fine", fine, workers=1)
+    again = Dataset(tmp_path / "boxes_fine").samples()
+    # the same samples, simulated with the other step: the raw outcomes differ somewhere
+    assert np.array_equal(again["row"], runs["boxes"]["row"])
+    assert not np.array_equal(again["progress_m"], runs["boxes"]["progress_m"])

@@ -49,17 +49,22 @@ class ShardJob:
         return self.root / "shards" / self.file
 
 
-_WORKER_CACHE: dict[int, tuple[Rollout, np.ndarray, tuple[str, ...]]] = {}
+# One terrain model per worker at a time, reused by the shards of the same tile. The key holds
+# the tile file (path, size, mtime) and the simulation config, not just the tile index: a
+# process that simulates two datasets (in-process runs, benchmarks, tests) must never reuse the
+# first one's terrain or physics for the second.
+_WORKER_CACHE: dict[tuple, tuple[Rollout, np.ndarray, tuple[str, ...]]] = {}
 
 
 def _rollout_for(job: ShardJob):
-    if job.tile_index not in _WORKER_CACHE:
-        _WORKER_CACHE.clear()  # one terrain model per worker at a time
-        emap, kinds, names = load_dataset_tile(
-            job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
-        )
-        _WORKER_CACHE[job.tile_index] = (Rollout(emap, job.cfg.sim), kinds, names)
-    return _WORKER_CACHE[job.tile_index]
+    path = job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, repr(job.cfg.sim))
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE.clear()
+        emap, kinds, names = load_dataset_tile(path)
+        _WORKER_CACHE[key] = (Rollout(emap, job.cfg.sim), kinds, names)
+    return _WORKER_CACHE[key]
 
 
 def run_shard(job: ShardJob) -> dict:
