@@ -1,7 +1,7 @@
 """Fidelity check: do labels change when the physics timestep is made smaller?
 
     python benchmarks/sim_fidelity.py [--samples 3000] [--tiles 12] [--divisor 4] [--workers 0]
-    python benchmarks/sim_fidelity.py --per-kind [--samples 120] [--divisor 4]
+    python benchmarks/sim_fidelity.py --per-kind [--samples 120] [--divisor 4] [--step-ms 8]
 
 Simulates the same fixed samples (seed 0 tiles and plan) at the default timestep and at
 ``1 / divisor`` of it, and prints label agreement overall and per terrain type, the label
@@ -58,12 +58,15 @@ def main() -> None:
     )
     parser.add_argument("--samples", type=int, default=None, help="3000, or 120 per kind")
     parser.add_argument("--tiles", type=int, default=12)
-    parser.add_argument("--divisor", type=int, default=4, help="fine step = default / this")
+    parser.add_argument("--step-ms", type=float, default=None, help="coarse step (default 8)")
+    parser.add_argument("--divisor", type=int, default=4, help="fine step = coarse / this")
     parser.add_argument("--per-kind", action="store_true")
     parser.add_argument("--blocks", type=int, default=2, help="--per-kind: blocks per tile")
     parser.add_argument("--workers", type=int, default=0)
     args = parser.parse_args()
     base = PhysicsConfig()
+    if args.step_ms:
+        base = dataclasses.replace(base, timestep_s=args.step_ms / 1000)
     fine = dataclasses.replace(base, timestep_s=base.timestep_s / args.divisor)
     parts, times, invalid = [], np.zeros(2), 0
     with tempfile.TemporaryDirectory() as tmp:
