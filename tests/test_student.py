@@ -248,3 +248,19 @@ def test_crop_kind_weights_choose_crop_centres_by_terrain_type():
     assert (ds.kind_map[0, uniform["col0"] + cfg.crop_cells // 2] == 0).mean() > 0.3
     with pytest.raises(MtrmapError, match="not terrain types of this dataset"):
         distillation_crops(ds, StudentConfig(crop_kind_weights={"lava": 2.0}), seed=0)
+
+
+def test_numpy_probabilities_match_the_sigmoid_also_far_in_the_tails():
+    """The runtime's P (outputs.py) is the network's softmax pair in float32: to 1e-7 absolute
+    and, for small P a planner may take the log of, to 1e-5 relative; never NaN or overflow."""
+    from mtrmap.outputs import traversable_probability as numpy_probability
+
+    d = np.array([-80.0, -30.0, -17.0, -5.0, -1e-3, 0.0, 1e-3, 5.0, 17.0, 30.0, 80.0])
+    logits = np.zeros((16, 1, d.size), np.float32)
+    logits[0, 0] = d  # heading 0: logit difference d; the other headings 0
+    p = numpy_probability(logits)[0, 0].astype(np.float64)
+    ref = 1 / (1 + np.exp(-d))
+    assert np.isfinite(p).all() and np.abs(p - ref).max() < 1e-7
+    assert (np.abs(p - ref) / ref)[d < 0].max() < 1e-5
+    torch_p = traversable_probability(torch.from_numpy(logits[None]))[0, 0, 0].double().numpy()
+    assert np.abs(p - torch_p).max() < 1e-7

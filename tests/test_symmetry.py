@@ -170,3 +170,30 @@ def test_a_symmetric_mask_student_maps_turned_lidar_maps_exactly_turned(tmp_path
         assert np.array_equal(np.isnan(got), np.isnan(want))
         assert np.nanmax(np.abs(got - want)) < 1e-5
     assert np.isfinite(base.trav).mean() > 0.5 and np.isnan(base.trav).any()
+
+
+def test_the_projected_kernel_is_never_stale_after_training_steps():
+    """A fused optimiser updates the weights without bumping their version: validation after
+    training (eval mode, no autograd) must still see the new weights."""
+    torch.manual_seed(0)
+    cfg = MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10), symmetric=True)
+    net = MultiTCNN(cfg)
+    x = torch.randn(2, 49, 49) * 0.1
+    net.eval()
+    with torch.no_grad():
+        before = net(x).clone()
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), lr=0.05, fused=True)
+    for _ in range(2):
+        opt.zero_grad()
+        net(x).square().mean().backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        after = net(x)
+        for m in net.modules():
+            if isinstance(m, SymmetricConv2d):
+                m._cached = None
+        fresh = net(x)
+    assert not torch.allclose(after, before)
+    assert torch.equal(after, fresh)

@@ -24,10 +24,14 @@ def traversable_probability(
         d /= np.float32(temperature)
     if shift is not None:  # the unseen penalty (mapping/mtrmapper.py)
         d -= shift
-    # sigmoid(d) = (1 + tanh(d / 2)) / 2: stable for any d (tanh saturates, nothing overflows)
-    # and in place, a few passes over the map instead of the ~10 of exp / where (8x faster)
-    d *= np.float32(0.5)
-    np.tanh(d, out=d)
-    d *= np.float32(0.5)
-    d += np.float32(0.5)
-    return d
+    # sigmoid(d) = exp(min(d, 0)) / (1 + exp(-|d|)): neither exp overflows, small P keep their
+    # relative precision (a planner may take -log P), and no masked selection (numpy's masked
+    # ops cost several times a full pass)
+    num = np.minimum(d, np.float32(0))
+    np.exp(num, out=num)
+    np.abs(d, out=d)
+    np.negative(d, out=d)
+    np.exp(d, out=d)
+    d += np.float32(1)
+    num /= d
+    return num

@@ -135,15 +135,26 @@ class SymmetricConv2d(nn.Conv2d):
         self.project_()
 
     def projected(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(weight, bias) as the forward pass uses them."""
+        """(weight, bias) as the forward pass uses them. In eval mode without autograd the
+        projection is kept until the weights change (a new version or storage) or the module
+        goes back to training; in training it is computed every call, so no optimiser, fused
+        or not, can leave it stale."""
+        cacheable = not self.training and not torch.is_grad_enabled()
         key = (self.weight._version, self.bias._version, self.weight.data_ptr())
-        if self._cached is not None and self._cached[0] == key and not torch.is_grad_enabled():
+        if cacheable and self._cached is not None and self._cached[0] == key:
             return self._cached[1]
         w = symmetric_weight(self.weight, self.perm_out, self.perm_in, self.perm_kernel)
         b = sum(self.bias[self.perm_out[a]] for a in range(ORDER)) / ORDER
-        if not torch.is_grad_enabled():
-            self._cached = (key, (w, b))
+        self._cached = (key, (w, b)) if cacheable else None
         return w, b
+
+    def train(self, mode: bool = True):
+        self._cached = None
+        return super().train(mode)
+
+    def _load_from_state_dict(self, *args, **kwargs):
+        self._cached = None
+        super()._load_from_state_dict(*args, **kwargs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         w, b = self.projected()
