@@ -33,6 +33,16 @@ def turned(x: torch.Tensor, turns: int, mirror: bool) -> torch.Tensor:
     return x
 
 
+def train_steps(net, x, opt, steps: int) -> None:
+    """A few optimiser steps on a made-up loss, so the free weights move."""
+    net.train()
+    for _ in range(steps):
+        opt.zero_grad()
+        net(x).square().mean().backward()
+        opt.step()
+    net.eval()
+
+
 def test_the_group_acts_on_directions_as_turns_and_mirrors():
     perms = direction_permutations()
     # quarter turns add 2, the mirror negates: the augmentation's convention (train/distill.py)
@@ -83,11 +93,7 @@ def test_symmetric_student_costs_the_same_and_keeps_its_numbers_through_a_reload
     net = MultiTCNN(sym_cfg)
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
     x = torch.randn(4, 49, 49) * 0.1
-    for _ in range(3):  # a few steps: the free weights move, the forward stays tied
-        opt.zero_grad()
-        net(x).square().mean().backward()
-        opt.step()
-    net.eval()
+    train_steps(net, x, opt, 3)  # the free weights move, the forward stays tied
     with torch.no_grad():
         before = net(x)
         for m in net.modules():
@@ -182,13 +188,7 @@ def test_the_projected_kernel_is_never_stale_after_training_steps():
     net.eval()
     with torch.no_grad():
         before = net(x).clone()
-    net.train()
-    opt = torch.optim.Adam(net.parameters(), lr=0.05, fused=True)
-    for _ in range(2):
-        opt.zero_grad()
-        net(x).square().mean().backward()
-        opt.step()
-    net.eval()
+    train_steps(net, x, torch.optim.Adam(net.parameters(), lr=0.05, fused=True), 2)
     with torch.no_grad():
         after = net(x)
         for m in net.modules():
