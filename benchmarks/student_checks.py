@@ -6,7 +6,7 @@ validation scores, the narrow raised paths, and how far they are from exact symm
 For each student checkpoint:
 
 - validation (the 20,000 samples the distillation validates on): log-likelihood of the physics
-  labels (the selection score of ``best/``), accuracy and balanced accuracy at P = 0.5;
+  labels (logged beside ``best/``'s selection score), accuracy and balanced accuracy at P = 0.5;
 - the raised 0.3 m paths 0.68-1.0 m wide along x and along the diagonal
   (``mtrmap.sim.probe_terrains.narrow_path``; the simulation says traversable lengthwise only):
   P at the centre cell for the two lengthwise headings, and whether all 8 are on the right side
@@ -34,8 +34,7 @@ from mtrmap.models.patch_predict import student_probabilities  # noqa: E402
 from mtrmap.models.registry import load_model  # noqa: E402
 from mtrmap.sim import probe_terrains  # noqa: E402
 from mtrmap.terrain.showcase import showcase_scene  # noqa: E402
-from mtrmap.train.distill import _val_set  # noqa: E402
-from mtrmap.train.metrics import binary_metrics  # noqa: E402
+from mtrmap.train.distill import _val_set, validation_scores  # noqa: E402
 
 PATHS = [(axis, along, w) for axis, along in ((0.0, 0), (math.pi / 4, 1)) for w in (17, 19, 21, 25)]
 
@@ -45,10 +44,7 @@ def validation(path: Path, val) -> dict:
     p = student_probabilities(load_model(path), crops, "cpu")[
         np.arange(len(directions)), directions
     ]
-    q = np.clip(p.astype(np.float64), 1e-6, 1 - 1e-6)
-    m = binary_metrics(truth, p >= 0.5)
-    ll = float(np.mean(np.where(truth, np.log(q), np.log1p(-q))))
-    return {"log_likelihood": ll, "accuracy": m["accuracy"], "balanced": m["balanced_accuracy"]}
+    return validation_scores(truth, p)
 
 
 def paths(mapper: MTrMapper) -> list[str]:
@@ -92,7 +88,7 @@ def main() -> None:
         v = validation(path, val)
         print(
             f"{path}: validation log-likelihood {v['log_likelihood']:.4f}, accuracy "
-            f"{v['accuracy']:.2%}, balanced {v['balanced']:.2%}; symmetry error "
+            f"{v['accuracy']:.2%}, balanced {v['balanced_accuracy']:.2%}; symmetry error "
             f"{symmetry_error(mapper):.1e}"
         )
         for line in paths(mapper):

@@ -50,6 +50,14 @@ def read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
+def write_meta(path: Path, meta: dict[str, Any]) -> None:
+    """Replace the ``checkpoint.json`` of checkpoint folder ``path`` atomically (a new entry
+    such as the calibration or the baseline; the weights are untouched)."""
+    from mtrmap.fsutil import atomic_write_bytes
+
+    atomic_write_bytes(Path(path) / META, (json.dumps(meta, indent=2) + "\n").encode())
+
+
 def recorded_sha256(meta: dict, name: str, where: Path) -> str | None:
     """The SHA-256 ``meta`` recorded for file ``name`` of checkpoint ``where``; None when it
     recorded none (a checkpoint saved before checksums were kept)."""

@@ -467,13 +467,19 @@ class DistillTask:
             return {}
         crops, directions, trav = self.val
         p = student_probabilities(model, crops, device)[np.arange(len(directions)), directions]
-        m = binary_metrics(trav, p >= 0.5)
-        q = np.clip(p.astype(np.float64), 1e-6, 1 - 1e-6)
-        return {
-            "accuracy": m["accuracy"],
-            "balanced_accuracy": m["balanced_accuracy"],
-            "log_likelihood": float(np.mean(np.where(trav, np.log(q), np.log1p(-q)))),
-        }
+        return validation_scores(trav, p)
+
+
+def validation_scores(truth: np.ndarray, p: np.ndarray) -> dict:
+    """Accuracy and balanced accuracy at P = 0.5, and the mean log-likelihood of the labels,
+    of (N,) P(traversable) ``p`` against (N,) bool ``truth``."""
+    m = binary_metrics(truth, p >= 0.5)
+    q = np.clip(p.astype(np.float64), 1e-6, 1 - 1e-6)
+    return {
+        "accuracy": m["accuracy"],
+        "balanced_accuracy": m["balanced_accuracy"],
+        "log_likelihood": float(np.mean(np.where(truth, np.log(q), np.log1p(-q)))),
+    }
 
 
 def _val_set(ds: Dataset, limit: int):

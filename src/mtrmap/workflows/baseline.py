@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.checkpoint import META, read_meta
+from mtrmap.checkpoint import read_meta, write_meta
 from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import split_patches
@@ -135,6 +135,5 @@ def attach_baseline(checkpoint: Path, data: str | Path, patch_cells: int = 0) ->
             "data; pass the dataset it was trained on"
         )
     entry = fit_baseline(data, patch_cells or meta.get("model", {}).get("patch_cells", 0))
-    text = json.dumps({**meta, BASELINE_KEY: entry}, indent=2) + "\n"
-    atomic_write_bytes(checkpoint / META, text.encode())
+    write_meta(checkpoint, {**meta, BASELINE_KEY: entry})
     return entry

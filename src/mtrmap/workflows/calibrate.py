@@ -10,26 +10,29 @@ validation labels, stored in the checkpoint (``temperature``) and applied by
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from mtrmap.checkpoint import META, read_meta
+from mtrmap.checkpoint import read_meta, write_meta
 from mtrmap.data.dataset import Dataset
-from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.train.metrics import calibration
 
 TEMPERATURE_KEY = "temperature"
 BOUNDS = (0.2, 10.0)
 
 
+def _logit(prob: np.ndarray) -> np.ndarray:
+    """(N,) float64 logits of float32 probabilities, clipped where float32 saturates."""
+    p = np.clip(np.asarray(prob, np.float64), 1e-7, 1 - 1e-7)
+    return np.log(p / (1 - p))
+
+
 def fit_temperature(truth: np.ndarray, prob: np.ndarray) -> float:
     """The T in :data:`BOUNDS` that minimises the NLL of ``truth`` (N,) bool under
     sigmoid(logit(prob) / T); ``prob`` (N,) uncalibrated P (finite)."""
-    p = np.clip(np.asarray(prob, np.float64), 1e-7, 1 - 1e-7)
-    d = np.log(p / (1 - p))
+    d = _logit(prob)
     y = np.asarray(truth, bool)
 
     def nll(t: float) -> float:
@@ -68,8 +71,7 @@ def attach_temperature(student: Path, data: Path, split: str = "val") -> dict:
         "ece_before": calibration(truth, prob)["ece"],
         "ece_after": calibration(truth, calibrated)["ece"],
     }
-    text = json.dumps({**meta, TEMPERATURE_KEY: entry}, indent=2) + "\n"
-    atomic_write_bytes(student / META, text.encode())
+    write_meta(student, {**meta, TEMPERATURE_KEY: entry})
     return entry
 
 
@@ -101,9 +103,8 @@ def fit_unseen_penalty(
     after P -> sigmoid(logit P - b (1 - observed)), is at most ``target``; ``truth`` (N,) bool,
     ``observed`` (N,) share in [0, 1]. Exact: a non-traversable sample stays falsely traversable
     while b <= logit(P) / (1 - observed)."""
-    p = np.clip(np.asarray(prob, np.float64), 1e-7, 1 - 1e-7)
-    z = np.log(p / (1 - p))[~np.asarray(truth, bool)]
-    u = (1 - np.asarray(observed, np.float64))[~np.asarray(truth, bool)]
+    non = ~np.asarray(truth, bool)
+    z, u = _logit(prob)[non], (1 - np.asarray(observed, np.float64))[non]
     if not len(z):
         return 0.0
     allowed = int(np.floor(target * len(z) + 1e-9))  # false "go" the target allows
@@ -168,8 +169,7 @@ def attach_unseen_penalty(
         "false_traversable_rate_before": float((prob[~truth] >= 0.5).mean()),
         "false_traversable_rate_after": _false_rate(truth, prob, observed, b),
     }
-    text = json.dumps({**meta, UNSEEN_KEY: entry}, indent=2) + "\n"
-    atomic_write_bytes(student / META, text.encode())
+    write_meta(student, {**meta, UNSEEN_KEY: entry})
     return entry
 
 

@@ -19,12 +19,12 @@ import yaml
 
 from mtrmap.checkpoint import (
     FILES_SHA256,
-    META,
     WEIGHTS,
     parse_weights,
     read_checked,
     read_meta,
     sha256_hex,
+    write_meta,
 )
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
@@ -78,7 +78,7 @@ def copy_checkpoint(src: Path, dst: Path) -> None:
     shutil.rmtree(dst, ignore_errors=True)
     dst.mkdir(parents=True)
     (dst / WEIGHTS).write_bytes(data)
-    atomic_write_bytes(dst / META, (json.dumps(meta, indent=2) + "\n").encode())
+    write_meta(dst, meta)
 
 
 def add_onnx(student: Path) -> Path:
@@ -90,7 +90,7 @@ def add_onnx(student: Path) -> Path:
     path, _ = export_onnx(student, student / ONNX_NAME)
     meta = read_meta(student)
     meta[FILES_SHA256] = {**meta.get(FILES_SHA256, {}), ONNX_NAME: sha256_hex(path.read_bytes())}
-    atomic_write_bytes(student / META, (json.dumps(meta, indent=2) + "\n").encode())
+    write_meta(student, meta)
     return path
 
 
