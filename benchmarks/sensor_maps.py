@@ -13,8 +13,9 @@ and what the unknown mask and the footprint policy cost.
 2. **Simulated lidar maps** of the dataset's test tiles (``mtrmap evaluate --sensor``): each
    tile from 3 random trajectories of 20 poses, with a VLP-16 and with an OS1-32.
 3. **Cost at 20 m** (500 x 500 cells): the mask-input student with its footprint policy against
-   the same network without the mask channel and with the receptive-field rule, PyTorch fp32,
-   ``--repeats`` rounds timed in alternation in one process, medians.
+   the same network without the mask channel and with the receptive-field rule, on the same
+   map and for the same output cells, PyTorch fp32, ``--repeats`` rounds timed in alternation
+   in one process, medians (:func:`policy_cost`).
 """
 
 from __future__ import annotations
@@ -96,44 +97,57 @@ def stair_hall(models: dict[str, tuple[MTrMapper, int]]) -> list[dict]:
 
 
 def policy_cost(model: Path, repeats: int) -> dict:
-    """Median ms of a 500 x 500 map: the mask student (footprint policy, unseen penalty) and
-    the same architecture with random weights without the mask (receptive-field rule), on a
-    map with lidar-like gaps (every third row unknown) and on a complete one. The two are
-    timed in alternation, and the ratio is the median of the per-round ratios: this machine's
-    speed drifts by 20 % and more within a process, and alternation cancels the drift."""
+    """Median ms of mapping 20 m: the mask student (footprint policy, unseen penalty) and the
+    same architecture with random weights without the mask (receptive-field rule), on a map
+    with lidar-like gaps (every third row unknown) and on a complete one.
+
+    Two comparisons: the same 500 x 500 map (the clean model leaves its 22-cell edge
+    unmapped, the mask model maps it), and the same 500 x 500 output (the clean model reads
+    the 544 x 544 map around it, which it needs for those cells). All mappers are timed in
+    alternation, and each ratio is the median of the per-round ratios: this machine's speed
+    drifts by 20 % and more within a process, and alternation cancels the drift."""
     meta = read_meta(model)
     cfg = from_dict(MultiTCNNConfig, meta["model"], where="model")
     clean = MTrMapper(MultiTCNN(replace(cfg, mask_input=False)).eval(), 0.04, precision="fp32")
     masked = MTrMapper.from_checkpoint(model, backend="torch", precision="fp32")
     rng = np.random.default_rng(0)
-    heights = ndimage.gaussian_filter(rng.normal(size=(500, 500)), 5).astype(np.float32)
-    gappy = heights.copy()
-    gappy[::3] = np.nan
+    wide = ndimage.gaussian_filter(rng.normal(size=(544, 544)), 5).astype(np.float32)
+    gappy_wide = wide.copy()
+    gappy_wide[::3] = np.nan
     from mtrmap.grid import ElevationMap
 
-    maps = {"complete": ElevationMap.from_array(heights, 0.04)}
-    maps["lidar_rows"] = ElevationMap.from_array(gappy, 0.04)
-    mappers = {"clean_model": clean, "mask_model_and_policy": masked}
+    def crop(heights):  # the 20 m map the mask model reads: the wide map less 22 cells a side
+        return ElevationMap.from_array(heights[22:-22, 22:-22], 0.04)
+
+    runs = {  # (mapper, map) per name
+        "complete": {
+            "clean_model": (clean, crop(wide)),
+            "clean_model_same_output": (clean, ElevationMap.from_array(wide, 0.04)),
+            "mask_model_and_policy": (masked, crop(wide)),
+        },
+        "lidar_rows": {
+            "clean_model": (clean, crop(gappy_wide)),
+            "clean_model_same_output": (clean, ElevationMap.from_array(gappy_wide, 0.04)),
+            "mask_model_and_policy": (masked, crop(gappy_wide)),
+        },
+    }
     out = {"threads": torch.get_num_threads(), "repeats": repeats, "interleaved": True}
-    # the clean model has no output within 22 cells of the edge; the mask model maps every cell
-    cells = {"clean_model": (500 - 44) ** 2, "mask_model_and_policy": 500**2}
-    for name, emap in maps.items():
-        times = {label: [] for label in mappers}
-        for mapper in mappers.values():
+    for name, pairs in runs.items():
+        times = {label: [] for label in pairs}
+        for mapper, emap in pairs.values():
             mapper.map(emap)  # warm up
         for _ in range(repeats):
-            for label, mapper in mappers.items():
+            for label, (mapper, emap) in pairs.items():
                 start = time.perf_counter()
                 mapper.map(emap)
                 times[label].append(time.perf_counter() - start)
-        for label in mappers:
+        for label in pairs:
             out[f"{label}/{name}_ms"] = 1000 * statistics.median(times[label])
-        pairs = zip(times["mask_model_and_policy"], times["clean_model"], strict=True)
-        ratios = [m / c for m, c in pairs]
-        out[f"ratio/{name}"] = statistics.median(ratios)
-        out[f"ratio_per_output_cell/{name}"] = (
-            out[f"ratio/{name}"] * cells["clean_model"] / cells["mask_model_and_policy"]
-        )
+        mask = times["mask_model_and_policy"]
+        bases = {"ratio": "clean_model", "ratio_same_output": "clean_model_same_output"}
+        for ratio, base in bases.items():
+            per_round = [m / c for m, c in zip(mask, times[base], strict=True)]
+            out[f"{ratio}/{name}"] = statistics.median(per_round)
     return out
 
 
@@ -239,16 +253,17 @@ def main() -> None:
 def report_cost(results: dict, args: argparse.Namespace) -> None:
     results["policy_cost"] = cost = policy_cost(args.model, args.repeats)
     print(
-        f"cost at 20 m (500 x 500, PyTorch fp32, {cost['threads']} threads, {cost['repeats']} "
-        f"alternating rounds, medians): complete map: clean {cost['clean_model/complete_ms']:.0f}"
-        f" ms, mask + policy {cost['mask_model_and_policy/complete_ms']:.0f} ms "
-        f"(x{cost['ratio/complete']:.2f}); every third row unknown: clean "
-        f"{cost['clean_model/lidar_rows_ms']:.0f} ms, mask + policy "
-        f"{cost['mask_model_and_policy/lidar_rows_ms']:.0f} ms (x{cost['ratio/lidar_rows']:.2f})"
-        f"; per output cell (the mask model also maps the 22-cell edge) "
-        f"x{cost['ratio_per_output_cell/complete']:.2f} / "
-        f"x{cost['ratio_per_output_cell/lidar_rows']:.2f}"
+        f"cost at 20 m (PyTorch fp32, {cost['threads']} threads, {cost['repeats']} alternating "
+        "rounds, medians of per-round ratios):"
     )
+    for name, label in (("complete", "complete map"), ("lidar_rows", "every third row unknown")):
+        print(
+            f"  {label}: same 500 x 500 map: clean {cost[f'clean_model/{name}_ms']:.0f} ms "
+            f"(456 x 456 mapped), mask + policy {cost[f'mask_model_and_policy/{name}_ms']:.0f}"
+            f" ms (500 x 500 mapped), x{cost[f'ratio/{name}']:.2f}; same 500 x 500 output: "
+            f"clean {cost[f'clean_model_same_output/{name}_ms']:.0f} ms (from 544 x 544), "
+            f"x{cost[f'ratio_same_output/{name}']:.2f}"
+        )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
 

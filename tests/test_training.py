@@ -2,6 +2,7 @@
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import torch
 
 from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.data import Dataset
-from mtrmap.data.patches import split_patches
+from mtrmap.data.patches import near_kinds, split_patches, uni_patch_reach_m
 from mtrmap.errors import MtrmapError
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.models.registry import load_model
@@ -22,7 +23,8 @@ from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.loop import TrainConfig, cosine_schedule
 from mtrmap.train.metrics import binary_metrics
-from mtrmap.train.teacher import TeacherConfig, train_teacher
+from mtrmap.train.teacher import TeacherConfig, TeacherTask, train_teacher
+from mtrmap.workflows.baseline import fit_baseline
 
 TINY_TEACHER = UniTraTConfig(token_patch=5, embed_dim=32, mlp_dim=64, depth=1, heads=2)
 
@@ -95,6 +97,34 @@ def test_resume_after_a_kill_gives_the_uninterrupted_weights(dataset, tmp_path):
     a, b = load_model(full / "last"), load_model(cut / "last")
     for (name, p), (_, q) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
         torch.testing.assert_close(p, q, atol=0, rtol=0, msg=name)
+
+
+def test_leave_kind_out_drops_every_sample_whose_patch_reaches_the_kind(dataset):
+    """exclude_kinds: the teacher's training and validation samples, and the baseline's fit,
+    leave out exactly the samples within the patch's reach of a held-out cell (checked against
+    brute-force distances), and an unknown kind name is refused by name."""
+    ds = Dataset(dataset)
+    train = ds.samples("train")
+    kind = str(max(set(train["kind"].tolist()), key=list(train["kind"]).count))
+    reach = uni_patch_reach_m(TINY_TEACHER.patch_cells, ds, ds.robot())
+    near = near_kinds(ds, train, (kind,), reach)
+    assert near[train["kind"] == kind].all() and not near.all()
+    for i in np.random.default_rng(0).choice(len(near), 200, replace=False):
+        emap, kind_map, names = ds.tile(int(train["tile_index"][i]))
+        rows, cols = np.nonzero(kind_map == names.index(kind))
+        d = np.hypot(rows - train["row"][i], cols - train["col"][i]).min() * emap.resolution
+        assert near[i] == (d <= reach), (i, d, reach)
+    valid = train["label"] >= 0
+    _, trav, kept = split_patches(ds, "train", 27, ds.robot(), 0, (kind,))
+    assert len(trav) == int((valid & ~near).sum())
+    assert not near_kinds(ds, kept, (kind,), reach).any()
+    cfg = replace(teacher_cfg(), exclude_kinds=(kind,))
+    assert TeacherTask(ds, cfg, ds.robot()).n_train == len(trav)
+    held_out, everything = fit_baseline(dataset, exclude_kinds=(kind,)), fit_baseline(dataset)
+    assert held_out["exclude_kinds"] == [kind] and "exclude_kinds" not in everything
+    assert held_out["samples"] < everything["samples"]
+    with pytest.raises(MtrmapError, match="teacher.exclude_kinds.*'lava'"):
+        TeacherConfig(exclude_kinds=("lava",))
 
 
 def test_checkpoint_from_another_config_or_corrupt_file_is_refused(dataset, tmp_path):

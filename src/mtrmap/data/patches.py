@@ -7,7 +7,8 @@
   "+col" inside a patch.
 - Multi-directional patch (student input): a plain ``size x size`` (45) crop of the map centred
   on the cell, rows = +y, cols = +x. No rotation, no interpolation.
-- :func:`split_patches`: the uni-directional patches of a dataset split's labelled samples.
+- :func:`split_patches`: the uni-directional patches of a dataset split's labelled samples,
+  optionally without the samples whose patch reaches terrain of some kinds (leave-kind-out).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy import ndimage
 
 from mtrmap.data.dataset import Dataset
 from mtrmap.errors import MtrmapError
@@ -74,16 +76,56 @@ def multi_patches(
     return padded[(rows[:, None] + idx)[:, :, None], (cols[:, None] + idx)[:, None, :]]
 
 
-def split_patches(ds: Dataset, split: str, size: int, robot: RobotSpec, limit: int = 0):
+def split_patches(
+    ds: Dataset,
+    split: str,
+    size: int,
+    robot: RobotSpec,
+    limit: int = 0,
+    exclude_kinds: tuple[str, ...] = (),
+):
     """(patches (N, size, size) float32, traversable (N,) bool, columns) of a split's
-    valid samples (at most ``limit`` of them, drawn with seed 0; 0 = all)."""
+    valid samples (at most ``limit`` of them, drawn with seed 0; 0 = all), leaving out those
+    whose patch may reach a cell of a kind in ``exclude_kinds`` (:func:`near_kinds`)."""
     s = ds.samples(split)
-    keep = np.nonzero(s["label"] >= 0)[0]
+    valid = s["label"] >= 0
+    if exclude_kinds:
+        valid &= ~near_kinds(ds, s, exclude_kinds, uni_patch_reach_m(size, ds, robot))
+    keep = np.nonzero(valid)[0]
     if limit and keep.size > limit:
         keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
     cols = {k: v[keep] for k, v in s.items()}
     patches = sample_uni_patches(cols, lambda t: ds.tile(t)[0], size, robot)
     return patches, cols["label"] == 1, cols
+
+
+def uni_patch_reach_m(size: int, ds: Dataset, robot: RobotSpec) -> float:
+    """Farthest distance (m) from a sample's cell centre that its uni-directional patch reaches,
+    at any heading: the patch centre's offset plus its half diagonal."""
+    resolution = ds.tile(0)[0].resolution
+    return abs(robot.uni_patch_centre_u_m) + (size - 1) / 2 * resolution * np.sqrt(2)
+
+
+def near_kinds(
+    ds: Dataset, cols: dict[str, np.ndarray], kinds: tuple[str, ...], reach_m: float
+) -> np.ndarray:
+    """(N,) bool: the sample's cell is within ``reach_m`` of a cell whose terrain kind is in
+    ``kinds`` (per-cell ``kind_map`` of its tile; the cell's own kind counts). Leave-kind-out
+    training drops these, so no patch it learns from shows any of the held-out terrain."""
+    out = np.zeros(len(cols["tile_index"]), bool)
+    for tile in np.unique(cols["tile_index"]).tolist():
+        emap, kind_map, names = ds.tile(tile)
+        codes = [i for i, name in enumerate(names) if name in kinds]
+        if not codes:
+            continue
+        held_out = np.isin(kind_map, codes)
+        sel = cols["tile_index"] == tile
+        if held_out.all():
+            out[sel] = True
+            continue
+        distance_m = ndimage.distance_transform_edt(~held_out) * emap.resolution
+        out[sel] = distance_m[cols["row"][sel], cols["col"][sel]] <= reach_m
+    return out
 
 
 def sample_uni_patches(

@@ -320,7 +320,8 @@ class MTrMapper:
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
         """(16, H - 44, W - 44) logits of an (H, W) height array (NaN-free unless the student
-        reads the unknown mask)."""
+        reads the unknown mask); the torch backend's are a channels-last view (strides of an
+        (H - 44, W - 44, 16) array)."""
         x = np.ascontiguousarray(heights[None], np.float32)
         if self.session is not None:
             return self.session.run(None, {"heights": x})[0][0]
@@ -330,9 +331,10 @@ class MTrMapper:
         bf16 = self.precision == "bf16"
         autocast = torch.autocast(device.type, torch.bfloat16, enabled=bf16)
         with torch_threads(self.threads), torch.no_grad(), autocast:
-            out = self.model(torch.from_numpy(x).to(device)).float()
-            # the network computes channels-last; the probabilities read the logits by channel
-            return out.contiguous().cpu().numpy()[0]
+            out = self.model(torch.from_numpy(x).to(device)).float().cpu()
+            # the network computes channels-last; a channel-major copy (torch's is slow for 16
+            # channels: ~10 ms at 20 m) is left to the probabilities' one strided pass
+            return out.permute(0, 2, 3, 1).numpy()[0].transpose(2, 0, 1)
 
     def probabilities(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`),
@@ -390,24 +392,25 @@ class MTrMapper:
         22-cell edge NaN."""
         if self.mask_input:
             padded = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
-            return self._blocks(padded, shift)[:, HALF:-HALF, HALF:-HALF]
-        return self._blocks(fill_unknown(heights))
+            return self._blocks(padded, shift)
+        out = np.full((8, *heights.shape), np.nan, np.float32)
+        out[:, HALF:-HALF, HALF:-HALF] = self._blocks(fill_unknown(heights))
+        return out
 
     def _blocks(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
-        """(8, H, W) network output, NaN at the 22-cell edge; ``shift`` (8, H - 44, W - 44)
-        logits of the cells inside it, or None."""
-        rows, cols = heights.shape
-        out = np.full((8, rows, cols), np.nan, np.float32)
-        for r0 in range(HALF, rows - HALF, BLOCK_CELLS):
-            r1 = min(r0 + BLOCK_CELLS, rows - HALF)
-            for c0 in range(HALF, cols - HALF, BLOCK_CELLS):
-                c1 = min(c0 + BLOCK_CELLS, cols - HALF)
-                block = heights[r0 - HALF : r1 + HALF, c0 - HALF : c1 + HALF]
-                part = (
-                    None
-                    if shift is None
-                    else shift[:, r0 - HALF : r1 - HALF, c0 - HALF : c1 - HALF]
-                )
+        """(8, H - 44, W - 44) network output of the cells 22 or more from the edge of (H, W)
+        heights; ``shift`` (8, H - 44, W - 44) logits taken off, or None. A map of one block is
+        one pass, written nowhere else."""
+        rows, cols = heights.shape[0] - 2 * HALF, heights.shape[1] - 2 * HALF
+        if rows <= BLOCK_CELLS and cols <= BLOCK_CELLS:
+            return self._probabilities_or_memory_error(heights, shift)
+        out = np.empty((8, rows, cols), np.float32)
+        for r0 in range(0, rows, BLOCK_CELLS):
+            r1 = min(r0 + BLOCK_CELLS, rows)
+            for c0 in range(0, cols, BLOCK_CELLS):
+                c1 = min(c0 + BLOCK_CELLS, cols)
+                block = heights[r0 : r1 + 2 * HALF, c0 : c1 + 2 * HALF]
+                part = None if shift is None else shift[:, r0:r1, c0:c1]
                 out[:, r0:r1, c0:c1] = self._probabilities_or_memory_error(block, part)
         return out
 

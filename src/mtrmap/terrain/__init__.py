@@ -7,7 +7,13 @@ config and seed give the same heights, bit for bit.
 
 from mtrmap.terrain import generators as _generators  # noqa: F401  (registers the generators)
 from mtrmap.terrain import structures as _structures  # noqa: F401  (registers the structures)
-from mtrmap.terrain.registry import GENERATORS, TerrainGenerator, generate, get_generator
+from mtrmap.terrain.registry import (
+    GENERATORS,
+    TerrainGenerator,
+    check_kind_names,
+    generate,
+    get_generator,
+)
 from mtrmap.terrain.tile import TerrainTile, TileConfig, generate_tile, load_tile, save_tile
 
 __all__ = [
@@ -15,6 +21,7 @@ __all__ = [
     "TerrainGenerator",
     "TerrainTile",
     "TileConfig",
+    "check_kind_names",
     "generate",
     "generate_tile",
     "get_generator",

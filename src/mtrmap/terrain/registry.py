@@ -77,6 +77,16 @@ def get_generator(name: str) -> TerrainGenerator:
     return GENERATORS[name]
 
 
+def check_kind_names(kinds: tuple[str, ...], where: str) -> None:
+    """Refuse names that are not registered terrain kinds (the error lists the known ones)."""
+    unknown = [k for k in kinds if k not in GENERATORS]
+    if unknown:
+        raise MtrmapError(
+            f"{where}: unknown terrain kind(s) {', '.join(map(repr, unknown))}; known kinds: "
+            f"{', '.join(GENERATORS)}"
+        )
+
+
 def generate(
     name: str,
     rng: np.random.Generator,

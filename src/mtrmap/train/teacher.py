@@ -30,6 +30,7 @@ from mtrmap.models.unitrat import (
     predict_traversable,
 )
 from mtrmap.robot import RobotSpec, check_patch_sizes
+from mtrmap.terrain import check_kind_names
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
 
@@ -44,9 +45,13 @@ class TeacherConfig:
     )
     max_train_samples: int = 0  # 0 = all
     max_val_samples: int = 20_000
+    # leave-kind-out: train and validate without the samples whose patch reaches these terrain
+    # kinds (benchmarks/leave_kind_out.py); empty = every kind
+    exclude_kinds: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         require(self, max_train_samples="[0, inf)", max_val_samples="[0, inf)")
+        check_kind_names(self.exclude_kinds, "teacher.exclude_kinds")
 
 
 def manifest_sha256(root: Path) -> str:
@@ -60,13 +65,17 @@ class TeacherTask:
         size = cfg.model.patch_cells
         res = ds.tile(0)[0].resolution
         check_patch_sizes(robot, res, uni=size, multi=RECEPTIVE_FIELD)
-        patches, trav, _ = split_patches(ds, "train", size, robot, cfg.max_train_samples)
+        exclude = cfg.exclude_kinds
+        patches, trav, _ = split_patches(ds, "train", size, robot, cfg.max_train_samples, exclude)
         if len(trav) == 0:
-            raise MtrmapError(f"{ds.root} has no valid training samples")
+            without = f" without {', '.join(exclude)}" if exclude else ""
+            raise MtrmapError(f"{ds.root} has no valid training samples{without}")
         self.x = torch.from_numpy(patches)
         self.y = torch.from_numpy(np.where(trav, TRAVERSABLE_CLASS, 1 - TRAVERSABLE_CLASS)).long()
         self.n_train = len(self.y)
-        self.val_x, self.val_trav, _ = split_patches(ds, "val", size, robot, cfg.max_val_samples)
+        self.val_x, self.val_trav, _ = split_patches(
+            ds, "val", size, robot, cfg.max_val_samples, exclude
+        )
 
     def batch(self, indices, step_seed, device):
         x = self.x[indices]

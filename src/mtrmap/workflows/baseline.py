@@ -59,10 +59,17 @@ def checkpoint_baseline(checkpoint: Path) -> dict | None:
     return read_meta(checkpoint).get(BASELINE_KEY)
 
 
-def fit_baseline(data: str | Path, patch_cells: int = 0, limit: int = SAMPLE_LIMIT) -> dict:
+def fit_baseline(
+    data: str | Path,
+    patch_cells: int = 0,
+    limit: int = SAMPLE_LIMIT,
+    exclude_kinds: tuple[str, ...] = (),
+) -> dict:
     """A ``geometric_baseline`` entry fitted on ``data``'s training split (cached).
 
-    ``patch_cells``: side of the uni-directional patches (0 = the teacher's default, 27).
+    ``patch_cells``: side of the uni-directional patches (0 = the teacher's default, 27);
+    ``exclude_kinds``: fitted without the samples whose patch reaches these terrain kinds, as a
+    leave-kind-out teacher is trained (:func:`mtrmap.data.patches.near_kinds`).
     Raises MtrmapError when the dataset has no training samples.
     """
     ds = Dataset(data)
@@ -81,13 +88,15 @@ def fit_baseline(data: str | Path, patch_cells: int = 0, limit: int = SAMPLE_LIM
         "sample_limit": limit,
         "fit_version": FIT_VERSION,
     }
+    if exclude_kinds:  # absent otherwise, so the caches of earlier fits stay valid
+        key["exclude_kinds"] = sorted(exclude_kinds)
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
     cache = user_cache_dir() / "geometric_baseline" / f"{digest[:32]}.json"
     if cache.is_file():
         cached = json.loads(cache.read_text())
         if cached.get("key") == key:
             return cached["entry"]
-    entry = _fit(ds, robot, patch_cells, limit)
+    entry = _fit(ds, robot, patch_cells, limit, tuple(exclude_kinds))
     entry["fitted_on"] = key["dataset_sha256"]
     try:
         atomic_write_bytes(cache, json.dumps({"key": key, "entry": entry}, indent=2).encode())
@@ -96,8 +105,8 @@ def fit_baseline(data: str | Path, patch_cells: int = 0, limit: int = SAMPLE_LIM
     return entry
 
 
-def _fit(ds: Dataset, robot, patch_cells: int, limit: int) -> dict:
-    patches, trav, _ = split_patches(ds, "train", patch_cells, robot, limit=limit)
+def _fit(ds: Dataset, robot, patch_cells: int, limit: int, exclude_kinds=()) -> dict:
+    patches, trav, _ = split_patches(ds, "train", patch_cells, robot, limit, exclude_kinds)
     known = ~np.isnan(patches).any(axis=(1, 2))  # as evaluation: no value where terrain unknown
     if not known.any():
         raise MtrmapError(
@@ -114,6 +123,7 @@ def _fit(ds: Dataset, robot, patch_cells: int, limit: int) -> dict:
         "sample_limit": limit,
         "robot": robot.name,
         "fit_version": FIT_VERSION,
+        **({"exclude_kinds": sorted(exclude_kinds)} if exclude_kinds else {}),
     }
 
 

@@ -1,0 +1,159 @@
+"""Leave-kind-out generalisation: the teacher and the geometric baseline on terrain kinds they
+never saw, beside the same recipe trained on every kind.
+
+    python benchmarks/leave_kind_out.py --data runs/v03/data --out runs/lko [--epochs 4]
+        [--folds stairs,blocks] [--student src/mtrmap/pretrained/student] [--json FILE]
+
+The 29 terrain kinds are held out by family (:data:`FAMILIES`, 7 folds). For each fold:
+
+- a teacher is trained with the release preset's recipe for ``--epochs`` epochs, without every
+  training and validation sample whose uni-directional patch reaches a cell of the family's
+  kinds (``TeacherConfig.exclude_kinds``; its patches never show the held-out terrain);
+- the geometric baseline's thresholds are fitted on the same training samples;
+- both are scored on the held-out kinds' val + test samples, per kind.
+
+A reference teacher is trained the same way on all kinds (same epochs), and with ``--student``
+a student trained on all kinds (the shipped one) is scored on the same samples. Leaving out a
+family is stricter than leaving out one kind: a held-out stair kind cannot borrow from the
+other stairs. Folds run one after the other and resume (a finished fold is only scored again);
+each takes ~5 min at 4 epochs on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from machine import machine_summary  # noqa: E402
+
+from mtrmap.config import from_dict  # noqa: E402
+from mtrmap.data.dataset import Dataset  # noqa: E402
+from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.presets import stage  # noqa: E402
+from mtrmap.train.metrics import binary_metrics  # noqa: E402
+from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
+from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
+from mtrmap.workflows.evaluate import (  # noqa: E402
+    SplitSamples,
+    geometric_outputs,
+    mapped_outputs,
+    teacher_outputs,
+)
+
+# Families of kinds that share what decides traversability; each is held out as a whole.
+FAMILIES = {
+    "relief": ("flat", "dunes", "mountain", "rugged", "ramp", "steep_slope"),
+    "stairs": ("step", "stairs", "open_stairs", "irregular_stairs", "rough_stairs", "pyramid"),
+    "obstacles": ("rocks", "boxes", "logs", "rubble", "pallets"),
+    "blocks": ("block_grid", "pillars", "stepping_stones"),
+    "gaps": ("narrow_path", "beams", "planks"),
+    "patterns": ("curbs", "crossings", "rings", "potholes"),
+    "combined": ("tilted_plates", "structure_on_slope"),
+}
+REFERENCE = "all_kinds"
+
+
+def held_out_samples(ds: Dataset, kinds: tuple[str, ...]) -> SplitSamples:
+    """The val + test samples (labelled) whose own cell is of one of ``kinds``."""
+    parts = [ds.samples(split) for split in ("val", "test")]
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    keep = (cols["label"] >= 0) & np.isin(cols["kind"], kinds)
+    cols = {k: v[keep] for k, v in cols.items()}
+    tiles = {t: ds.tile(t)[0] for t in np.unique(cols["tile_index"]).tolist()}
+    return SplitSamples(cols, cols["label"] == 1, tiles, 0)
+
+
+def per_kind(prob: np.ndarray, samples: SplitSamples) -> dict[str, dict]:
+    """{kind: balanced accuracy, accuracy, samples} at P >= 0.5, on samples with a value."""
+    out = {}
+    for kind in sorted(set(samples.cols["kind"].tolist())):
+        sel = (samples.cols["kind"] == kind) & np.isfinite(prob)
+        m = binary_metrics(samples.traversable[sel], prob[sel] >= 0.5)
+        out[kind] = {
+            "balanced_accuracy": m["balanced_accuracy"],
+            "accuracy": m["accuracy"],
+            "samples": int(sel.sum()),
+        }
+    return out
+
+
+def train_fold(data: Path, out: Path, epochs: int, exclude: tuple[str, ...]) -> Path:
+    """The fold's teacher (trained, or resumed to the end), best checkpoint path."""
+    base = from_dict(TeacherConfig, stage("release", "teacher"), where="release preset")
+    cfg = replace(base, train=replace(base.train, epochs=epochs), exclude_kinds=exclude)
+    train_teacher(data, out, cfg)
+    return out / "best"
+
+
+def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path) -> dict:
+    print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
+    teacher = train_fold(args.data, args.out / fold / "teacher", args.epochs, kinds)
+    samples = held_out_samples(ds, kinds)
+    robot = ds.robot()
+    outputs = {
+        "teacher_held_out": teacher_outputs(teacher, samples, robot, "cpu")[0],
+        "geometric_held_out": geometric_outputs(
+            fit_baseline(args.data, exclude_kinds=kinds), samples, robot
+        ),
+        "teacher_all_kinds": teacher_outputs(reference, samples, robot, "cpu")[0],
+        "geometric_all_kinds": geometric_outputs(fit_baseline(args.data), samples, robot),
+    }
+    if args.student:
+        mapper = MTrMapper.from_checkpoint(args.student, backend="torch")
+        outputs["student_all_kinds"] = mapped_outputs(mapper, samples)
+    return {name: per_kind(prob, samples) for name, prob in outputs.items()}
+
+
+def mean_over_kinds(results: dict, model: str) -> float:
+    values = [k["balanced_accuracy"] for fold in results.values() for k in fold[model].values()]
+    return float(np.mean(values))
+
+
+def format_table(results: dict, models: list[str]) -> str:
+    head = f"{'fold':<10} {'kind':<19} {'samples':>7}" + "".join(f" {m:>19}" for m in models)
+    lines = [head, "-" * len(head)]
+    for fold, res in results.items():
+        for kind, first in res[models[0]].items():
+            row = f"{fold:<10} {kind:<19} {first['samples']:>7}"
+            row += "".join(f" {res[m][kind]['balanced_accuracy']:>19.1%}" for m in models)
+            lines.append(row)
+    lines.append("-" * len(head))
+    means = "".join(f" {mean_over_kinds(results, m):>19.1%}" for m in models)
+    lines.append(f"{'mean over kinds (balanced accuracy)':<38}{means}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, required=True, help="a dataset with all kinds")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the fold runs")
+    parser.add_argument("--epochs", type=int, default=4, help="teacher epochs per fold")
+    parser.add_argument("--folds", default="", help="comma-separated families (default all)")
+    parser.add_argument("--student", type=Path, help="a student trained on all kinds, to score")
+    parser.add_argument("--json", type=Path, help="write the per-kind results here")
+    args = parser.parse_args()
+    folds = [f for f in args.folds.split(",") if f] or list(FAMILIES)
+    unknown = sorted(set(folds) - set(FAMILIES))
+    if unknown:
+        parser.error(f"unknown folds {unknown}; families: {', '.join(FAMILIES)}")
+    ds = Dataset(args.data)
+    print(machine_summary(), flush=True)
+    print(f"reference: a teacher on all kinds, {args.epochs} epochs", flush=True)
+    reference = train_fold(args.data, args.out / REFERENCE / "teacher", args.epochs, ())
+    results = {f: run_fold(args, ds, f, FAMILIES[f], reference) for f in folds}
+    models = list(next(iter(results.values())))
+    print(format_table(results, models))
+    if args.json:
+        summary = {m: mean_over_kinds(results, m) for m in models}
+        record = {"epochs": args.epochs, "mean_over_kinds": summary, "folds": results}
+        args.json.write_text(json.dumps(record, indent=2))
+
+
+if __name__ == "__main__":
+    main()
