@@ -1,13 +1,15 @@
 """The shipped (or any) model against the simulation on purpose-built scenes, heading by heading.
 
     python benchmarks/behaviour.py [--model STUDENT] [--teacher TEACHER] [--json OUT]
+    python benchmarks/behaviour.py --raised-paths [...]
 
 Every scene's centre cell is driven in MuJoCo in all 8 headings (the labels the model was
 trained to reproduce) and classified by the student (one MTrMap of the scene) and the teacher
 (8 uni-directional patches). Scenes: flat ground, walls, slopes around the climb limit, steps,
 and raised paths from 0.68 m (1 cm spare each side of the wheels) to 1.0 m wide, along x and
 along the diagonal. Prints P(traversable) and the simulated label per heading, and how many of
-the scene-headings each model gets right.
+the scene-headings each model gets right. ``--raised-paths`` drives the raised paths instead,
+0.68-1.0 m wide and 0.3, 0.6 and 1.0 m high, along x and the diagonal (24 scenes).
 """
 
 from __future__ import annotations
@@ -54,6 +56,19 @@ def behaviour_scenes() -> dict:
     return out
 
 
+def raised_path_scenes() -> dict:
+    """name -> ElevationMap: raised paths 0.68-1.0 m wide, 0.3-1.0 m high, along x and 45 deg
+    (the simulation calls the centre cell traversable lengthwise only, or not at all)."""
+    out = {}
+    for height in (0.3, 0.6, 1.0):
+        for cells in (17, 19, 21, 25):
+            for deg in (0, 45):
+                emap = probe_terrains.narrow_path(cells, height, math.radians(deg))
+                name = f"path {cells * probe_terrains.RES:.2f} m, {height:.1f} m high, {deg} deg"
+                out[name] = emap
+    return out
+
+
 def teacher_probabilities(teacher, emap, robot: RobotSpec) -> np.ndarray:
     """(8,) teacher P(traversable) of the centre cell."""
     x, y = emap.cell_to_world(
@@ -70,6 +85,9 @@ def main() -> None:
     parser.add_argument("--model", help="student checkpoint (default: the shipped one)")
     parser.add_argument("--teacher", help="teacher checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="also write the table here")
+    parser.add_argument(
+        "--raised-paths", action="store_true", help="the raised paths up to 1 m high instead"
+    )
     args = parser.parse_args()
     student_path = Path(args.model) if args.model else pretrained_student()
     teacher_path = Path(args.teacher) if args.teacher else pretrained_teacher()
@@ -77,7 +95,8 @@ def main() -> None:
     mapper = MTrMapper.from_checkpoint(student_path, precision="fp32")
     teacher = load_model(teacher_path)
     sim_cfg, rows, right = SimConfig(robot=robot), [], {"student": 0, "teacher": 0}
-    for name, emap in behaviour_scenes().items():
+    scenes = raised_path_scenes() if args.raised_paths else behaviour_scenes()
+    for name, emap in scenes.items():
         x, y = emap.cell_to_world(*probe_terrains.centre_cell(emap))
         poses = [(x, y, math.degrees(h)) for h in HEADINGS_RAD]
         sim = np.array([lab for _, lab in simulate_poses(emap, poses, sim_cfg, LabelThresholds())])
@@ -89,9 +108,9 @@ def main() -> None:
             {"scene": name, "sim": sim.tolist(), "student": student.round(2).tolist(),
              "teacher": teach.round(2).tolist()}
         )  # fmt: skip
-        print(f"{name:32s} sim     {' '.join(f'{v:4d}' for v in sim)}")
-        print(f"{'':32s} student {' '.join(f'{v:4.2f}' for v in student)}")
-        print(f"{'':32s} teacher {' '.join(f'{v:4.2f}' for v in teach)}")
+        print(f"{name:36s} sim     {' '.join(f'{v:4d}' for v in sim)}")
+        print(f"{'':36s} student {' '.join(f'{v:4.2f}' for v in student)}")
+        print(f"{'':36s} teacher {' '.join(f'{v:4.2f}' for v in teach)}")
     total = len(rows) * NUM_DIRECTIONS
     print(
         f"right (P > 0.5 vs simulated label) on {total} scene-headings: student "

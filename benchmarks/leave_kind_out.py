@@ -3,6 +3,7 @@ never saw, beside the same recipe trained on every kind.
 
     python benchmarks/leave_kind_out.py --data runs/v03/data --out runs/lko [--epochs 4]
         [--folds stairs,blocks] [--student src/mtrmap/pretrained/student] [--json FILE]
+        [--token-patch 3 --patch-cells 29]
 
 The 29 terrain kinds are held out by family (:data:`FAMILIES`, 7 folds). For each fold:
 
@@ -16,7 +17,8 @@ A reference teacher is trained the same way on all kinds (same epochs), and with
 a student trained on all kinds (the shipped one) is scored on the same samples. Leaving out a
 family is stricter than leaving out one kind: a held-out stair kind cannot borrow from the
 other stairs. Folds run one after the other and resume (a finished fold is only scored again);
-each takes ~5 min at 4 epochs on 2 cores.
+each takes ~5 min at 4 epochs on 2 cores. ``--token-patch 3 --patch-cells 29`` trains the
+intermediate tokenisation (a 27-cell encoding in 9 x 9 tokens of 3 x 3 cells: 81 tokens).
 """
 
 from __future__ import annotations
@@ -83,17 +85,24 @@ def per_kind(prob: np.ndarray, samples: SplitSamples) -> dict[str, dict]:
     return out
 
 
-def train_fold(data: Path, out: Path, epochs: int, exclude: tuple[str, ...]) -> Path:
-    """The fold's teacher (trained, or resumed to the end), best checkpoint path."""
+def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
+    """The fold's teacher (trained, or resumed to the end), best checkpoint path: the release
+    recipe for ``args.epochs`` epochs, with ``args.token_patch`` and ``args.patch_cells``
+    (0 = the release preset's)."""
     base = from_dict(TeacherConfig, stage("release", "teacher"), where="release preset")
-    cfg = replace(base, train=replace(base.train, epochs=epochs), exclude_kinds=exclude)
-    train_teacher(data, out, cfg)
+    model = base.model
+    if args.token_patch:
+        model = replace(model, token_patch=args.token_patch)
+    if args.patch_cells:
+        model = replace(model, patch_cells=args.patch_cells)
+    train = replace(base.train, epochs=args.epochs)
+    train_teacher(args.data, out, replace(base, model=model, train=train, exclude_kinds=exclude))
     return out / "best"
 
 
 def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path) -> dict:
     print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
-    teacher = train_fold(args.data, args.out / fold / "teacher", args.epochs, kinds)
+    teacher = train_fold(args, args.out / fold / "teacher", kinds)
     samples = held_out_samples(ds, kinds)
     robot = ds.robot()
     outputs = {
@@ -135,6 +144,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="folder for the fold runs")
     parser.add_argument("--epochs", type=int, default=4, help="teacher epochs per fold")
     parser.add_argument("--folds", default="", help="comma-separated families (default all)")
+    parser.add_argument(
+        "--token-patch", type=int, default=0, help="teacher token side (cells; 0 = preset's 5)"
+    )
+    parser.add_argument(
+        "--patch-cells", type=int, default=0, help="teacher patch side (cells; 0 = preset's 27)"
+    )
     parser.add_argument("--student", type=Path, help="a student trained on all kinds, to score")
     parser.add_argument("--json", type=Path, help="write the per-kind results here")
     args = parser.parse_args()
@@ -145,13 +160,21 @@ def main() -> None:
     ds = Dataset(args.data)
     print(machine_summary(), flush=True)
     print(f"reference: a teacher on all kinds, {args.epochs} epochs", flush=True)
-    reference = train_fold(args.data, args.out / REFERENCE / "teacher", args.epochs, ())
+    tokens, cells = args.token_patch or "preset", args.patch_cells or "preset"
+    print(f"teacher: token patch {tokens}, patch cells {cells}", flush=True)
+    reference = train_fold(args, args.out / REFERENCE / "teacher", ())
     results = {f: run_fold(args, ds, f, FAMILIES[f], reference) for f in folds}
     models = list(next(iter(results.values())))
     print(format_table(results, models))
     if args.json:
         summary = {m: mean_over_kinds(results, m) for m in models}
-        record = {"epochs": args.epochs, "mean_over_kinds": summary, "folds": results}
+        record = {
+            "epochs": args.epochs,
+            "token_patch": args.token_patch,
+            "patch_cells": args.patch_cells,
+            "mean_over_kinds": summary,
+            "folds": results,
+        }
         args.json.write_text(json.dumps(record, indent=2))
 
 

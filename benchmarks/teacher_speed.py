@@ -3,8 +3,9 @@
     python benchmarks/teacher_speed.py [--batch 64] [--steps 10]
 
 Times forward+backward+Adam steps (training) and batched forward passes (inference) on random
-patches of the config's patch_cells (27), for per-position tokens (paper) and 5 x 5 token
-patches, in fp32 and bf16.
+patches, for per-position tokens (paper: 27-cell patches, 626 tokens), 3 x 3 token patches
+(29-cell patches: a 27-cell encoding in 81 tokens) and 5 x 5 token patches (27 cells, 26
+tokens), in fp32 and bf16.
 """
 
 from __future__ import annotations
@@ -52,8 +53,8 @@ def main() -> None:
         f"{torch.get_num_threads()} threads, {machine_summary()}"
     )
     print(f"{'tokens':>8} {'precision':>9} {'train samples/s':>16} {'infer patches/s':>16}")
-    for k in (1, 5):
-        model = UniTraT(UniTraTConfig(token_patch=k))
+    for k, cells in ((1, 27), (3, 29), (5, 27)):
+        model = UniTraT(UniTraTConfig(token_patch=k, patch_cells=cells))
         for bf16 in (False, True):
             steps = max(2, args.steps // (4 if k == 1 else 1))
             tr = throughput(model, args.batch, steps, True, bf16)
