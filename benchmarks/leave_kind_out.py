@@ -38,7 +38,7 @@ from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
-from mtrmap.train.metrics import binary_metrics  # noqa: E402
+from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
 from mtrmap.workflows.evaluate import (  # noqa: E402
@@ -100,7 +100,8 @@ def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
     return out / "best"
 
 
-def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path) -> dict:
+def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path):
+    """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold."""
     print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
     teacher = train_fold(args, args.out / fold / "teacher", kinds)
     samples = held_out_samples(ds, kinds)
@@ -116,12 +117,24 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Pa
     if args.student:
         mapper = MTrMapper.from_checkpoint(args.student, backend="torch")
         outputs["student_all_kinds"] = mapped_outputs(mapper, samples)
-    return {name: per_kind(prob, samples) for name, prob in outputs.items()}
+    scores = {name: per_kind(prob, samples) for name, prob in outputs.items()}
+    return scores, outputs, samples.traversable
 
 
 def mean_over_kinds(results: dict, model: str) -> float:
     values = [k["balanced_accuracy"] for fold in results.values() for k in fold[model].values()]
     return float(np.mean(values))
+
+
+def pooled_ece(runs: dict, models: list[str]) -> dict[str, float]:
+    """Expected calibration error of each model over the held-out samples of all folds."""
+    truth = np.concatenate([t for _, _, t in runs.values()])
+    out = {}
+    for m in models:
+        prob = np.concatenate([outputs[m] for _, outputs, _ in runs.values()])
+        known = np.isfinite(prob)
+        out[m] = calibration(truth[known], prob[known])["ece"]
+    return out
 
 
 def format_table(results: dict, models: list[str]) -> str:
@@ -163,9 +176,12 @@ def main() -> None:
     tokens, cells = args.token_patch or "preset", args.patch_cells or "preset"
     print(f"teacher: token patch {tokens}, patch cells {cells}", flush=True)
     reference = train_fold(args, args.out / REFERENCE / "teacher", ())
-    results = {f: run_fold(args, ds, f, FAMILIES[f], reference) for f in folds}
+    runs = {f: run_fold(args, ds, f, FAMILIES[f], reference) for f in folds}
+    results = {f: scores for f, (scores, _, _) in runs.items()}
     models = list(next(iter(results.values())))
     print(format_table(results, models))
+    ece = pooled_ece(runs, [m for m in models if not m.startswith("geometric")])
+    print("ECE over all held-out samples: " + ", ".join(f"{m} {e:.3f}" for m, e in ece.items()))
     if args.json:
         summary = {m: mean_over_kinds(results, m) for m in models}
         record = {
@@ -173,6 +189,7 @@ def main() -> None:
             "token_patch": args.token_patch,
             "patch_cells": args.patch_cells,
             "mean_over_kinds": summary,
+            "ece_over_held_out_samples": ece,
             "folds": results,
         }
         args.json.write_text(json.dumps(record, indent=2))

@@ -2,6 +2,7 @@
 
     python benchmarks/sim_fidelity.py [--samples 3000] [--tiles 12] [--divisor 4] [--workers 0]
     python benchmarks/sim_fidelity.py --per-kind [--samples 120] [--divisor 4] [--step-ms 8]
+        [--kinds stepping_stones,rings]
 
 Simulates the same fixed samples (seed 0 tiles and plan) at the default timestep and at
 ``1 / divisor`` of it, and prints label agreement overall and per terrain type, the label
@@ -10,7 +11,8 @@ quarter of the step on every kind.
 
 ``--per-kind`` writes one tile per registered terrain kind (``--blocks`` blocks of that kind
 only) and draws ``--samples`` samples on each, so every kind is measured on its own, also the
-rare ones a mixed tile seldom draws.
+rare ones a mixed tile seldom draws; ``--kinds`` measures only those (the weak ones again, at
+finer steps: does the agreement converge?).
 """
 
 from __future__ import annotations
@@ -63,7 +65,12 @@ def main() -> None:
     parser.add_argument("--per-kind", action="store_true")
     parser.add_argument("--blocks", type=int, default=2, help="--per-kind: blocks per tile")
     parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--kinds", default="", help="--per-kind: only these (comma-separated)")
     args = parser.parse_args()
+    kinds = [k for k in args.kinds.split(",") if k] or list(TileConfig().kind_names)
+    unknown = sorted(set(kinds) - set(TileConfig().kind_names))
+    if unknown:
+        parser.error(f"unknown kinds {unknown}; kinds: {', '.join(TileConfig().kind_names)}")
     base = PhysicsConfig()
     if args.step_ms:
         base = dataclasses.replace(base, timestep_s=args.step_ms / 1000)
@@ -73,7 +80,7 @@ def main() -> None:
         tmp = Path(tmp)
         if args.per_kind:
             samples = args.samples or 120
-            for kind in TileConfig().kind_names:
+            for kind in kinds:
                 cfg = TileConfig(kinds=(kind,), blocks=args.blocks)
                 write_tiles(tmp / kind / "tiles", cfg, 1, seed=0, workers=args.workers)
                 *labels, t, bad = compare(

@@ -229,3 +229,41 @@ def test_one_process_simulating_two_datasets_never_reuses_the_first_terrain(tmp_
     # the same samples, simulated with the other step: the raw outcomes differ somewhere
     assert np.array_equal(again["row"], runs["boxes"]["row"])
     assert not np.array_equal(again["progress_m"], runs["boxes"]["progress_m"])
+
+
+def test_step_refinement_simulates_samples_near_the_refined_kinds_at_the_fine_step(tmp_path):
+    """With ``refine``, the samples within reach of a refined kind's cell get exactly the
+    outcomes of a whole run at the fine step and every other sample those of a run at the
+    dataset's step; a config that refines nothing is recorded as before (old datasets resume)."""
+    import dataclasses
+
+    from mtrmap.data.dataset import cells_near_kinds
+    from mtrmap.sim.config import PhysicsConfig, SimConfig
+    from mtrmap.sim.shard import StepRefinement, plan_record
+
+    write_tiles(tmp_path / "t", TileConfig(size_m=6.0, kinds=("flat", "step"), blocks=2), 1, 3, 1)
+    base = SimulateConfig(plan=PlanConfig(samples=48, shard_size=16, edge_margin_m=1.2))
+    fine = dataclasses.replace(
+        base, sim=SimConfig(physics=dataclasses.replace(PhysicsConfig(), timestep_s=0.002))
+    )
+    refine = StepRefinement(kinds=("step",), timestep_s=0.002, reach_m=0.5)
+    mixed = dataclasses.replace(base, refine=refine)
+    runs = {}
+    for name, cfg in (("base", base), ("fine", fine), ("mixed", mixed)):
+        simulate_dataset(tmp_path / "t", tmp_path / name, cfg, workers=1)
+        runs[name] = Dataset(tmp_path / name).samples()
+    emap, kind_map, names = Dataset(tmp_path / "mixed").tile(0)
+    near = cells_near_kinds(kind_map, names, ("step",), 0.5, emap.resolution)
+    refined = near[runs["mixed"]["row"], runs["mixed"]["col"]]
+    assert 0 < refined.sum() < refined.size
+    for column in ("progress_m", "max_pitch_rad", "settle_time_s"):
+        got, coarse, want = (runs[n][column] for n in ("mixed", "base", "fine"))
+        np.testing.assert_array_equal(got[refined], want[refined], err_msg=column)
+        np.testing.assert_array_equal(got[~refined], coarse[~refined], err_msg=column)
+    # the refined samples are ones whose outcome the step changes
+    assert not np.array_equal(
+        runs["base"]["progress_m"][refined], runs["fine"]["progress_m"][refined]
+    )
+    assert "refine" not in plan_record(base) and plan_record(mixed)["refine"]["kinds"] == ["step"]
+    with pytest.raises(MtrmapError, match="refine.kinds.*'lava'"):
+        StepRefinement(kinds=("lava",))

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from scipy import ndimage
 
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
@@ -273,6 +274,21 @@ def load_dataset_tile(
             "the same mtrmap simulate command)"
         ) from err
     return ElevationMap.from_array(heights, resolution, tuple(origin)), kind_map, kind_names
+
+
+def cells_near_kinds(
+    kind_map: np.ndarray,
+    names: tuple[str, ...],
+    kinds: tuple[str, ...],
+    reach_m: float,
+    resolution: float,
+) -> np.ndarray:
+    """(H, W) bool: the cell is within ``reach_m`` of a cell whose kind (``kind_map`` codes
+    into ``names``) is one of ``kinds``, itself included."""
+    held = np.isin(kind_map, [i for i, name in enumerate(names) if name in kinds])
+    if not held.any() or held.all():
+        return held
+    return ndimage.distance_transform_edt(~held) * resolution <= reach_m
 
 
 def label_balance(

@@ -16,9 +16,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy import ndimage
 
-from mtrmap.data.dataset import Dataset
+from mtrmap.data.dataset import Dataset, cells_near_kinds
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.robot import RobotSpec
@@ -115,16 +114,9 @@ def near_kinds(
     out = np.zeros(len(cols["tile_index"]), bool)
     for tile in np.unique(cols["tile_index"]).tolist():
         emap, kind_map, names = ds.tile(tile)
-        codes = [i for i, name in enumerate(names) if name in kinds]
-        if not codes:
-            continue
-        held_out = np.isin(kind_map, codes)
+        near = cells_near_kinds(kind_map, names, kinds, reach_m, emap.resolution)
         sel = cols["tile_index"] == tile
-        if held_out.all():
-            out[sel] = True
-            continue
-        distance_m = ndimage.distance_transform_edt(~held_out) * emap.resolution
-        out[sel] = distance_m[cols["row"][sel], cols["col"][sel]] <= reach_m
+        out[sel] = near[cols["row"][sel], cols["col"][sel]]
     return out
 
 

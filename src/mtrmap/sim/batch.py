@@ -22,7 +22,6 @@ import numpy as np
 from tqdm import tqdm
 
 from mtrmap import __version__
-from mtrmap.config import to_dict
 from mtrmap.data.dataset import (
     DATASET_FORMAT,
     MANIFEST,
@@ -43,7 +42,7 @@ from mtrmap.fsutil import (
 from mtrmap.io import load_elevation
 from mtrmap.sim.plan import assign_splits, samples_per_tile
 from mtrmap.sim.ray_backend import run_on_ray
-from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, run_shard
+from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, plan_record, run_shard
 from mtrmap.terrain.tile import UNREADABLE_NPZ
 from mtrmap.workers import resolve_workers, worker_pool
 
@@ -95,7 +94,7 @@ def _read_terrain_file(path: Path):
 def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     """Create or re-open ``out``: copy tiles, record the plan, list every shard."""
     plan_text = json.dumps(
-        {"format": DATASET_FORMAT, "config": to_dict(cfg)}, indent=2, sort_keys=True
+        {"format": DATASET_FORMAT, "config": plan_record(cfg)}, indent=2, sort_keys=True
     )
     plan_path = out / PLAN
     resuming = plan_path.is_file()
@@ -285,7 +284,7 @@ def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict
         "format": DATASET_FORMAT,
         "mtrmap_version": __version__,
         "seed": cfg.seed,
-        "config": to_dict(cfg),
+        "config": plan_record(cfg),
         "counts": {k: dict(v) for k, v in counts.items()},
         "tiles": [tiles[i] for i in sorted(tiles)],
         "shards": shards,

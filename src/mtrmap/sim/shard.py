@@ -6,16 +6,42 @@ index, config), so it gives the same bytes on any worker (a local process or a R
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from mtrmap.data.dataset import load_dataset_tile, write_table
+from mtrmap.config import require, to_dict
+from mtrmap.data.dataset import cells_near_kinds, load_dataset_tile, write_table
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.plan import PlanConfig, tile_plan
 from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
+
+
+@dataclass(frozen=True)
+class StepRefinement:
+    """A finer integration step for the samples near some terrain kinds, whose sharp edges ask
+    more of the integrator (``benchmarks/sim_fidelity.py --per-kind``; README, Simulation).
+
+    Attributes:
+        kinds: terrain kind names (as in the tiles' kind maps); empty = no refinement.
+        timestep_s: the integration step of those samples.
+        reach_m: a sample is refined when a cell of one of ``kinds`` lies within this distance
+            of its cell. The robot's footprint, from its start (centre half a length behind
+            the cell) to the end of the 0.24 m drive, stays within 1.13 m of the cell (Hunter
+            SE), so 1.2 m covers every cell a refined kind's edge could touch it on.
+    """
+
+    kinds: tuple[str, ...] = ()
+    timestep_s: float = 0.002
+    reach_m: float = 1.2
+
+    def __post_init__(self) -> None:
+        require(self, timestep_s="(0, 0.02]", reach_m="[0, inf)")
+        from mtrmap.terrain import check_kind_names  # the registry, not needed to simulate
+
+        check_kind_names(self.kinds, "refine.kinds")
 
 
 @dataclass(frozen=True)
@@ -26,6 +52,16 @@ class SimulateConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     labels: LabelThresholds = field(default_factory=LabelThresholds)
     seed: int = 0
+    refine: StepRefinement = field(default_factory=StepRefinement)
+
+
+def plan_record(cfg: SimulateConfig) -> dict:
+    """The config as plan.json and the manifest record it: without ``refine`` when it refines
+    nothing, so datasets made before it existed still resume and keep their checksums."""
+    record = to_dict(cfg)
+    if not cfg.refine.kinds:
+        del record["refine"]
+    return record
 
 
 @dataclass(frozen=True)
@@ -49,29 +85,52 @@ class ShardJob:
         return self.root / "shards" / self.file
 
 
-# One terrain model per worker at a time, reused by the shards of the same tile. The key holds
-# the tile file (path, size, mtime) and the simulation config, not just the tile index: a
-# process that simulates two datasets (in-process runs, benchmarks, tests) must never reuse the
-# first one's terrain or physics for the second.
-_WORKER_CACHE: dict[tuple, tuple[Rollout, np.ndarray, tuple[str, ...]]] = {}
+@dataclass
+class _TileSimulation:
+    """One tile's terrain models: at the dataset's step, and at the refined step for the
+    cells ``refined`` (None when nothing is refined)."""
+
+    rollout: Rollout
+    fine: Rollout | None
+    refined: np.ndarray | None  # (H, W) bool
+    kinds: np.ndarray
+    names: tuple[str, ...]
+
+    def rollout_at(self, row: int, col: int) -> Rollout:
+        return self.fine if self.fine is not None and self.refined[row, col] else self.rollout
 
 
-def _rollout_for(job: ShardJob):
+# One tile's terrain models per worker at a time, reused by the shards of the same tile. The
+# key holds the tile file (path, size, mtime) and the simulation config, not just the tile
+# index: a process that simulates two datasets (in-process runs, benchmarks, tests) must never
+# reuse the first one's terrain or physics for the second.
+_WORKER_CACHE: dict[tuple, _TileSimulation] = {}
+
+
+def _simulation_for(job: ShardJob) -> _TileSimulation:
     path = job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
     stat = path.stat()
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, repr(job.cfg.sim))
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, repr((job.cfg.sim, job.cfg.refine)))
     if key not in _WORKER_CACHE:
         _WORKER_CACHE.clear()
         emap, kinds, names = load_dataset_tile(path)
-        _WORKER_CACHE[key] = (Rollout(emap, job.cfg.sim), kinds, names)
+        fine = refined = None
+        refine = job.cfg.refine
+        if refine.kinds:
+            refined = cells_near_kinds(kinds, names, refine.kinds, refine.reach_m, emap.resolution)
+        if refined is not None and refined.any():
+            physics = replace(job.cfg.sim.physics, timestep_s=refine.timestep_s)
+            fine = Rollout(emap, replace(job.cfg.sim, physics=physics))
+        coarse = Rollout(emap, job.cfg.sim)
+        _WORKER_CACHE[key] = _TileSimulation(coarse, fine, refined, kinds, names)
     return _WORKER_CACHE[key]
 
 
 def run_shard(job: ShardJob) -> dict:
     """Simulate one shard, write its Parquet file, return its label counts."""
-    rollout, kinds, names = _rollout_for(job)
+    tile = _simulation_for(job)
     plan = tile_plan(
-        rollout.raw_elevation,
+        tile.rollout.raw_elevation,
         job.split,
         job.count,
         job.cfg.seed,
@@ -80,10 +139,12 @@ def run_shard(job: ShardJob) -> dict:
     )
     cols = {k: v[job.start : job.stop] for k, v in plan.items()}
     outcomes = [
-        rollout.run(x, y, h)
-        for x, y, h in zip(cols["x"], cols["y"], cols["heading_rad"], strict=True)
+        tile.rollout_at(r, c).run(x, y, h)
+        for r, c, x, y, h in zip(
+            cols["row"], cols["col"], cols["x"], cols["y"], cols["heading_rad"], strict=True
+        )
     ]
-    table = _table(job, cols, outcomes, kinds, names)
+    table = _table(job, cols, outcomes, tile.kinds, tile.names)
     write_table(job.path, table)
     return {"file": job.file, "counts": label_counts(table["label"])}
 
