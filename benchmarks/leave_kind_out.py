@@ -90,11 +90,8 @@ def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
     recipe for ``args.epochs`` epochs, with ``args.token_patch`` and ``args.patch_cells``
     (0 = the release preset's)."""
     base = from_dict(TeacherConfig, stage("release", "teacher"), where="release preset")
-    model = base.model
-    if args.token_patch:
-        model = replace(model, token_patch=args.token_patch)
-    if args.patch_cells:
-        model = replace(model, patch_cells=args.patch_cells)
+    changes = {"token_patch": args.token_patch, "patch_cells": args.patch_cells}
+    model = replace(base.model, **{k: v for k, v in changes.items() if v})  # both at once
     train = replace(base.train, epochs=args.epochs)
     train_teacher(args.data, out, replace(base, model=model, train=train, exclude_kinds=exclude))
     return out / "best"
