@@ -97,8 +97,9 @@ def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
     return out / "best"
 
 
-def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path):
-    """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold."""
+def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path, student: dict):
+    """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold;
+    ``student``: {kind column, P} of the all-kinds student on every val + test sample, or {}."""
     print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
     teacher = train_fold(args, args.out / fold / "teacher", kinds)
     samples = held_out_samples(ds, kinds)
@@ -111,9 +112,8 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Pa
         "teacher_all_kinds": teacher_outputs(reference, samples, robot, "cpu")[0],
         "geometric_all_kinds": geometric_outputs(fit_baseline(args.data), samples, robot),
     }
-    if args.student:
-        mapper = MTrMapper.from_checkpoint(args.student, backend="torch")
-        outputs["student_all_kinds"] = mapped_outputs(mapper, samples)
+    if student:  # the same rows, in the same order, as held_out_samples keeps
+        outputs["student_all_kinds"] = student["p"][np.isin(student["kind"], kinds)]
     scores = {name: per_kind(prob, samples) for name, prob in outputs.items()}
     return scores, outputs, samples.traversable
 
@@ -173,7 +173,12 @@ def main() -> None:
     tokens, cells = args.token_patch or "preset", args.patch_cells or "preset"
     print(f"teacher: token patch {tokens}, patch cells {cells}", flush=True)
     reference = train_fold(args, args.out / REFERENCE / "teacher", ())
-    runs = {f: run_fold(args, ds, f, FAMILIES[f], reference) for f in folds}
+    student = {}
+    if args.student:  # every tile mapped once, for all folds
+        every = held_out_samples(ds, tuple(k for f in FAMILIES.values() for k in f))
+        mapper = MTrMapper.from_checkpoint(args.student, backend="torch")
+        student = {"kind": every.cols["kind"], "p": mapped_outputs(mapper, every)}
+    runs = {f: run_fold(args, ds, f, FAMILIES[f], reference, student) for f in folds}
     results = {f: scores for f, (scores, _, _) in runs.items()}
     models = list(next(iter(results.values())))
     print(format_table(results, models))

@@ -119,17 +119,13 @@ def policy_cost(model: Path, repeats: int) -> dict:
     def crop(heights):  # the 20 m map the mask model reads: the wide map less 22 cells a side
         return ElevationMap.from_array(heights[22:-22, 22:-22], 0.04)
 
-    runs = {  # (mapper, map) per name
-        "complete": {
-            "clean_model": (clean, crop(wide)),
-            "clean_model_same_output": (clean, ElevationMap.from_array(wide, 0.04)),
-            "mask_model_and_policy": (masked, crop(wide)),
-        },
-        "lidar_rows": {
-            "clean_model": (clean, crop(gappy_wide)),
-            "clean_model_same_output": (clean, ElevationMap.from_array(gappy_wide, 0.04)),
-            "mask_model_and_policy": (masked, crop(gappy_wide)),
-        },
+    runs = {  # (mapper, map) per label, per map
+        name: {
+            "clean_model": (clean, crop(heights)),
+            "clean_model_same_output": (clean, ElevationMap.from_array(heights, 0.04)),
+            "mask_model_and_policy": (masked, crop(heights)),
+        }
+        for name, heights in (("complete", wide), ("lidar_rows", gappy_wide))
     }
     out = {"threads": torch.get_num_threads(), "repeats": repeats, "interleaved": True}
     for name, pairs in runs.items():
