@@ -3,6 +3,8 @@ distillation on lidar maps."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -37,6 +39,40 @@ def test_masked_encoding_zeroes_what_touches_unknown_and_adds_the_mask():
     assert enc[0, 0, 9, 8] == 0  # its west neighbour's east difference (k = 0)
     assert enc[0, 4, 9, 8] != 0  # ... but not that cell's west difference
     assert enc[0, 8, 9, 8] == 1
+
+
+def test_clipped_encoding_reads_every_taller_jump_as_one_of_the_limit():
+    h = torch.zeros(1, 9, 9)
+    h[0, :, 5:] = 1.0  # a 1 m wall east of column 4
+    low = h.clone() * 0.5
+    for cls in (GradientEncoding, MaskedGradientEncoding):
+        clipped = cls(0.01, 0.05, clip_m=0.5)
+        assert torch.equal(clipped(h), clipped(low))  # 1 m reads as 0.5 m
+        assert torch.equal(cls(0.01, 0.05)(h), cls(0.01, 0.05, clip_m=2.0)(h))  # below the limit
+        assert not torch.equal(cls(0.01, 0.05)(h), clipped(h))
+    h[0, 4, 4] = float("nan")  # unknown cells still read as the mean, after the clip too
+    enc = MaskedGradientEncoding(0.01, 0.05, clip_m=0.5)(h)
+    plain = MaskedGradientEncoding(0.01, 0.05)(h * 0.5)
+    assert torch.isfinite(enc).all() and torch.equal(enc, plain)
+    assert bool((enc[0, :8, 3, 3] == 0).all()) and enc[0, 8, 3, 3] == 0
+
+
+def test_clipped_masked_student_exports_to_onnx_with_unknown_cells(tmp_path, rng):
+    pytest.importorskip("onnxruntime")
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(MASKED, grad_clip_m=0.5)
+    meta = {"kind": "student", "model": to_dict(cfg), "resolution": 0.04}
+    meta["robot"] = to_dict(RobotSpec())
+    save_checkpoint(tmp_path / "student", MultiTCNN(cfg), meta)
+    heights = _terrain(rng).heights.copy()
+    heights[40:80, 60:] += 1.2  # a wall taller than the limit
+    heights[rng.random(heights.shape) < 0.2] = np.nan
+    emap = ElevationMap.from_array(heights, 0.04)
+    ref = MTrMapper.from_checkpoint(tmp_path / "student", backend="torch", precision="fp32")
+    onnx = MTrMapper.from_checkpoint(tmp_path / "student", backend="onnx")
+    a, b = ref(emap).trav, onnx(emap).trav
+    assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isfinite(a).any()
+    assert np.nanmax(np.abs(a - b)) < 1e-4
 
 
 def test_observed_fraction_equals_the_rasterised_footprint_sum(rng):

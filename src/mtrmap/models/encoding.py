@@ -3,6 +3,10 @@
 For a (B, H, W) height patch, channel k of the (B, 8, H-2, W-2) output is
 ``(h(cell + step_k) - h(cell) - mu) / sigma`` with step_k the neighbour in direction k
 (k * 45 deg counter-clockwise from +col), so the encoding is invariant to the absolute height.
+
+``clip_m`` > 0 first limits every difference to [-clip_m, clip_m]: a one-cell jump beyond what
+the robot could climb or drive off reads as a wall or a cliff of that height, whatever it is
+(MultiTCNNConfig.grad_clip_m says why that helps the student).
 """
 
 from __future__ import annotations
@@ -35,16 +39,21 @@ class GradientEncoding(nn.Module):
     Always in fp32, even under bf16 autocast: heights need more than bf16's 8 mantissa bits.
     """
 
-    def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M):
+    def __init__(self, mu_m: float = 0.0, sigma_m: float = DEFAULT_SIGMA_M, clip_m: float = 0.0):
         super().__init__()
         self.register_buffer("mu", torch.tensor(float(mu_m)))
         self.register_buffer("sigma", torch.tensor(float(sigma_m)))
+        self.clip_m = float(clip_m)  # not a buffer: checkpoints without it load unchanged
+        self.mu_m = float(mu_m)
+
+    def _clip(self, d: torch.Tensor) -> torch.Tensor:
+        return d.clamp_(-self.clip_m, self.clip_m) if self.clip_m > 0 else d
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
             # in place: a fresh (B, 8, H, W) tensor per step costs more than the arithmetic
-            return differences(h.float()).sub_(self.mu).div_(self.sigma)
+            return self._clip(differences(h.float())).sub_(self.mu).div_(self.sigma)
 
 
 class MaskedGradientEncoding(GradientEncoding):
@@ -62,8 +71,9 @@ class MaskedGradientEncoding(GradientEncoding):
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
             h = h.float()
-            diffs = differences(h).sub_(self.mu).div_(self.sigma)  # NaN where a cell is unknown
-            diffs = torch.nan_to_num_(diffs, nan=0.0)
+            # unknown -> mu, so 0 once normalised; before the clip, as ONNX's Clip drops NaN
+            diffs = torch.nan_to_num_(differences(h), nan=self.mu_m)
+            diffs = self._clip(diffs).sub_(self.mu).div_(self.sigma)
             rows, cols = h.shape[-2:]
             known = (~torch.isnan(h[..., 1 : rows - 1, 1 : cols - 1])).float()
             return torch.cat([diffs, known], dim=1)

@@ -44,6 +44,15 @@ class MultiTCNNConfig:
         groups: groups of every hidden 3x3 conv after the stem; > 1 adds a 1x1 conv after
             each to mix the groups (``groups == width``: depthwise separable).
         grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
+        grad_clip_m: > 0 limits every neighbour difference to +-grad_clip_m before it is
+            normalised (0: no limit, the paper's encoding). Nothing of the robot is higher
+            than 0.68 m, so a one-cell jump taller than that meets the same body. Driven
+            probes (``benchmarks/sim_limits.py --jumps``): from 0.8 to 1.0, 1.5 and 2.0 m,
+            3-7 of 153 labels still change per height, as many as from 0.6 to 0.8 m, with
+            nothing more of the robot touching the wall: integration noise. Unclipped, a
+            1 m wall is an input 16 sigma out that the student meets in few crops, and it
+            loses 1 m high raised paths that the teacher gets right (README, "Raised
+            paths").
         mask_input: read NaN heights as unknown: the encoding zeroes every difference that
             touches an unknown cell and adds the known mask as a 9th channel
             (:class:`~mtrmap.models.encoding.MaskedGradientEncoding`), so the student maps
@@ -62,6 +71,7 @@ class MultiTCNNConfig:
     groups: int = 1
     grad_mu_m: float = 0.0
     grad_sigma_m: float = DEFAULT_SIGMA_M
+    grad_clip_m: float = 0.0
     mask_input: bool = False
     symmetric: bool = False
 
@@ -74,6 +84,8 @@ class MultiTCNNConfig:
             raise MtrmapError(
                 f"MultiTCNN groups must divide width ({self.width}), got {self.groups}"
             )
+        if self.grad_clip_m < 0:
+            raise MtrmapError(f"MultiTCNN grad_clip_m must be >= 0 (0 = no limit), got {self}")
         if self.symmetric and (self.width % 8 or self.groups != 1):
             raise MtrmapError(
                 f"a symmetric MultiTCNN needs a width that is a multiple of 8 and groups 1, "
@@ -142,7 +154,7 @@ class MultiTCNN(nn.Module):
         self.cfg = cfg
         w, g, sym = cfg.width, cfg.groups, cfg.symmetric
         encoding = MaskedGradientEncoding if cfg.mask_input else GradientEncoding
-        self.encode = encoding(cfg.grad_mu_m, cfg.grad_sigma_m)
+        self.encode = encoding(cfg.grad_mu_m, cfg.grad_sigma_m, cfg.grad_clip_m)
         # with ``symmetric`` the encoding's 8 differences follow the directions, the known mask
         # stays, hidden channels are width / 8 regular fields and the logits follow k
         fields = ("regular",) * (w // 8)

@@ -7,11 +7,19 @@
 # CPUs"): stem, one residual block and a dilated head (3, 5, 10), with the unknown-mask input
 # and privileged distillation on simulated lidar maps (README, "Maps as robots see them").
 terrain:
-  count: 56
+  count: 64
   tile:
     kinds: []
     kind_weights: {narrow_path: 2.0, beams: 1.5, planks: 1.5, steep_slope: 1.5}
-simulate: {plan: {samples: 160000}}
+# Simulation at 4 ms, and 2 ms within reach of the five kinds whose sharp edges need it, so that
+# every kind's labels agree with a quarter of its step on >= 97 % of samples (README,
+# Simulation; benchmarks/sim_fidelity.py --per-kind).
+simulate:
+  plan: {samples: 300000}
+  sim: {physics: {timestep_s: 0.004}}
+  refine:
+    kinds: [stepping_stones, rings, crossings, tilted_plates, rough_stairs]
+    timestep_s: 0.002
 teacher:
   model: {token_patch: 5}
   train: {epochs: 8, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
