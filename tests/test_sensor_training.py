@@ -59,17 +59,15 @@ def test_clipped_encoding_reads_every_taller_jump_as_one_of_the_limit():
 
 def test_clipped_masked_student_exports_to_onnx_with_unknown_cells(tmp_path, rng):
     pytest.importorskip("onnxruntime")
-    torch.manual_seed(0)
-    cfg = dataclasses.replace(MASKED, grad_clip_m=0.5)
-    meta = {"kind": "student", "model": to_dict(cfg), "resolution": 0.04}
-    meta["robot"] = to_dict(RobotSpec())
-    save_checkpoint(tmp_path / "student", MultiTCNN(cfg), meta)
+    student = _student_checkpoint(
+        tmp_path / "student", dataclasses.replace(MASKED, grad_clip_m=0.5)
+    )
     heights = _terrain(rng).heights.copy()
     heights[40:80, 60:] += 1.2  # a wall taller than the limit
     heights[rng.random(heights.shape) < 0.2] = np.nan
     emap = ElevationMap.from_array(heights, 0.04)
-    ref = MTrMapper.from_checkpoint(tmp_path / "student", backend="torch", precision="fp32")
-    onnx = MTrMapper.from_checkpoint(tmp_path / "student", backend="onnx")
+    ref = MTrMapper.from_checkpoint(student, backend="torch", precision="fp32")
+    onnx = MTrMapper.from_checkpoint(student, backend="onnx")
     a, b = ref(emap).trav, onnx(emap).trav
     assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isfinite(a).any()
     assert np.nanmax(np.abs(a - b)) < 1e-4
@@ -92,19 +90,22 @@ def test_observed_fraction_equals_the_rasterised_footprint_sum(rng):
     assert all(dr + dc <= 1 for dr, dc in footprint_offsets(res, length, width, 1))
 
 
-@pytest.fixture(scope="module")
-def masked_student(tmp_path_factory):
+def _student_checkpoint(path, cfg: MultiTCNNConfig):
+    """A random-weight (seed 0) student checkpoint of ``cfg`` at ``path``."""
     torch.manual_seed(0)
-    model = MultiTCNN(MASKED)
-    path = tmp_path_factory.mktemp("masked") / "student"
     meta = {
         "kind": "student",
-        "model": to_dict(MASKED),
+        "model": to_dict(cfg),
         "resolution": 0.04,
         "robot": to_dict(RobotSpec()),
     }
-    save_checkpoint(path, model, meta)
+    save_checkpoint(path, MultiTCNN(cfg), meta)
     return path
+
+
+@pytest.fixture(scope="module")
+def masked_student(tmp_path_factory):
+    return _student_checkpoint(tmp_path_factory.mktemp("masked") / "student", MASKED)
 
 
 def _terrain(rng, shape=(120, 150)):
