@@ -1,11 +1,13 @@
 """Batch simulation: deterministic, worker-independent, resumable after a kill, clear errors."""
 
+import importlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -267,3 +269,26 @@ def test_step_refinement_simulates_samples_near_the_refined_kinds_at_the_fine_st
     assert "refine" not in plan_record(base) and plan_record(mixed)["refine"]["kinds"] == ["step"]
     with pytest.raises(MtrmapError, match="refine.kinds.*'lava'"):
         StepRefinement(kinds=("lava",))
+
+
+def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path):
+    """benchmarks/relabel.py: the test split simulated again holds the same poses; at the same
+    step its labels are the same bytes' labels, and every tile stays readable."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    relabel = importlib.import_module("relabel")
+    data = simulate_dataset(tiles, tmp_path / "orig", config(), workers=2)
+    step = config().sim.physics.timestep_s
+    n, _ = relabel.relabel(data, tmp_path / "same", "test", step, workers=1)
+    original, again = Dataset(data), Dataset(tmp_path / "same")
+    assert n == len(original.samples("test")["label"])
+    np.testing.assert_array_equal(again.samples("test")["label"], original.samples("test")["label"])
+    with pytest.raises(MtrmapError, match="no samples in split 'train'"):
+        again.samples("train")
+    for record in original.tiles:  # a sample's tile_index still finds its tile
+        np.testing.assert_array_equal(
+            again.tile(record.index)[0].heights, original.tile(record.index)[0].heights
+        )
+    relabel.relabel(data, tmp_path / "fine", "test", step / 4, workers=2)
+    report = relabel.agreement(data, tmp_path / "fine", "test")  # raises if the poses moved
+    assert report.startswith(f"label agreement on {n} samples")
+    again.verify()

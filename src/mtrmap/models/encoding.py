@@ -44,7 +44,6 @@ class GradientEncoding(nn.Module):
         self.register_buffer("mu", torch.tensor(float(mu_m)))
         self.register_buffer("sigma", torch.tensor(float(sigma_m)))
         self.clip_m = float(clip_m)  # not a buffer: checkpoints without it load unchanged
-        self.mu_m = float(mu_m)
 
     def _clip(self, d: torch.Tensor) -> torch.Tensor:
         return d.clamp_(-self.clip_m, self.clip_m) if self.clip_m > 0 else d
@@ -71,9 +70,10 @@ class MaskedGradientEncoding(GradientEncoding):
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
             h = h.float()
-            # unknown -> mu, so 0 once normalised; before the clip, as ONNX's Clip drops NaN
-            diffs = torch.nan_to_num_(differences(h), nan=self.mu_m)
-            diffs = self._clip(diffs).sub_(self.mu).div_(self.sigma)
+            # unknown -> 0, the normalised mean (clamp keeps NaN, in PyTorch and in ONNX
+            # Runtime's Clip alike, so the NaN are replaced last)
+            diffs = self._clip(differences(h)).sub_(self.mu).div_(self.sigma)
+            diffs = torch.nan_to_num_(diffs, nan=0.0)
             rows, cols = h.shape[-2:]
             known = (~torch.isnan(h[..., 1 : rows - 1, 1 : cols - 1])).float()
             return torch.cat([diffs, known], dim=1)
