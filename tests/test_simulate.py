@@ -292,3 +292,18 @@ def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path):
     report = relabel.agreement(data, tmp_path / "fine", "test")  # raises if the poses moved
     assert report.startswith(f"label agreement on {n} samples")
     again.verify()
+
+
+def test_label_noise_without_a_move_drives_every_label_again(tiles, tmp_path):
+    """benchmarks/label_noise.py: with no shift and no turn the samples are driven again to
+    the labels they have (deterministic physics, the dataset's own config), so a change
+    under a move is the move's."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    noise = importlib.import_module("label_noise")
+    data = simulate_dataset(tiles, tmp_path / "d", config(), workers=2)
+    valid = int((Dataset(data).samples("test")["label"] >= 0).sum())
+    label, again, kinds = noise.jittered_labels(data, "test", 1000, 0.0, 0.0, workers=2)
+    assert len(label) == len(kinds) == valid > 0  # all of them, when fewer than asked
+    np.testing.assert_array_equal(again, label)
+    moved = noise.jittered_labels(data, "test", 1000, 0.02, np.radians(3), workers=1)[1]
+    assert moved.shape == label.shape and set(np.unique(moved)) <= {-1, 0, 1}
