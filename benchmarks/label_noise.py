@@ -3,20 +3,21 @@
     python benchmarks/label_noise.py --data runs/v04rel/data --split test [--samples 4000]
         [--shift-cm 1] [--turn-deg 1] [--workers 0]
 
-Each of ``--samples`` samples of the split (drawn with seed 0) is simulated again with the
-dataset's own physics (its step and refinement), from its pose shifted by up to ``--shift-cm``
-along x and y and turned by up to ``--turn-deg`` (uniform, seeded). A 4 cm elevation map cannot
-tell such poses apart, so where the label changes, no model of the map can be right on both:
-the agreement is a ceiling on what any model (teacher, student, baseline) can score against
-these labels. Prints agreement and the balanced agreement per terrain type, with the machine.
-"""
+Each of ``--samples`` valid samples of the split (drawn with seed 0) is simulated again with
+the dataset's own physics (its step and refinement), from its pose shifted by up to
+``--shift-cm`` along x and y and turned by up to ``--turn-deg`` (uniform, seeded). A 4 cm
+elevation map cannot tell such poses apart, and a robot is never exactly at a cell centre, so
+a label that changes under the move is a knife edge: right or wrong by luck, for any model of
+the map. The share that repeats says how much of a model's error such labels can explain
+(not a ceiling: the scored samples themselves are deterministic). Prints the share and the
+balanced share per terrain type, with the machine."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,44 +26,54 @@ from tqdm import tqdm
 
 from mtrmap.config import from_dict
 from mtrmap.data import Dataset
-from mtrmap.data.dataset import PLAN, cells_near_kinds
+from mtrmap.data.dataset import PLAN
 from mtrmap.labels import label_arrays
-from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
-from mtrmap.sim.shard import SimulateConfig
+from mtrmap.sim.rollout import OUTCOME_FIELDS
+from mtrmap.sim.shard import SimulateConfig, tile_simulation
 from mtrmap.workers import resolve_workers, worker_pool
 
 
-def _tile_job(args) -> tuple[int, dict]:
-    """Outcomes of one tile's jittered samples: (tile index, columns of OUTCOME_FIELDS)."""
-    data, tile, cfg, rows, cols, xs, ys, headings = args
-    emap, kinds, names = Dataset(data).tile(tile)
-    coarse = Rollout(emap, cfg.sim)
-    fine, refined = None, None
-    if cfg.refine.kinds:
-        refined = cells_near_kinds(
-            kinds, names, cfg.refine.kinds, cfg.refine.reach_m, emap.resolution
-        )
-        if refined.any():
-            physics = replace(cfg.sim.physics, timestep_s=cfg.refine.timestep_s)
-            fine = Rollout(emap, replace(cfg.sim, physics=physics))
-    outcomes = []
-    for r, c, x, y, h in zip(rows, cols, xs, ys, headings, strict=True):
-        rollout = fine if fine is not None and refined[r, c] else coarse
-        outcomes.append(rollout.run(x, y, h))
-    return tile, {k: [getattr(o, k) for o in outcomes] for k in OUTCOME_FIELDS}
+@dataclass(frozen=True)
+class MovedSamples:
+    """The moved poses of one tile's samples: (n,) cell rows and columns, world x, y (m) and
+    headings (rad)."""
+
+    data: Path
+    tile: int
+    cfg: SimulateConfig
+    rows: np.ndarray
+    cols: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
 
 
-def _results(jobs: list, workers: int):
-    """_tile_job of every job, in order, in this process or in ``workers`` processes."""
+def _drive(job: MovedSamples) -> dict[str, list]:
+    """Outcomes (columns of OUTCOME_FIELDS) of driving ``job``'s poses, each cell with the
+    rollout the dataset would simulate it with."""
+    record = Dataset(job.data).tiles[job.tile]
+    sim = tile_simulation(record.path, job.cfg)
+    outcomes = [
+        sim.rollout_at(r, c).run(x, y, h)
+        for r, c, x, y, h in zip(job.rows, job.cols, job.x, job.y, job.heading, strict=True)
+    ]
+    return {k: [getattr(o, k) for o in outcomes] for k in OUTCOME_FIELDS}
+
+
+def _results(jobs: list[MovedSamples], workers: int):
+    """_drive of every job, in order, in this process or in ``workers`` processes."""
     if workers == 1:
-        yield from map(_tile_job, jobs)
+        yield from map(_drive, jobs)
         return
     with worker_pool(workers) as pool:
-        yield from pool.map(_tile_job, jobs)
+        yield from pool.map(_drive, jobs)
 
 
-def jittered_labels(data: Path, split: str, n: int, shift_m: float, turn_rad: float, workers):
-    """(original labels, jittered labels, kinds) of ``n`` samples of ``split``."""
+def jittered_labels(
+    data: Path, split: str, n: int, shift_m: float, turn_rad: float, workers: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n,) int8 labels, (n,) int8 labels after the move (-1 = invalid) and (n,) terrain kinds
+    of ``n`` valid samples of ``split`` (all of them when it has fewer)."""
     ds = Dataset(data)
     cfg = from_dict(SimulateConfig, json.loads((data / PLAN).read_text())["config"])
     s = ds.samples(split)
@@ -72,27 +83,25 @@ def jittered_labels(data: Path, split: str, n: int, shift_m: float, turn_rad: fl
     cols = {k: np.asarray(v)[pick] for k, v in s.items()}
     dx, dy = rng.uniform(-shift_m, shift_m, (2, pick.size))
     dh = rng.uniform(-turn_rad, turn_rad, pick.size)
-    jobs = []
-    for tile in np.unique(cols["tile_index"]).tolist():
-        m = cols["tile_index"] == tile
-        jobs.append(
-            (data, tile, cfg, cols["row"][m], cols["col"][m], cols["x"][m] + dx[m],
-             cols["y"][m] + dy[m], cols["heading_rad"][m] + dh[m])
-        )  # fmt: skip
-    outcomes = {}
-    with tqdm(total=pick.size, unit="sample") as bar:
-        for (tile, out), job in zip(_results(jobs, workers), jobs, strict=True):
-            outcomes[tile] = out
-            bar.update(len(job[3]))
-    order = np.argsort(cols["tile_index"], kind="stable")  # jobs went tile by tile
-    merged = {k: np.concatenate([np.asarray(outcomes[t][k]) for t in sorted(outcomes)])
-              for k in OUTCOME_FIELDS if k != "reason"}  # fmt: skip
+    tiles = np.unique(cols["tile_index"]).tolist()
+    where = [np.nonzero(cols["tile_index"] == t)[0] for t in tiles]
+    jobs = [
+        MovedSamples(data, t, cfg, cols["row"][i], cols["col"][i], cols["x"][i] + dx[i],
+                     cols["y"][i] + dy[i], cols["heading_rad"][i] + dh[i])
+        for t, i in zip(tiles, where, strict=True)
+    ]  # fmt: skip
     again = np.empty(pick.size, np.int8)
-    again[order] = label_arrays(merged, cfg.labels)
+    with tqdm(total=pick.size, unit="sample") as bar:
+        for i, out in zip(where, _results(jobs, workers), strict=True):
+            fields = {k: np.asarray(v) for k, v in out.items() if k != "reason"}
+            again[i] = label_arrays(fields, cfg.labels)
+            bar.update(len(i))
     return cols["label"], again, np.asarray(cols["kind"])
 
 
 def report(label: np.ndarray, again: np.ndarray, kinds: np.ndarray) -> str:
+    """The share of (n,) ``label`` that (n,) ``again`` repeats, overall and per terrain kind
+    (samples invalid after the move left out)."""
     ok = again >= 0
     lines = [
         f"{ok.sum()} samples driven again ({int((~ok).sum())} invalid after the move): "
@@ -101,6 +110,9 @@ def report(label: np.ndarray, again: np.ndarray, kinds: np.ndarray) -> str:
     ]
     for kind in sorted(set(kinds)):
         m = ok & (kinds == kind)
+        if not m.any():
+            lines.append(f"  {kind:<20} {0:6d}  (every sample invalid after the move)")
+            continue
         lines.append(
             f"  {kind:<20} {m.sum():6d}  same {np.mean(label[m] == again[m]):.1%}  "
             f"balanced {balanced(label[m], again[m]):.1%}  traversable {np.mean(label[m] == 1):.0%}"

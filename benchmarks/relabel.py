@@ -1,12 +1,14 @@
-"""Relabel one split of a dataset with other physics: same samples, finer integration step.
+"""Relabel one split of a dataset with other physics: the same samples at another step.
 
     python benchmarks/relabel.py --data runs/release/data --split test --timestep 0.004 \\
         --out runs/release_test_4ms [--workers 0]
 
 A shard's samples depend only on (seed, tile index, split, plan), not on the physics, so the
 split's shards simulated again with ``--timestep`` hold the same poses at the same cells with
-labels from the other step. The result is a dataset of that split only (its manifest counts
-nothing else), which ``mtrmap evaluate --data OUT --split SPLIT`` scores like the original.
+labels from the other step. Only the dataset's step is replaced: samples the dataset refines
+(``refine``: near the kinds it names) keep its refined step. The result is a dataset of that
+split's samples only (its manifest lists every tile, counts nothing else), which ``mtrmap
+evaluate --data OUT --split SPLIT`` scores like the original.
 Prints the label agreement with the original, overall and per terrain type, and the machine.
 
 Why: a test split simulated at 8 ms (v0.2's) carries the labels that step gets wrong near
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,12 +32,12 @@ from tqdm import tqdm
 
 from mtrmap.config import from_dict
 from mtrmap.data import Dataset
-from mtrmap.data.dataset import MANIFEST, PLAN, sha256_file
+from mtrmap.data.dataset import PLAN, sha256_file
 from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_write_bytes, folder_lock
-from mtrmap.sim.batch import prepare, write_manifest
-from mtrmap.sim.shard import SimulateConfig, run_shard
-from mtrmap.workers import resolve_workers, worker_pool
+from mtrmap.fsutil import folder_lock
+from mtrmap.sim.batch import execute_shards, prepare, write_manifest
+from mtrmap.sim.shard import SimulateConfig
+from mtrmap.workers import resolve_workers
 
 
 def relabel_config(data: Path, timestep_s: float) -> SimulateConfig:
@@ -48,31 +51,25 @@ def relabel_config(data: Path, timestep_s: float) -> SimulateConfig:
 def relabel(data: Path, out: Path, split: str, timestep_s: float, workers: int):
     """Simulate ``split`` of ``data`` again at ``timestep_s`` into ``out``; returns (samples
     simulated by this call, seconds): a rerun resumes, simulating only the missing shards."""
+    if out.resolve() == data.resolve():
+        raise MtrmapError(f"--out must be a new folder, not the dataset {data} itself")
     cfg = relabel_config(data, timestep_s)
     start = time.perf_counter()
     with folder_lock(out):
-        jobs = [j for j in prepare(out, data / "tiles", cfg) if j.split == split]
+        every = prepare(out, data / "tiles", cfg)
+        jobs = [j for j in every if j.split == split]
         if not jobs:
             raise MtrmapError(f"{data} has no {split} samples")
-        todo = [j for j in jobs if not j.path.is_file()]  # resumes like `mtrmap simulate`
-        with tqdm(total=sum(j.stop - j.start for j in todo), unit="sample") as bar:
-            if workers == 1:
-                results = map(run_shard, todo)
-                for job, _ in zip(todo, results, strict=True):
-                    bar.update(job.stop - job.start)
-            else:
-                with worker_pool(workers) as pool:
-                    for job, _ in zip(todo, pool.map(run_shard, todo), strict=True):
-                        bar.update(job.stop - job.start)
-        manifest = write_manifest(out, jobs, cfg)
-        # every tile stays listed (a sample's tile_index is its position in the list); they
-        # are the original's files, copied by prepare()
-        original = Dataset(data).manifest["tiles"]
-        for t in original:
+        for t in Dataset(data).manifest["tiles"]:  # prepare() copied them: the same files
             if sha256_file(out / "tiles" / t["file"]) != t["sha256"]:
                 raise MtrmapError(f"{out / 'tiles' / t['file']} is not {data}'s tile")
-        manifest["tiles"] = original
-        atomic_write_bytes(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+        todo = [j for j in jobs if not j.path.is_file()]  # resumes like `mtrmap simulate`
+        with tqdm(total=sum(j.stop - j.start for j in todo), unit="sample") as bar:
+            for job, _ in execute_shards(todo, workers):
+                bar.update(job.stop - job.start)
+        # every tile listed (a sample's tile_index is its position in the list), one write
+        write_manifest(out, jobs, cfg, tile_jobs=every)
+        shutil.copyfile(data / "sources.json", out / "sources.json")
     return sum(j.stop - j.start for j in todo), time.perf_counter() - start
 
 

@@ -33,11 +33,11 @@ VARIANTS = {
     "w24-sep (depthwise 3x3 + 1x1)": MultiTCNNConfig(width=24, groups=24),
     "w32-sep (depthwise 3x3 + 1x1)": MultiTCNNConfig(width=32, groups=32),
     "w8-b2-hdc6": MultiTCNNConfig(width=8),
-    "w16-b1-h3510-mask (v0.3, v0.4 release)": MultiTCNNConfig(
-        residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True
+    "w16-mask-clip (v0.4)": MultiTCNNConfig(
+        residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True, grad_clip_m=0.7
     ),
-    "w24-b1-h3510-mask": MultiTCNNConfig(
-        width=24, residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True
+    "w24-mask-clip": MultiTCNNConfig(
+        width=24, residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True, grad_clip_m=0.7
     ),
 }
 

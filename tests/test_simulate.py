@@ -19,6 +19,7 @@ from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.plan import PlanConfig, assign_splits
 from mtrmap.sim.poses import read_poses
+from mtrmap.sim.rollout import Rollout
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 
@@ -271,11 +272,15 @@ def test_step_refinement_simulates_samples_near_the_refined_kinds_at_the_fine_st
         StepRefinement(kinds=("lava",))
 
 
-def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path):
-    """benchmarks/relabel.py: the test split simulated again holds the same poses; at the same
-    step its labels are the same bytes' labels, and every tile stays readable."""
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    relabel = importlib.import_module("relabel")
+def _benchmark(name: str, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "benchmarks"))
+    return importlib.import_module(name)
+
+
+def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path, monkeypatch):
+    """benchmarks/relabel.py: the test split simulated again holds the same poses; at the
+    dataset's own step it has the same labels, and every tile stays readable by its index."""
+    relabel = _benchmark("relabel", monkeypatch)
     data = simulate_dataset(tiles, tmp_path / "orig", config(), workers=2)
     step = config().sim.physics.timestep_s
     n, _ = relabel.relabel(data, tmp_path / "same", "test", step, workers=1)
@@ -284,26 +289,42 @@ def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path):
     np.testing.assert_array_equal(again.samples("test")["label"], original.samples("test")["label"])
     with pytest.raises(MtrmapError, match="no samples in split 'train'"):
         again.samples("train")
-    for record in original.tiles:  # a sample's tile_index still finds its tile
+    assert [t.index for t in again.tiles] == [t.index for t in original.tiles]
+    for record in original.tiles:
         np.testing.assert_array_equal(
             again.tile(record.index)[0].heights, original.tile(record.index)[0].heights
         )
+    again.verify()
     relabel.relabel(data, tmp_path / "fine", "test", step / 4, workers=2)
     report = relabel.agreement(data, tmp_path / "fine", "test")  # raises if the poses moved
     assert report.startswith(f"label agreement on {n} samples")
-    again.verify()
+    with pytest.raises(MtrmapError, match="new folder"):
+        relabel.relabel(data, data, "test", step, workers=1)
 
 
-def test_label_noise_without_a_move_drives_every_label_again(tiles, tmp_path):
-    """benchmarks/label_noise.py: with no shift and no turn the samples are driven again to
-    the labels they have (deterministic physics, the dataset's own config), so a change
-    under a move is the move's."""
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    noise = importlib.import_module("label_noise")
+def test_label_noise_drives_the_moved_poses(tiles, tmp_path, monkeypatch):
+    """benchmarks/label_noise.py: without a move every sample of a two-tile split is driven
+    again to the label it has (deterministic physics, the dataset's own config, results put
+    back in sample order); with one, every pose is moved, and by no more than asked."""
+    noise = _benchmark("label_noise", monkeypatch)
     data = simulate_dataset(tiles, tmp_path / "d", config(), workers=2)
-    valid = int((Dataset(data).samples("test")["label"] >= 0).sum())
-    label, again, kinds = noise.jittered_labels(data, "test", 1000, 0.0, 0.0, workers=2)
-    assert len(label) == len(kinds) == valid > 0  # all of them, when fewer than asked
+    s = Dataset(data).samples("train")
+    assert len(np.unique(s["tile_index"])) == 2
+    label, again, kinds = noise.jittered_labels(data, "train", 10_000, 0.0, 0.0, workers=2)
+    assert len(label) == len(kinds) == int((s["label"] >= 0).sum())  # all, when fewer than asked
     np.testing.assert_array_equal(again, label)
-    moved = noise.jittered_labels(data, "test", 1000, 0.02, np.radians(3), workers=1)[1]
-    assert moved.shape == label.shape and set(np.unique(moved)) <= {-1, 0, 1}
+
+    poses = []
+    run = Rollout.run
+    monkeypatch.setattr(
+        Rollout, "run", lambda self, x, y, h: poses.append((x, y, h)) or run(self, x, y, h)
+    )
+    label, again, _ = noise.jittered_labels(data, "test", 12, 0.02, np.radians(3), workers=1)
+    t = Dataset(data).samples("test")
+    start = {(round(x, 6), round(y, 6)) for x, y in zip(t["x"], t["y"], strict=True)}
+    assert len(poses) == len(label) == 12
+    for x, y, h in poses:
+        near = min(max(abs(x - a), abs(y - b)) for a, b in start)
+        assert 0 < near <= 0.02 + 1e-9  # moved, within the shift, from some sample's cell
+        turn = abs((h + np.pi / 8) % (np.pi / 4) - np.pi / 8)  # from the nearest bin heading
+        assert 0 < turn <= np.radians(3) + 1e-9

@@ -70,10 +70,11 @@ class MaskedGradientEncoding(GradientEncoding):
         h = heights.unsqueeze(1) if heights.dim() == 3 else heights  # (B, 1, H, W)
         with torch.autocast(h.device.type, enabled=False):
             h = h.float()
-            # unknown -> 0, the normalised mean (clamp keeps NaN, in PyTorch and in ONNX
-            # Runtime's Clip alike, so the NaN are replaced last)
-            diffs = self._clip(differences(h)).sub_(self.mu).div_(self.sigma)
-            diffs = torch.nan_to_num_(diffs, nan=0.0)
+            # unknown -> mu, so 0 once normalised; replaced before the clip, as what a Clip
+            # makes of NaN is left open by ONNX (its CPU runtime keeps them; others may not)
+            diffs = differences(h)
+            diffs = diffs.masked_fill_(torch.isnan(diffs), self.mu)
+            diffs = self._clip(diffs).sub_(self.mu).div_(self.sigma)
             rows, cols = h.shape[-2:]
             known = (~torch.isnan(h[..., 1 : rows - 1, 1 : cols - 1])).float()
             return torch.cat([diffs, known], dim=1)

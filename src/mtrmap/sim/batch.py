@@ -224,7 +224,7 @@ def _run(
         smoothing=0.05,
     )
     balance: Counter = Counter()
-    results = _execute(todo, workers, backend, address)
+    results = execute_shards(todo, workers, backend, address)
     with bar, contextlib.closing(results):
         for job, result in results:
             balance.update(result["counts"])
@@ -236,8 +236,11 @@ def _run(
             )
 
 
-def _execute(todo: list[ShardJob], workers: int, backend: str, address: str | None):
-    """(job, result) per shard of ``todo``; workers stop with the caller (closing this)."""
+def execute_shards(
+    todo: list[ShardJob], workers: int, backend: str = "local", address: str | None = None
+):
+    """(job, result) per shard of ``todo``, simulated in this process (``workers`` 1), in a
+    local process pool or on Ray; workers stop with the caller (closing this generator)."""
     if backend == "ray":
         yield from run_on_ray(todo, address)
         return
@@ -249,8 +252,14 @@ def _execute(todo: list[ShardJob], workers: int, backend: str, address: str | No
         yield from zip(todo, pool.map(run_shard, todo), strict=True)
 
 
-def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict:
-    """Checksum every tile and shard and write manifest.json (the dataset's table of contents)."""
+def write_manifest(
+    out: Path, jobs: list[ShardJob], cfg: SimulateConfig, tile_jobs: list[ShardJob] | None = None
+) -> dict:
+    """Checksum every tile and shard and write manifest.json (the dataset's table of contents).
+
+    The shards are ``jobs``'; the tiles are those of ``tile_jobs`` (default: ``jobs``), so a
+    dataset of some splits' shards can still list every tile: a sample's ``tile_index`` is its
+    tile's position in that list."""
     tiles, shards, counts = {}, [], {}
     for job in jobs:
         table = read_table(job.path)
@@ -268,18 +277,9 @@ def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict
         split_counts = counts.setdefault(job.split, Counter())
         split_counts.update(c)
         split_counts["samples"] += job.stop - job.start
+    for job in jobs if tile_jobs is None else tile_jobs:
         if job.tile_index not in tiles:
-            path = out / "tiles" / f"tile_{job.tile_index:05d}.npz"
-            emap, _, _ = load_dataset_tile(path)
-            tiles[job.tile_index] = {
-                "index": job.tile_index,
-                "file": path.name,
-                "name": path.stem,
-                "split": job.split,
-                "shape": list(emap.shape),
-                "resolution": emap.resolution,
-                "sha256": sha256_file(path),
-            }
+            tiles[job.tile_index] = _tile_record(out, job)
     manifest = {
         "format": DATASET_FORMAT,
         "mtrmap_version": __version__,
@@ -291,3 +291,18 @@ def write_manifest(out: Path, jobs: list[ShardJob], cfg: SimulateConfig) -> dict
     }
     atomic_write_bytes(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
+
+
+def _tile_record(out: Path, job: ShardJob) -> dict:
+    """The manifest entry of ``job``'s tile (its file in ``out/tiles``, checksummed)."""
+    path = out / "tiles" / f"tile_{job.tile_index:05d}.npz"
+    emap, _, _ = load_dataset_tile(path)
+    return {
+        "index": job.tile_index,
+        "file": path.name,
+        "name": path.stem,
+        "split": job.split,
+        "shape": list(emap.shape),
+        "resolution": emap.resolution,
+        "sha256": sha256_file(path),
+    }

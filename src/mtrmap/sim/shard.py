@@ -86,7 +86,7 @@ class ShardJob:
 
 
 @dataclass
-class _TileSimulation:
+class TileSimulation:
     """One tile's terrain models: at the dataset's step, and at the refined step for the
     cells ``refined`` (None when nothing is refined)."""
 
@@ -104,26 +104,32 @@ class _TileSimulation:
 # key holds the tile file (path, size, mtime) and the simulation config, not just the tile
 # index: a process that simulates two datasets (in-process runs, benchmarks, tests) must never
 # reuse the first one's terrain or physics for the second.
-_WORKER_CACHE: dict[tuple, _TileSimulation] = {}
+_WORKER_CACHE: dict[tuple, TileSimulation] = {}
 
 
-def _simulation_for(job: ShardJob) -> _TileSimulation:
+def _simulation_for(job: ShardJob) -> TileSimulation:
     path = job.root / "tiles" / f"tile_{job.tile_index:05d}.npz"
     stat = path.stat()
     key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, repr((job.cfg.sim, job.cfg.refine)))
     if key not in _WORKER_CACHE:
         _WORKER_CACHE.clear()
-        emap, kinds, names = load_dataset_tile(path)
-        fine = refined = None
-        refine = job.cfg.refine
-        if refine.kinds:
-            refined = cells_near_kinds(kinds, names, refine.kinds, refine.reach_m, emap.resolution)
-        if refined is not None and refined.any():
-            physics = replace(job.cfg.sim.physics, timestep_s=refine.timestep_s)
-            fine = Rollout(emap, replace(job.cfg.sim, physics=physics))
-        coarse = Rollout(emap, job.cfg.sim)
-        _WORKER_CACHE[key] = _TileSimulation(coarse, fine, refined, kinds, names)
+        _WORKER_CACHE[key] = tile_simulation(path, job.cfg)
     return _WORKER_CACHE[key]
+
+
+def tile_simulation(path: Path, cfg: SimulateConfig) -> TileSimulation:
+    """The terrain models of the dataset tile at ``path`` under ``cfg``: a rollout at the
+    dataset's step and, near the kinds ``cfg.refine`` names, one at the refined step
+    (``rollout_at(row, col)`` picks a cell's)."""
+    emap, kinds, names = load_dataset_tile(path)
+    fine = refined = None
+    refine = cfg.refine
+    if refine.kinds:
+        refined = cells_near_kinds(kinds, names, refine.kinds, refine.reach_m, emap.resolution)
+    if refined is not None and refined.any():
+        physics = replace(cfg.sim.physics, timestep_s=refine.timestep_s)
+        fine = Rollout(emap, replace(cfg.sim, physics=physics))
+    return TileSimulation(Rollout(emap, cfg.sim), fine, refined, kinds, names)
 
 
 def run_shard(job: ShardJob) -> dict:
