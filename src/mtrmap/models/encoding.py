@@ -71,9 +71,10 @@ class MaskedGradientEncoding(GradientEncoding):
         with torch.autocast(h.device.type, enabled=False):
             h = h.float()
             # unknown -> mu, so 0 once normalised; replaced before the clip, as what a Clip
-            # makes of NaN is left open by ONNX (its CPU runtime keeps them; others may not)
+            # makes of NaN is left open by ONNX (its CPU runtime keeps them; others may not).
+            # Not in place: the ONNX export rewrites masked_fill_ with a semantics warning.
             diffs = differences(h)
-            diffs = diffs.masked_fill_(torch.isnan(diffs), self.mu)
+            diffs = diffs.masked_fill(torch.isnan(diffs), self.mu)
             diffs = self._clip(diffs).sub_(self.mu).div_(self.sigma)
             rows, cols = h.shape[-2:]
             known = (~torch.isnan(h[..., 1 : rows - 1, 1 : cols - 1])).float()
