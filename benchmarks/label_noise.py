@@ -15,7 +15,6 @@ balanced share per terrain type, with the machine."""
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,10 +23,9 @@ import numpy as np
 from machine import machine_summary
 from tqdm import tqdm
 
-from mtrmap.config import from_dict
 from mtrmap.data import Dataset
-from mtrmap.data.dataset import PLAN
 from mtrmap.labels import label_arrays
+from mtrmap.sim.batch import read_plan
 from mtrmap.sim.rollout import OUTCOME_FIELDS
 from mtrmap.sim.shard import SimulateConfig, tile_simulation
 from mtrmap.workers import resolve_workers, worker_pool
@@ -75,7 +73,7 @@ def jittered_labels(
     """(n,) int8 labels, (n,) int8 labels after the move (-1 = invalid) and (n,) terrain kinds
     of ``n`` valid samples of ``split`` (all of them when it has fewer)."""
     ds = Dataset(data)
-    cfg = from_dict(SimulateConfig, json.loads((data / PLAN).read_text())["config"])
+    cfg = read_plan(data)
     s = ds.samples(split)
     valid = np.nonzero(s["label"] >= 0)[0]
     rng = np.random.default_rng(0)

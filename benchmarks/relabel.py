@@ -20,7 +20,6 @@ relabelled at its own step separates the physics from the model.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import time
 from dataclasses import replace
@@ -30,20 +29,18 @@ import numpy as np
 from machine import machine_summary
 from tqdm import tqdm
 
-from mtrmap.config import from_dict
 from mtrmap.data import Dataset
-from mtrmap.data.dataset import PLAN, sha256_file
+from mtrmap.data.dataset import sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import folder_lock
-from mtrmap.sim.batch import execute_shards, prepare, write_manifest
+from mtrmap.sim.batch import execute_shards, prepare, read_plan, write_manifest
 from mtrmap.sim.shard import SimulateConfig
 from mtrmap.workers import resolve_workers
 
 
 def relabel_config(data: Path, timestep_s: float) -> SimulateConfig:
     """The dataset's own simulation config (its plan.json) with the physics step replaced."""
-    record = json.loads((data / PLAN).read_text())["config"]
-    cfg = from_dict(SimulateConfig, record, where=str(data / PLAN))
+    cfg = read_plan(data)
     physics = replace(cfg.sim.physics, timestep_s=timestep_s)
     return replace(cfg, sim=replace(cfg.sim, physics=physics))
 

@@ -33,12 +33,9 @@ def main() -> None:
         fresh = Path(tmp) / "fresh"
         fresh.mkdir()
         shutil.copy(root / "plan.json", fresh / "plan.json")
-        import json
+        from mtrmap.sim.batch import read_plan
 
-        from mtrmap.config import from_dict
-        from mtrmap.sim.batch import SimulateConfig
-
-        cfg = from_dict(SimulateConfig, json.loads((root / "plan.json").read_text())["config"])
+        cfg = read_plan(root)
         jobs = prepare(fresh, root / "tiles", cfg)
         pick = np.random.default_rng(1).choice(
             len(jobs), min(args.shards, len(jobs)), replace=False

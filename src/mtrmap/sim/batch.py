@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mtrmap import __version__
+from mtrmap.config import from_dict
 from mtrmap.data.dataset import (
     DATASET_FORMAT,
     MANIFEST,
@@ -129,6 +130,12 @@ def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     if not resuming:
         atomic_write_bytes(plan_path, (plan_text + "\n").encode())
     return jobs
+
+
+def read_plan(root: Path) -> SimulateConfig:
+    """The config a dataset folder was simulated with (its plan.json, as ``prepare`` wrote it)."""
+    path = Path(root) / PLAN
+    return from_dict(SimulateConfig, json.loads(path.read_text())["config"], where=str(path))
 
 
 def _unstarted(out: Path) -> bool:
