@@ -67,6 +67,26 @@ def test_unitrat_shapes_for_both_tokenisations():
         UniTraTConfig(token_patch=4)
 
 
+def test_unitrat_height_channel_is_relative_and_clipped():
+    cfg = UniTraTConfig(token_patch=5, height_channel=True, height_scale_m=0.25, height_clip_m=1.0)
+    model = UniTraT(cfg).eval()
+    assert model.project.in_features == 9 * 25
+    x = torch.zeros(2, 27, 27)
+    x[0, 1:-1, 20:] = 0.5  # a 0.5 m step in the inner 25 x 25: 5 of 25 columns up
+    x[1, 1:-1, 20:] = 5.0  # a 5 m wall: clipped at 1 m from the mean
+    rel = model.relative_height(x)
+    assert rel.shape == (2, 1, 25, 25)
+    mean0 = 0.5 * 6 / 25  # columns 20..25 of the inner patch (inner cols 19..24) are up
+    assert rel[0, 0, 0, 0].item() == pytest.approx(-mean0 / 0.25, abs=1e-5)
+    assert rel[0, 0, 0, 24].item() == pytest.approx((0.5 - mean0) / 0.25, abs=1e-5)
+    assert rel[1].max().item() == pytest.approx(1.0 / 0.25)
+    # invariant to the absolute height, like the gradient encoding
+    with torch.no_grad():
+        assert torch.allclose(model(x), model(x + 1.7), atol=1e-5)
+    with pytest.raises(MtrmapError, match="height_scale_m"):
+        UniTraTConfig(height_channel=True, height_scale_m=0.0)
+
+
 @pytest.fixture(scope="module")
 def teacher(dataset, tmp_path_factory):
     """A tiny teacher trained for 10 epochs (80 steps): the loss test's, and the one the

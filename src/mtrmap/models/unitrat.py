@@ -1,7 +1,7 @@
 """UniTraT, the transformer teacher (DESIGN §6).
 
 heights (B, P, P), P = patch_cells (27)
-  -> gradient encoding (B, 8, P - 2, P - 2)
+  -> gradient encoding (B, 8, P - 2, P - 2) [+ relative height (B, 1, P - 2, P - 2)]
   -> tokens: one per position (625, paper) or per k x k token patch ((25/k)^2)
   -> linear projection to D (128) + learnable positional embedding
   -> [traversability token] + tokens -> 3 pre-norm transformer encoder layers
@@ -33,6 +33,11 @@ class UniTraTConfig:
             patches of the 25 x 25 encoding, a cheaper tokenisation for CPU training.
         dropout: dropout in the encoder layers.
         grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
+        height_channel: also give every position its height relative to the patch's mean
+            (metres / ``height_scale_m``, clipped to +-``height_clip_m``). The gradients hold
+            the same information, but a k x k token sees only its own rise; how high one wheel
+            stands above another 0.5 m away must otherwise be summed across tokens.
+        height_scale_m, height_clip_m: normalisation and clip of that channel (metres).
     """
 
     patch_cells: int = 27
@@ -44,6 +49,9 @@ class UniTraTConfig:
     dropout: float = 0.0
     grad_mu_m: float = 0.0
     grad_sigma_m: float = DEFAULT_SIGMA_M
+    height_channel: bool = False
+    height_scale_m: float = 0.25
+    height_clip_m: float = 1.0
 
     def __post_init__(self) -> None:
         if (self.patch_cells - 2) % self.token_patch:
@@ -53,6 +61,16 @@ class UniTraTConfig:
             )
         if self.embed_dim % self.heads:
             raise MtrmapError("embed_dim must be a multiple of heads")
+        if self.height_scale_m <= 0 or self.height_clip_m <= 0:
+            raise MtrmapError(
+                f"height_scale_m ({self.height_scale_m}) and height_clip_m "
+                f"({self.height_clip_m}) must be > 0"
+            )
+
+    @property
+    def channels(self) -> int:
+        """Input features per position: 8 differences, and the relative height if asked."""
+        return 9 if self.height_channel else 8
 
     @property
     def tokens(self) -> int:
@@ -68,7 +86,7 @@ class UniTraT(nn.Module):
         self.cfg = cfg
         k = cfg.token_patch
         self.encode = GradientEncoding(cfg.grad_mu_m, cfg.grad_sigma_m)
-        self.project = nn.Linear(8 * k * k, cfg.embed_dim)
+        self.project = nn.Linear(cfg.channels * k * k, cfg.embed_dim)
         self.trav_token = nn.Parameter(torch.zeros(1, 1, cfg.embed_dim))
         self.position = nn.Parameter(torch.zeros(1, cfg.tokens + 1, cfg.embed_dim))
         layer = nn.TransformerEncoderLayer(
@@ -89,13 +107,24 @@ class UniTraT(nn.Module):
         nn.init.trunc_normal_(self.trav_token, std=0.02)
 
     def tokens(self, heights: torch.Tensor) -> torch.Tensor:
-        """(B, P, P) -> (B, T, 8 k^2) token features."""
+        """(B, P, P) -> (B, T, C k^2) token features, C = ``cfg.channels``."""
         g = self.encode(heights)  # (B, 8, P - 2, P - 2)
+        if self.cfg.height_channel:
+            g = torch.cat([g, self.relative_height(heights)], dim=1)
         k = self.cfg.token_patch
         if k == 1:
             return g.flatten(2).transpose(1, 2)
         patches = nn.functional.unfold(g, kernel_size=k, stride=k)  # (B, 8 k^2, T)
         return patches.transpose(1, 2)
+
+    def relative_height(self, heights: torch.Tensor) -> torch.Tensor:
+        """(B, P, P) metres -> (B, 1, P - 2, P - 2): the inner cells' height above the inner
+        mean, scaled and clipped (fp32; invariant to the absolute height like the gradients)."""
+        with torch.autocast(heights.device.type, enabled=False):
+            inner = heights.float()[:, None, 1:-1, 1:-1]
+            rel = inner - inner.mean(dim=(2, 3), keepdim=True)
+            clip = self.cfg.height_clip_m
+            return rel.clamp(-clip, clip) / self.cfg.height_scale_m
 
     def forward(self, heights: torch.Tensor) -> torch.Tensor:
         x = self.project(self.tokens(heights))
