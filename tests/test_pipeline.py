@@ -85,3 +85,18 @@ def test_pipeline_refuses_another_config_in_the_same_folder(finished):
 
     with pytest.raises(MtrmapError, match="another pipeline config"):
         run_pipeline(finished, pipeline_config("tiny", seed=5))
+
+
+def test_a_stage_trained_with_another_thread_count_counts_as_finished(finished):
+    """Threads are how a run was executed, not its recipe (`--threads 2` against the preset's
+    0); any other change of the training config still refuses the folder."""
+    from dataclasses import replace
+
+    from mtrmap.errors import MtrmapError
+    from mtrmap.workflows.pipeline import _finished
+
+    teacher = pipeline_config("tiny").teacher
+    run = finished / "teacher"
+    assert _finished(run, replace(teacher, train=replace(teacher.train, threads=2)))
+    with pytest.raises(MtrmapError, match="another config"):
+        _finished(run, replace(teacher, train=replace(teacher.train, lr=0.5)))

@@ -28,9 +28,19 @@ def centre_probabilities(mapper, emap, cell=None):
 
 
 def test_flat_ground_is_traversable_everywhere(mapper):
-    mtr = mapper(probe_terrains.flat())
-    known = np.isfinite(mtr.trav)
-    assert known.any() and (mtr.trav[known] > 0.5).all()
+    """Everywhere the map gives a value, without the unseen penalty; with it (the default),
+    wherever the footprint lies on the map. At the map's edge part of the footprint is off
+    it, unseen, and the penalty may lower P below 0.5 there (v0.5: b = 1.34, 0.47 where 48 %
+    of the footprint is off the map): a robot does not know what lies past its map."""
+    emap = probe_terrains.flat()
+    plain = MTrMapper.from_pretrained(unseen_penalty=0.0)(emap)
+    known = np.isfinite(plain.trav)
+    assert known.any() and (plain.trav[known] > 0.5).all()
+    mtr = mapper(emap)
+    assert np.array_equal(np.isfinite(mtr.trav), known)
+    seen = known & (mtr.observed >= 1.0)
+    assert seen.mean() > 0.7 and (mtr.trav[seen] > 0.5).all()
+    assert (mtr.trav[known] <= plain.trav[known] + 1e-6).all()
 
 
 @pytest.mark.parametrize("k", range(8))
@@ -64,19 +74,7 @@ def test_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
     assert_lengthwise_only(p, along=0)
 
 
-DIAGONAL_GAP = pytest.mark.xfail(
-    strict=True,
-    reason="known gap of the shipped student (README, Limitations): on a 0.68 m diagonal path "
-    "it gives 0.67 for one lengthwise heading (45 deg) but only 0.50 for the other (225 deg), "
-    "where the simulation says traversable; strict, so a fixed model turns this into a "
-    "failure to remove",
-)
-
-
-@pytest.mark.parametrize(
-    "width_cells",
-    [pytest.param(17, marks=DIAGONAL_GAP), 19, 21, 25],
-)
+@pytest.mark.parametrize("width_cells", [17, 19, 21, 25])
 def test_diagonal_narrow_path_is_traversable_only_lengthwise(mapper, width_cells):
     emap = probe_terrains.narrow_path(width_cells, height_m=0.3, axis_rad=math.pi / 4)
     p = centre_probabilities(mapper, emap)

@@ -205,6 +205,18 @@ def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
     assert want.min() < 0.5 and (want[:, 22:-22, 22:-22] == 1).all()
 
 
+def test_unseen_penalty_target_is_the_lower_clean_rate_of_seen_samples_and_split():
+    from mtrmap.workflows.calibrate import unseen_target
+
+    truth_seen = np.array([False, False, False, False, True])
+    clean_seen = np.array([0.9, 0.8, 0.1, 0.2, 0.9])  # 2 of 4 non-traversable called "go"
+    truth = np.array([False] * 8 + [True] * 2)
+    clean = np.array([0.9, 0.1, 0.1, 0.1, 0.2, 0.3, np.nan, 0.4, 0.9, 0.9])  # 1 of 7 known
+    assert unseen_target(truth_seen, clean_seen, truth, clean) == (1 / 7, 0.5, 1 / 7)
+    # seen samples that are easier than the split set the target
+    assert unseen_target(truth_seen, np.zeros(5), truth, clean) == (0.0, 0.0, 1 / 7)
+
+
 def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(
     masked_student, rng, tmp_path
 ):

@@ -22,8 +22,10 @@ simulate:
   refine:
     kinds: [stepping_stones, rings, crossings, tilted_plates, rough_stairs]
     timestep_s: 0.002
+# The teacher reads each position's height above the patch mean beside the 8 differences
+# (README, "Where v0.4 stands": +0.7 test accuracy, +0.5 balanced at the same cost).
 teacher:
-  model: {token_patch: 5}
+  model: {token_patch: 5, height_channel: true}
   train: {epochs: 6, batch_size: 256, lr: 1.0e-3, lr_min: 1.0e-5, beta1: 0.9}
 student:
   model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10], mask_input: true, grad_clip_m: 0.7}

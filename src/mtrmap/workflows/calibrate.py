@@ -90,7 +90,11 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 # gaps. The penalty b takes b * (1 - observed) logits off a partly seen cell (observed: the
 # share of its footprint that was seen, mapping/observed.py), and is the smallest b with which
 # the validation lidar maps are falsely traversable no more often than the same model on the
-# clean tiles at the same samples. Complete maps do not change away from their edge.
+# clean tiles, counted both at the same samples and over the whole split, whichever is lower:
+# the samples a lidar sees well, near its trajectories, can be harder or easier than the split
+# (v0.4's validation ones were called "go" 20 % of the time where not traversable, the split
+# 12 %), and a robot is promised no more false "go" than on complete maps. Complete maps do not
+# change away from their edge.
 
 UNSEEN_KEY = "unseen_penalty"
 UNSEEN_LIDARS = ("vlp16", "os1-32")
@@ -155,7 +159,7 @@ def attach_unseen_penalty(
             ):
                 parts[key].append(value[seen])
     truth, prob, clean_p, observed = (np.concatenate(parts[k]) for k in parts)
-    target = float((clean_p[~truth] >= 0.5).mean()) if (~truth).any() else 0.0
+    target, same, whole = unseen_target(truth, clean_p, samples.traversable, clean)
     b = fit_unseen_penalty(truth, prob, observed, target)
     for _ in range(100):  # the fit is exact in float64; the mapper applies it in float32
         if _false_rate(truth, prob, observed, b) <= target or b == 0.0:
@@ -166,11 +170,26 @@ def attach_unseen_penalty(
         "fitted_on": f"{split} split of {data}, lidar maps ({', '.join(lidars)})",
         "samples": int(len(truth)),
         "clean_false_traversable_rate": target,
+        "clean_false_traversable_rate_same_samples": same,
+        "clean_false_traversable_rate_split": whole,
         "false_traversable_rate_before": float((prob[~truth] >= 0.5).mean()),
         "false_traversable_rate_after": _false_rate(truth, prob, observed, b),
     }
     write_meta(student, {**meta, UNSEEN_KEY: entry})
     return entry
+
+
+def unseen_target(
+    truth_seen: np.ndarray, clean_seen: np.ndarray, truth: np.ndarray, clean: np.ndarray
+) -> tuple[float, float, float]:
+    """(target, rate at the same samples, rate over the split): the false-traversable rate the
+    lidar maps may have, the lower of the clean-map model's rate at the samples the lidar saw
+    (``truth_seen``, ``clean_seen`` (n,)) and over the whole split (``truth``, ``clean`` (N,),
+    P NaN where the map had no value)."""
+    same = float((clean_seen[~truth_seen] >= 0.5).mean()) if (~truth_seen).any() else 0.0
+    non = ~np.asarray(truth, bool) & np.isfinite(clean)
+    whole = float((clean[non] >= 0.5).mean()) if non.any() else same
+    return min(same, whole), same, whole
 
 
 def _false_rate(truth, prob, observed, b) -> float:

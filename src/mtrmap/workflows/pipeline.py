@@ -117,11 +117,17 @@ def _finished(run: Path, stage_cfg) -> bool:
     if not last.exists():
         return False
     meta = read_meta(last)
-    if meta.get("model") != to_dict(stage_cfg.model) or meta.get("train") != to_dict(
-        stage_cfg.train
+    if meta.get("model") != to_dict(stage_cfg.model) or _recipe(meta.get("train")) != _recipe(
+        to_dict(stage_cfg.train)
     ):
         raise MtrmapError(f"{run} was trained with another config; use another --out")
     return (run / "best").exists() and meta["epoch"] >= stage_cfg.train.epochs - 1e-9
+
+
+def _recipe(train: dict | None) -> dict | None:
+    """A training config without how it was run: a run trained with ``--threads 2`` is the
+    same recipe as the preset's ``threads: 0``."""
+    return None if train is None else {k: v for k, v in train.items() if k != "threads"}
 
 
 def _teacher(out, cfg, device, workers):

@@ -213,6 +213,17 @@ def data_lines(cfg: dict, counts: dict) -> list[str]:
     return lines
 
 
+def _clean_rates(unseen: dict) -> str:
+    """The clean-map rates the penalty was fitted to (older checkpoints carry the first only)."""
+    same = unseen.get("clean_false_traversable_rate_same_samples")
+    if same is None:
+        return f"at the same samples {unseen['clean_false_traversable_rate']:.1%}"
+    return (
+        f"{unseen['clean_false_traversable_rate']:.1%} (the lower of {same:.1%} at the same "
+        f"samples and {unseen['clean_false_traversable_rate_split']:.1%} over the split)"
+    )
+
+
 def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> list[str]:
     if not temperature:
         return []
@@ -224,7 +235,7 @@ def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> l
             f"({unseen['samples']} samples): false-traversable rate there "
             f"{unseen['false_traversable_rate_before']:.1%} -> "
             f"{unseen['false_traversable_rate_after']:.1%}, the model's own on the clean tiles "
-            f"at the same samples {unseen['clean_false_traversable_rate']:.1%}. Stored as "
+            f"{_clean_rates(unseen)}. Stored as "
             "`unseen_penalty`; `mtrmap map --unseen-penalty 0` turns it off.",
             "",
         ]
