@@ -1,7 +1,7 @@
 """Models from different datasets, scored on the test tiles that none of them trained on.
 
     python benchmarks/held_out_tiles.py --data runs/v04rel/data --not-trained-on runs/v03/data
-        --model src/mtrmap/pretrained/student --model runs/v05/shipped/student
+        --model V03 --model src/mtrmap/pretrained/student
 
 Datasets made with the same terrain config and seed share their first tiles (tile i depends
 only on (config, seed, i)) but not their splits, so a test tile of one can be a training tile
@@ -74,7 +74,8 @@ def main() -> None:
     outputs = {str(m): student_outputs(m, samples, "cpu", "fp32")[0] for m in args.model}
     baseline, source = resolve_baseline({"student": args.model[-1]}, None)
     if baseline is not None:
-        outputs[f"geometric ({source})"[:40]] = geometric_outputs(baseline, samples, ds.robot())
+        outputs["geometric baseline"] = geometric_outputs(baseline, samples, ds.robot())
+        print(f"geometric baseline: {source}")
     header = f"{'model':40s} {'samples':>8s} {'acc %':>8s} {'bal. %':>9s} {'false go':>9s}"
     truth = samples.traversable
     for title, sel in (("held-out tiles", keep), (f"whole {args.split} split", slice(None))):

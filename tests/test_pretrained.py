@@ -27,19 +27,20 @@ def centre_probabilities(mapper, emap, cell=None):
     return mtr.trav[:, row, col]
 
 
-def test_flat_ground_is_traversable_everywhere(mapper):
+def test_flat_ground_is_traversable_wherever_the_footprint_is_mostly_on_the_map(mapper):
     """Everywhere the map gives a value, without the unseen penalty; with it (the default),
-    wherever the footprint lies on the map. At the map's edge part of the footprint is off
-    it, unseen, and the penalty may lower P below 0.5 there (v0.5: b = 1.34, 0.47 where 48 %
-    of the footprint is off the map): a robot does not know what lies past its map."""
+    wherever at least 60 % of the footprint lies on the map. In the outermost band part of
+    the footprint is off the map, unseen, and the penalty may lower P below 0.5 there (v0.5:
+    b = 1.34, 0.47 where 48 % is off): a robot does not know what lies past its map."""
     emap = probe_terrains.flat()
     plain = MTrMapper.from_pretrained(unseen_penalty=0.0)(emap)
     known = np.isfinite(plain.trav)
     assert known.any() and (plain.trav[known] > 0.5).all()
     mtr = mapper(emap)
     assert np.array_equal(np.isfinite(mtr.trav), known)
-    seen = known & (mtr.observed >= 1.0)
-    assert seen.mean() > 0.7 and (mtr.trav[seen] > 0.5).all()
+    mostly = known & (mtr.observed >= 0.6)
+    assert (mtr.trav[mostly] > 0.5).all()
+    assert (mtr.trav[known] <= 0.5).mean() < 1e-3  # only a few edge cells
     assert (mtr.trav[known] <= plain.trav[known] + 1e-6).all()
 
 

@@ -37,3 +37,34 @@ def test_model_card_writes_the_runs_robot_and_tiles():
     assert "- One robot (rover_x)." in card
     assert "Resolution fixed at 0.05 m" in card
     assert "Hunter" not in card and "21 m" not in card and "0.04" not in card
+
+
+def test_the_cards_simulate_commands_regenerate_the_runs_simulation_config():
+    """The card's commands carry the whole simulation config (the release preset's 4 ms step
+    and its 2 ms refinement are not `mtrmap simulate`'s defaults)."""
+    from mtrmap.config import from_dict
+    from mtrmap.sim.batch import SimulateConfig
+    from mtrmap.workflows.release import dataset_commands
+
+    cfg = pipeline_config("release")
+    lines = dataset_commands(to_dict(cfg))
+    start, end = lines.index("cat > simulate.yaml <<'EOF'"), lines.index("EOF")
+    written = from_dict(SimulateConfig, yaml.safe_load("\n".join(lines[start + 1 : end])))
+    assert written == cfg.simulate
+    assert written.sim.physics.timestep_s == 0.004 and written.refine.kinds
+    assert lines[-1].startswith("mtrmap simulate --terrains tiles --out data --config simulate")
+
+
+def test_the_card_names_the_clean_rates_the_unseen_penalty_was_fitted_to():
+    from mtrmap.workflows.release import calibration_lines
+
+    temperature = {"value": 0.9, "fitted_on": "val", "samples": 5, "ece_before": 0.02}
+    temperature["ece_after"] = 0.01
+    old = {"value": 1.15, "fitted_on": "val", "samples": 9, "false_traversable_rate_before": 0.2}
+    old |= {"false_traversable_rate_after": 0.12, "clean_false_traversable_rate": 0.12}
+    new = old | {"clean_false_traversable_rate_same_samples": 0.2}
+    new |= {"clean_false_traversable_rate_split": 0.12}
+    text_old = "\n".join(calibration_lines(temperature, old))
+    text_new = "\n".join(calibration_lines(temperature, new))
+    assert "at the same samples 12.0%" in text_old  # checkpoints fitted before the split rate
+    assert "12.0% (the lower of 20.0% at the same samples and 12.0% over the split)" in text_new

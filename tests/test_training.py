@@ -72,7 +72,7 @@ def test_unitrat_height_channel_is_relative_and_clipped():
     model = UniTraT(cfg).eval()
     assert model.project.in_features == 9 * 25
     x = torch.zeros(2, 27, 27)
-    x[0, 1:-1, 20:] = 0.5  # a 0.5 m step in the inner 25 x 25: 5 of 25 columns up
+    x[0, 1:-1, 20:] = 0.5  # a 0.5 m step: 6 of the inner 25 columns up
     x[1, 1:-1, 20:] = 5.0  # a 5 m wall: clipped at 1 m from the mean
     rel = model.relative_height(x)
     assert rel.shape == (2, 1, 25, 25)

@@ -5,8 +5,8 @@
 
 The unknown policy depends on the student:
 
-- A student with the unknown-mask input (``mask_input``, the shipped v0.3) reads NaN heights
-  as unknown. A cell and heading gets P(traversable) when at least ``observed_threshold``
+- A student with the unknown-mask input (``mask_input``, the shipped v0.3 and v0.5) reads NaN
+  heights as unknown. A cell and heading gets P(traversable) when at least ``observed_threshold``
   (default 0.5) of the robot's footprint there was observed (:mod:`mtrmap.mapping.observed`),
   else NaN; the map is padded with unknown cells, so this covers the map edge too. The
   result carries the observed fraction (``observed``, (8, H, W)). Where part of the footprint

@@ -34,9 +34,10 @@ class UniTraTConfig:
         dropout: dropout in the encoder layers.
         grad_mu_m, grad_sigma_m: gradient-encoding normalisation (metres).
         height_channel: also give every position its height relative to the patch's mean
-            (metres / ``height_scale_m``, clipped to +-``height_clip_m``). The gradients hold
-            the same information, but a k x k token sees only its own rise; how high one wheel
-            stands above another 0.5 m away must otherwise be summed across tokens.
+            (clipped to +-``height_clip_m`` metres, then divided by ``height_scale_m``). The
+            gradients hold the same information, but a k x k token sees only its own rise; how
+            high one wheel stands above another 0.5 m away must otherwise be summed across
+            tokens.
         height_scale_m, height_clip_m: normalisation and clip of that channel (metres).
     """
 
@@ -114,7 +115,7 @@ class UniTraT(nn.Module):
         k = self.cfg.token_patch
         if k == 1:
             return g.flatten(2).transpose(1, 2)
-        patches = nn.functional.unfold(g, kernel_size=k, stride=k)  # (B, 8 k^2, T)
+        patches = nn.functional.unfold(g, kernel_size=k, stride=k)  # (B, C k^2, T)
         return patches.transpose(1, 2)
 
     def relative_height(self, heights: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-# What trains the release model (v0.4) on one 2-core CPU machine (see README for measured costs).
+# What trains the release model (v0.5, shipped) on one 2-core CPU machine (see README for costs).
 # Terrain: every registered kind, the ten procedural ones of v0.1 and the structured ones of
 # terrain/structures.py (rocks, block grids, stepping stones, beams, stairs, rings, ...), with
 # the kinds whose cells are traversable at some headings only drawn more often (narrow paths,
@@ -7,7 +7,7 @@
 # CPUs"): stem, one residual block and a dilated head (3, 5, 10), with the unknown-mask input
 # and privileged distillation on simulated lidar maps (README, "Maps as robots see them"), and
 # one-cell jumps clipped at 0.7 m, above the robot's 0.68 m (README, "Clipping tall jumps").
-# v0.3 (shipped before): 56 tiles, 160,000 samples at 8 ms, teacher 8 epochs, no clip.
+# v0.3 (shipped before v0.5): 56 tiles, 160,000 samples at 8 ms, teacher 8 epochs, no clip.
 terrain:
   count: 64
   tile:

@@ -92,8 +92,9 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 # the validation lidar maps are falsely traversable no more often than the same model on the
 # clean tiles, counted both at the same samples and over the whole split, whichever is lower:
 # the samples a lidar sees well, near its trajectories, can be harder or easier than the split
-# (v0.4's validation ones were called "go" 20 % of the time where not traversable, the split
-# 12 %), and a robot is promised no more false "go" than on complete maps. Complete maps do not
+# (on v0.4's validation split the clean map says "go" at 20.0 % of the seen non-traversable
+# samples and at 17.8 % of all; on its test split at 12.5 % of all), and a robot is promised no
+# more false "go" than on complete maps. Complete maps do not
 # change away from their edge.
 
 UNSEEN_KEY = "unseen_penalty"

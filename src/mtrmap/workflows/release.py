@@ -114,17 +114,20 @@ def _acc(report: dict, split: str, name: str) -> str:
 
 
 def dataset_commands(cfg: dict) -> list[str]:
-    """The `mtrmap terrain` and `mtrmap simulate` lines that regenerate a run's dataset from
-    its resolved pipeline config (the options the release preset sets; others are defaults)."""
-    terrain, plan = cfg["terrain"], cfg["simulate"]["plan"]
+    """The shell lines that regenerate a run's dataset from its resolved pipeline config:
+    `mtrmap terrain` with the options the release preset sets, and `mtrmap simulate` with the
+    run's whole simulation config (step, refinement, robot, plan) written to a file first."""
+    terrain = cfg["terrain"]
     weights = terrain["tile"].get("kind_weights") or {}
     extra = (
         " --kind-weights " + ",".join(f"{k}={v:g}" for k, v in weights.items()) if weights else ""
     )
     return [
         f"mtrmap terrain  --out tiles --count {terrain['count']} --seed {cfg['seed']}{extra}",
-        f"mtrmap simulate --terrains tiles --out data --samples {plan['samples']} "
-        f"--seed {cfg['seed']}",
+        "cat > simulate.yaml <<'EOF'",
+        yaml.safe_dump(cfg["simulate"], sort_keys=False).rstrip(),
+        "EOF",
+        f"mtrmap simulate --terrains tiles --out data --config simulate.yaml --seed {cfg['seed']}",
     ]
 
 
