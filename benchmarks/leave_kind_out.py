@@ -92,6 +92,8 @@ def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
     base = from_dict(TeacherConfig, stage("release", "teacher"), where="release preset")
     changes = {"token_patch": args.token_patch, "patch_cells": args.patch_cells}
     model = replace(base.model, **{k: v for k, v in changes.items() if v})  # both at once
+    if args.height_channel is not None:
+        model = replace(model, height_channel=bool(args.height_channel))
     train = replace(base.train, epochs=args.epochs)
     train_teacher(args.data, out, replace(base, model=model, train=train, exclude_kinds=exclude))
     return out / "best"
@@ -160,6 +162,12 @@ def main() -> None:
     parser.add_argument(
         "--patch-cells", type=int, default=0, help="teacher patch side (cells; 0 = preset's 27)"
     )
+    parser.add_argument(
+        "--height-channel",
+        type=int,
+        choices=(0, 1),
+        help="teacher reads heights beside the differences (default: the preset's; 0 = v0.3's)",
+    )
     parser.add_argument("--student", type=Path, help="a student trained on all kinds, to score")
     parser.add_argument("--json", type=Path, help="write the per-kind results here")
     args = parser.parse_args()
@@ -171,7 +179,8 @@ def main() -> None:
     print(machine_summary(), flush=True)
     print(f"reference: a teacher on all kinds, {args.epochs} epochs", flush=True)
     tokens, cells = args.token_patch or "preset", args.patch_cells or "preset"
-    print(f"teacher: token patch {tokens}, patch cells {cells}", flush=True)
+    heights = "preset" if args.height_channel is None else bool(args.height_channel)
+    print(f"teacher: token patch {tokens}, patch cells {cells}, heights {heights}", flush=True)
     reference = train_fold(args, args.out / REFERENCE / "teacher", ())
     student = {}
     if args.student:  # every tile mapped once, for all folds
@@ -190,6 +199,7 @@ def main() -> None:
             "epochs": args.epochs,
             "token_patch": args.token_patch,
             "patch_cells": args.patch_cells,
+            "height_channel": args.height_channel,
             "mean_over_kinds": summary,
             "ece_over_held_out_samples": ece,
             "folds": results,
