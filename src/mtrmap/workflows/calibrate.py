@@ -94,8 +94,7 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 # the samples a lidar sees well, near its trajectories, can be harder or easier than the split
 # (on v0.4's validation split the clean map says "go" at 20.0 % of the seen non-traversable
 # samples and at 17.8 % of all; on its test split at 12.5 % of all), and a robot is promised no
-# more false "go" than on complete maps. Complete maps do not
-# change away from their edge.
+# more false "go" than on complete maps. Complete maps do not change away from their edge.
 
 UNSEEN_KEY = "unseen_penalty"
 UNSEEN_LIDARS = ("vlp16", "os1-32")
