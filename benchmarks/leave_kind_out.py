@@ -3,7 +3,7 @@ never saw, beside the same recipe trained on every kind.
 
     python benchmarks/leave_kind_out.py --data runs/v03/data --out runs/lko [--epochs 4]
         [--folds stairs,blocks] [--student src/mtrmap/pretrained/student] [--json FILE]
-        [--token-patch 3 --patch-cells 29]
+        [--token-patch 3 --patch-cells 29] [--distil-epochs 30 --distil-crops 200 [--views DIR]]
 
 The 29 terrain kinds are held out by family (:data:`FAMILIES`, 7 folds). For each fold:
 
@@ -19,6 +19,13 @@ family is stricter than leaving out one kind: a held-out stair kind cannot borro
 other stairs. Folds run one after the other and resume (a finished fold is only scored again);
 each takes ~5 min at 4 epochs on 2 cores. ``--token-patch 3 --patch-cells 29`` trains the
 intermediate tokenisation (a 27-cell encoding in 9 x 9 tokens of 3 x 3 cells: 81 tokens).
+
+With ``--distil-epochs N`` every fold's teacher is also distilled into a student with the
+release preset's student recipe for N epochs (``StudentConfig.exclude_kinds``: no crop, nor
+the teacher patches of its supervised cells, shows the family; validation without it), and the
+reference teacher into a student on all kinds the same way; both are scored by their MTrMap of
+each tile. ``--views`` reuses the lidar views of a run on the same dataset (the release
+recipe's privileged distillation reads them) instead of simulating them again.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
+from mtrmap.train.distill import StudentConfig, distill  # noqa: E402
 from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
@@ -99,11 +107,33 @@ def train_fold(args, out: Path, exclude: tuple[str, ...]) -> Path:
     return out / "best"
 
 
-def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Path, student: dict):
+def distil_fold(args, teacher: Path, out: Path, exclude: tuple[str, ...]) -> Path:
+    """The fold's student distilled from ``teacher`` (or resumed to the end), best checkpoint
+    path: the release recipe for ``args.distil_epochs`` epochs (``args.distil_crops`` crops per
+    tile, 0 = the preset's), without ``exclude``."""
+    base = from_dict(StudentConfig, stage("release", "student"), where="release preset")
+    train = replace(base.train, epochs=args.distil_epochs)
+    if args.distil_crops:
+        base = replace(base, crops_per_tile=args.distil_crops)
+    if args.views and not (out / "lidar_views").exists():
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "lidar_views").symlink_to(args.views.resolve(), target_is_directory=True)
+    distill(args.data, teacher, out, replace(base, train=train, exclude_kinds=exclude))
+    return out / "best"
+
+
+def student_probabilities(student: Path, samples: SplitSamples) -> np.ndarray:
+    """(N,) P(traversable) of the samples, read from the student's MTrMap of each tile."""
+    return mapped_outputs(MTrMapper.from_checkpoint(student, backend="torch"), samples)
+
+
+def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tuple, student: dict):
     """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold;
-    ``student``: {kind column, P} of the all-kinds student on every val + test sample, or {}."""
+    ``reference``: (teacher, student or None) trained on all kinds; ``student``: {kind column,
+    P} of the given all-kinds student on every val + test sample, or {}."""
     print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
     teacher = train_fold(args, args.out / fold / "teacher", kinds)
+    ref_teacher, ref_student = reference
     samples = held_out_samples(ds, kinds)
     robot = ds.robot()
     outputs = {
@@ -111,9 +141,13 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: Pa
         "geometric_held_out": geometric_outputs(
             fit_baseline(args.data, exclude_kinds=kinds), samples, robot
         ),
-        "teacher_all_kinds": teacher_outputs(reference, samples, robot, "cpu")[0],
+        "teacher_all_kinds": teacher_outputs(ref_teacher, samples, robot, "cpu")[0],
         "geometric_all_kinds": geometric_outputs(fit_baseline(args.data), samples, robot),
     }
+    if ref_student is not None:
+        held_out = distil_fold(args, teacher, args.out / fold / "student", kinds)
+        outputs["student_held_out"] = student_probabilities(held_out, samples)
+        outputs["student_recipe_all"] = student_probabilities(ref_student, samples)
     if student:  # the same rows, in the same order, as held_out_samples keeps
         outputs["student_all_kinds"] = student["p"][np.isin(student["kind"], kinds)]
     scores = {name: per_kind(prob, samples) for name, prob in outputs.items()}
@@ -169,6 +203,21 @@ def main() -> None:
         help="teacher reads heights beside the differences (default: the preset's; 0 = v0.3's)",
     )
     parser.add_argument("--student", type=Path, help="a student trained on all kinds, to score")
+    parser.add_argument(
+        "--distil-epochs",
+        type=int,
+        default=0,
+        help="also distil a student per fold for this many epochs (0 = teachers only)",
+    )
+    parser.add_argument(
+        "--distil-crops",
+        type=int,
+        default=0,
+        help="crops per training tile of those students (0 = the preset's 500)",
+    )
+    parser.add_argument(
+        "--views", type=Path, help="lidar views of a run on --data to reuse (RUN/lidar_views)"
+    )
     parser.add_argument("--json", type=Path, help="write the per-kind results here")
     args = parser.parse_args()
     folds = [f for f in args.folds.split(",") if f] or list(FAMILIES)
@@ -182,12 +231,16 @@ def main() -> None:
     heights = "preset" if args.height_channel is None else bool(args.height_channel)
     print(f"teacher: token patch {tokens}, patch cells {cells}, heights {heights}", flush=True)
     reference = train_fold(args, args.out / REFERENCE / "teacher", ())
+    ref_student = None
+    if args.distil_epochs:
+        crops = args.distil_crops or "the preset's"
+        print(f"students: release recipe, {args.distil_epochs} epochs, {crops} crops", flush=True)
+        ref_student = distil_fold(args, reference, args.out / REFERENCE / "student", ())
     student = {}
     if args.student:  # every tile mapped once, for all folds
         every = held_out_samples(ds, tuple(k for f in FAMILIES.values() for k in f))
-        mapper = MTrMapper.from_checkpoint(args.student, backend="torch")
-        student = {"kind": every.cols["kind"], "p": mapped_outputs(mapper, every)}
-    runs = {f: run_fold(args, ds, f, FAMILIES[f], reference, student) for f in folds}
+        student = {"kind": every.cols["kind"], "p": student_probabilities(args.student, every)}
+    runs = {f: run_fold(args, ds, f, FAMILIES[f], (reference, ref_student), student) for f in folds}
     results = {f: scores for f, (scores, _, _) in runs.items()}
     models = list(next(iter(results.values())))
     print(format_table(results, models))
@@ -200,6 +253,8 @@ def main() -> None:
             "token_patch": args.token_patch,
             "patch_cells": args.patch_cells,
             "height_channel": args.height_channel,
+            "distil_epochs": args.distil_epochs,
+            "distil_crops": args.distil_crops,
             "mean_over_kinds": summary,
             "ece_over_held_out_samples": ece,
             "folds": results,

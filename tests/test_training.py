@@ -13,6 +13,7 @@ from mtrmap.data import Dataset
 from mtrmap.data.patches import near_kinds, split_patches, uni_patch_reach_m
 from mtrmap.errors import MtrmapError
 from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.models.multitcnn import RECEPTIVE_FIELD
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig, predict_traversable
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
@@ -145,6 +146,58 @@ def test_leave_kind_out_drops_every_sample_whose_patch_reaches_the_kind(dataset)
     assert held_out["samples"] < everything["samples"]
     with pytest.raises(MtrmapError, match="teacher.exclude_kinds.*'lava'"):
         TeacherConfig(exclude_kinds=("lava",))
+
+
+def test_leave_kind_out_student_crops_never_show_the_kind(dataset):
+    """student.exclude_kinds: no training crop, grown by the reach of its supervised cells'
+    teacher patches, holds a cell of the held-out kind (brute force over every crop), the
+    corner rule matches a direct count, validation drops the samples the receptive field
+    would see it from, and leaving every kind out is a clear error."""
+    from mtrmap.train.distill import (
+        _teacher_margin_cells,
+        _val_set,
+        distillation_crops,
+        excluded_corners,
+    )
+
+    ds = Dataset(dataset)
+    kind_map = np.random.default_rng(3).integers(0, 3, (30, 34))
+    kind_map[:, :20] = 0  # a region of kind 0 only, so some crops are allowed
+    bad = excluded_corners(kind_map, ("a", "b", "c"), ("b",), crop=8, margin=2)
+    for r in range(30):
+        for q in range(34):
+            r0, q0 = r - 4, q - 4
+            if r0 < 0 or q0 < 0 or r0 + 8 > 30 or q0 + 8 > 34:
+                assert bad[r, q]  # no crop is centred there
+                continue
+            window = kind_map[max(r0 - 2, 0) : r0 + 10, max(q0 - 2, 0) : q0 + 10]
+            assert bad[r, q] == (window == 1).any(), (r, q)
+    assert not bad.all()
+    train = ds.samples("train")
+    kind = str(min(set(train["kind"].tolist()), key=list(train["kind"]).count))
+    cfg = StudentConfig(crops_per_tile=30, exclude_kinds=(kind,))
+    crops = distillation_crops(ds, cfg, 0, teacher_patch_cells=27)
+    margin = _teacher_margin_cells(ds, 27, ds.robot())
+    assert margin > 0 and len(crops["row0"]) > 0
+    c = cfg.crop_cells
+    for t, r0, q0 in zip(crops["tile_index"], crops["row0"], crops["col0"], strict=True):
+        _, kmap, names = ds.tile(int(t))
+        window = kmap[max(r0 - margin, 0) : r0 + c + margin, max(q0 - margin, 0) : q0 + c + margin]
+        assert not (window == names.index(kind)).any()
+    everything = distillation_crops(ds, replace(cfg, exclude_kinds=()), 0)
+    assert len(everything["row0"]) >= len(crops["row0"])
+    val = ds.samples("val")
+    n_val = int((val["label"] >= 0).sum())
+    assert len(_val_set(ds, 10_000)[1]) == n_val
+    for k in set(val["kind"].tolist()):  # each kind of the validation tiles drops its samples
+        reach = RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
+        near = near_kinds(ds, val, (k,), reach) & (val["label"] >= 0)
+        held = _val_set(ds, 10_000, (k,))
+        assert (0 if held is None else len(held[1])) == n_val - int(near.sum()) < n_val
+    with pytest.raises(MtrmapError, match="no training tile .* has a crop without"):
+        distillation_crops(ds, replace(cfg, exclude_kinds=tuple(KINDS)), 0)
+    with pytest.raises(MtrmapError, match="student.exclude_kinds.*'lava'"):
+        StudentConfig(exclude_kinds=("lava",))
 
 
 def test_checkpoint_from_another_config_or_corrupt_file_is_refused(dataset, tmp_path):

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from mtrmap.checkpoint import WEIGHTS, read_meta
 from mtrmap.config import from_dict, require, to_dict
 from mtrmap.data.dataset import Dataset
-from mtrmap.data.patches import uni_patches
+from mtrmap.data.patches import near_kinds, uni_patch_reach_m, uni_patches
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_path, keyed_cache
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
@@ -45,6 +45,7 @@ from mtrmap.models.patch_predict import crops_for, student_probabilities
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
+from mtrmap.terrain.registry import check_kind_names
 from mtrmap.terrain.tile import kind_weight_table
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
@@ -76,6 +77,10 @@ class StudentConfig:
         soft_label_chunk: crops per cached soft-label chunk.
         sensor: privileged distillation on simulated lidar maps (``sensor.fraction`` of the
             crops; 0 = the paper's clean maps); needs ``model.mask_input``.
+        exclude_kinds: leave-kind-out (benchmarks/leave_kind_out.py): no crop shows a cell of
+            these terrain kinds, nor do the teacher patches of its supervised cells
+            (:func:`excluded_corners`), and validation leaves out the samples whose receptive
+            field reaches them; empty = every kind.
     """
 
     model: MultiTCNNConfig = field(default_factory=MultiTCNNConfig)
@@ -92,8 +97,10 @@ class StudentConfig:
     soft_label_chunk: int = 256
     max_val_samples: int = 20_000
     sensor: SensorTrainingConfig = field(default_factory=SensorTrainingConfig)
+    exclude_kinds: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        check_kind_names(self.exclude_kinds, "student.exclude_kinds")
         require(
             self,
             crops_per_tile="[1, inf)",
@@ -156,6 +163,7 @@ def distillation_crops(
     seed: int,
     views: SensorViews | None = None,
     robot: RobotSpec | None = None,
+    teacher_patch_cells: int = 27,
 ) -> dict[str, np.ndarray]:
     """``crops_per_tile`` crops in every training tile, by their top-left (row0, col0).
 
@@ -169,6 +177,7 @@ def distillation_crops(
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
     tiles = training_tiles(ds)
+    margin = _teacher_margin_cells(ds, teacher_patch_cells, robot) if cfg.exclude_kinds else 0
     out = {"tile_index": [], "row0": [], "col0": [], "view": [], "supervise": []}
     c, g = cfg.crop_cells, len(supervised_positions(cfg))
     n_sensor = int(round(cfg.crops_per_tile * cfg.sensor.fraction)) if views else 0
@@ -186,15 +195,20 @@ def distillation_crops(
             if cfg.crop_kind_weights
             else None
         )
+        allowed = 1.0
+        if cfg.exclude_kinds:  # leave-kind-out: only crops that show none of the kinds
+            allowed = ~excluded_corners(kind_map, kind_names, cfg.exclude_kinds, c, margin)
+            if not allowed.any():
+                continue  # the tile is all held-out terrain, or nearly
+            kind_w = allowed * (1.0 if kind_w is None else kind_w)
         if kind_w is not None:
             flat = rng.choice(rows * cols, n_uniform, p=_centres(kind_w, c, rows, cols))
             row0, col0 = flat // cols, flat % cols
         else:
             row0, col0 = rng.integers(0, rows, n_uniform), rng.integers(0, cols, n_uniform)
         if n_feature:
-            flat = rng.choice(
-                rows * cols, n_feature, p=_centres(_feature_weights(heights), c, rows, cols)
-            )
+            w = _feature_weights(heights) * allowed
+            flat = rng.choice(rows * cols, n_feature, p=_centres(w, c, rows, cols))
             row0, col0 = np.concatenate([row0, flat // cols]), np.concatenate([col0, flat % cols])
         parts = [
             (row0, col0, np.full(row0.size, -1), np.ones((row0.size, NUM_DIRECTIONS, g, g), bool))
@@ -209,7 +223,38 @@ def distillation_crops(
         ):
             out[key].append(np.concatenate(values))
         out["tile_index"].append(np.full(sum(p[0].size for p in parts), tile))
+    if not out["row0"]:
+        raise MtrmapError(
+            f"no training tile of {ds.root} has a crop without {', '.join(cfg.exclude_kinds)}: "
+            "leave fewer kinds out or generate larger tiles"
+        )
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def excluded_corners(
+    kind_map: np.ndarray, names: tuple, kinds: tuple[str, ...], crop: int, margin: int
+) -> np.ndarray:
+    """(H, W) bool, indexed by crop centre (top-left + crop // 2, as :func:`_centres` reads
+    it): the ``crop``-cell crop there, grown by ``margin`` cells on every side, holds a cell
+    of one of ``kinds``; True as well where no crop is centred (it would leave the tile)."""
+    held = np.isin(kind_map, [i for i, name in enumerate(names) if name in kinds])
+    h, w = held.shape
+    grown = np.pad(held, margin).astype(np.int64)  # the window grown by margin, in padded rows
+    total = np.pad(grown.cumsum(0).cumsum(1), ((1, 0), (1, 0)))  # integral image
+    side = crop + 2 * margin
+    rows, cols = h - crop + 1, w - crop + 1
+    r, q = np.arange(rows)[:, None], np.arange(cols)[None, :]
+    count = total[r + side, q + side] - total[r, q + side] - total[r + side, q] + total[r, q]
+    out = np.ones_like(held)
+    out[crop // 2 : crop // 2 + rows, crop // 2 : crop // 2 + cols] = count > 0
+    return out
+
+
+def _teacher_margin_cells(ds: Dataset, patch_cells: int, robot: RobotSpec | None) -> int:
+    """Cells by which a teacher patch of a supervised cell can reach past its crop: its reach
+    less the receptive-field half side that every supervised cell keeps from the crop edge."""
+    reach = uni_patch_reach_m(patch_cells, ds, robot or ds.robot())
+    return max(0, int(np.ceil(reach / ds.tile(0)[0].resolution)) - RECEPTIVE_FIELD // 2)
 
 
 def _sensor_crops(views, tile, view, n, emap, robot, kind_w, cfg, rng):
@@ -220,6 +265,9 @@ def _sensor_crops(views, tile, view, n, emap, robot, kind_w, cfg, rng):
     seen = observed.max(axis=0) >= cfg.sensor.min_observed
     w = seen * (1.0 if kind_w is None else kind_w)
     if not w[c // 2 : c // 2 + rows, c // 2 : c // 2 + cols].any():
+        if cfg.exclude_kinds:  # the view saw only held-out terrain: the tile has fewer crops
+            none = np.zeros(0, int)
+            return none, none, none, np.zeros((0, NUM_DIRECTIONS, pos.size, pos.size), bool)
         raise MtrmapError(
             f"lidar view {view} of tile {tile} observed no footprint to "
             f"{cfg.sensor.min_observed:.0%}: lower student.sensor.min_observed or use more poses"
@@ -482,9 +530,13 @@ def validation_scores(truth: np.ndarray, p: np.ndarray) -> dict:
     }
 
 
-def _val_set(ds: Dataset, limit: int):
+def _val_set(ds: Dataset, limit: int, exclude_kinds: tuple[str, ...] = ()):
     s = ds.samples("val")
-    keep = np.nonzero(s["label"] >= 0)[0]
+    valid = s["label"] >= 0
+    if exclude_kinds:  # a held-out kind within the receptive field's half diagonal
+        reach = RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
+        valid &= ~near_kinds(ds, s, exclude_kinds, reach)
+    keep = np.nonzero(valid)[0]
     if keep.size == 0:
         return None
     if keep.size > limit:
@@ -506,14 +558,15 @@ def distill(
     if cfg.sensor.enabled:
         views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha})
         views.build(ds, training_tiles(ds), cfg.train.seed, robot)
-    crops = distillation_crops(ds, cfg, cfg.train.seed, views, robot)
+    crops = distillation_crops(ds, cfg, cfg.train.seed, views, robot, teacher.cfg.patch_cells)
     key = {
         "teacher_sha256": teacher_sha256(teacher_path),
         "dataset_sha256": dataset_sha,
         "crops": [cfg.crops_per_tile, cfg.crop_outputs, cfg.supervise_stride, cfg.soft_label_chunk]
         + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else [])
         + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else [])
-        + ([to_dict(cfg.sensor)] if cfg.sensor.enabled else []),
+        + ([to_dict(cfg.sensor)] if cfg.sensor.enabled else [])
+        + ([sorted(cfg.exclude_kinds)] if cfg.exclude_kinds else []),
         "seed": cfg.train.seed,
     }
     part = {k: crops[k] for k in ("tile_index", "row0", "col0")}
@@ -526,7 +579,7 @@ def distill(
     task = DistillTask(
         training_crops(ds, crops, cfg, views),
         dense_labels(grid, cfg),
-        _val_set(ds, cfg.max_val_samples),
+        _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds),
         weight,
     )
     torch.manual_seed(cfg.train.seed)
