@@ -24,8 +24,10 @@ With ``--distil-epochs N`` every fold's teacher is also distilled into a student
 release preset's student recipe for N epochs (``StudentConfig.exclude_kinds``: no crop, nor
 the teacher patches of its supervised cells, shows the family; validation without it), and the
 reference teacher into a student on all kinds the same way; both are scored by their MTrMap of
-each tile. ``--views`` reuses the lidar views of a run on the same dataset (the release
-recipe's privileged distillation reads them) instead of simulating them again.
+each tile, at a temperature fitted (as the release pipeline does) on the validation samples
+whose receptive field shows none of the family. ``--views`` reuses the lidar views of a run on
+the same dataset (the release recipe's privileged distillation reads them) instead of
+simulating them again.
 """
 
 from __future__ import annotations
@@ -43,15 +45,19 @@ from machine import machine_summary  # noqa: E402
 
 from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
+from mtrmap.data.patches import near_kinds  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.models.multitcnn import RECEPTIVE_FIELD  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
 from mtrmap.train.distill import StudentConfig, distill  # noqa: E402
 from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
+from mtrmap.workflows.calibrate import apply_temperature, fit_temperature  # noqa: E402
 from mtrmap.workflows.evaluate import (  # noqa: E402
     SplitSamples,
     geometric_outputs,
+    load_split,
     mapped_outputs,
     teacher_outputs,
 )
@@ -127,6 +133,22 @@ def student_probabilities(student: Path, samples: SplitSamples) -> np.ndarray:
     return mapped_outputs(MTrMapper.from_checkpoint(student, backend="torch"), samples)
 
 
+def calibrated(student: Path, ds: Dataset, kinds: tuple[str, ...], samples: SplitSamples):
+    """((N,) P of ``samples`` at the temperature fitted, as the release pipeline does, on the
+    validation samples whose receptive field shows none of ``kinds``; that T)."""
+    val = load_split(ds, "val")
+    keep = ~near_kinds(
+        ds, val.cols, kinds, RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
+    )
+    val = SplitSamples(
+        {k: v[keep] for k, v in val.cols.items()}, val.traversable[keep], val.tiles, 0
+    )
+    p = student_probabilities(student, val)
+    known = np.isfinite(p)
+    t = fit_temperature(val.traversable[known], p[known])
+    return apply_temperature(student_probabilities(student, samples), t), t
+
+
 def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tuple, student: dict):
     """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold;
     ``reference``: (teacher, student or None) trained on all kinds; ``student``: {kind column,
@@ -146,8 +168,9 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tu
     }
     if ref_student is not None:
         held_out = distil_fold(args, teacher, args.out / fold / "student", kinds)
-        outputs["student_held_out"] = student_probabilities(held_out, samples)
-        outputs["student_recipe_all"] = student_probabilities(ref_student, samples)
+        outputs["student_held_out"], t = calibrated(held_out, ds, kinds, samples)
+        outputs["student_recipe_all"], t_all = calibrated(ref_student, ds, (), samples)
+        print(f"  student temperatures: held out {t:.2f}, all kinds {t_all:.2f}", flush=True)
     if student:  # the same rows, in the same order, as held_out_samples keeps
         outputs["student_all_kinds"] = student["p"][np.isin(student["kind"], kinds)]
     scores = {name: per_kind(prob, samples) for name, prob in outputs.items()}
