@@ -47,9 +47,8 @@ from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
 from mtrmap.data.patches import near_kinds  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
-from mtrmap.models.multitcnn import RECEPTIVE_FIELD  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
-from mtrmap.train.distill import StudentConfig, distill  # noqa: E402
+from mtrmap.train.distill import StudentConfig, distill, receptive_reach_m  # noqa: E402
 from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
@@ -137,9 +136,7 @@ def calibrated(student: Path, ds: Dataset, kinds: tuple[str, ...], samples: Spli
     """((N,) P of ``samples`` at the temperature fitted, as the release pipeline does, on the
     validation samples whose receptive field shows none of ``kinds``; that T)."""
     val = load_split(ds, "val")
-    keep = ~near_kinds(
-        ds, val.cols, kinds, RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
-    )
+    keep = ~near_kinds(ds, val.cols, kinds, receptive_reach_m(ds.tile(0)[0].resolution))
     val = SplitSamples(
         {k: v[keep] for k, v in val.cols.items()}, val.traversable[keep], val.tiles, 0
     )

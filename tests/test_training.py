@@ -13,7 +13,6 @@ from mtrmap.data import Dataset
 from mtrmap.data.patches import near_kinds, split_patches, uni_patch_reach_m
 from mtrmap.errors import MtrmapError
 from mtrmap.mapping.mtrmapper import MTrMapper
-from mtrmap.models.multitcnn import RECEPTIVE_FIELD
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig, predict_traversable
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
@@ -157,13 +156,13 @@ def test_leave_kind_out_student_crops_never_show_the_kind(dataset):
         _teacher_margin_cells,
         _val_set,
         distillation_crops,
-        excluded_corners,
+        excluded_centres,
     )
 
     ds = Dataset(dataset)
     kind_map = np.random.default_rng(3).integers(0, 3, (30, 34))
     kind_map[:, :20] = 0  # a region of kind 0 only, so some crops are allowed
-    bad = excluded_corners(kind_map, ("a", "b", "c"), ("b",), crop=8, margin=2)
+    bad = excluded_centres(kind_map, ("a", "b", "c"), ("b",), crop=8, margin=2)
     for r in range(30):
         for q in range(34):
             r0, q0 = r - 4, q - 4
@@ -190,7 +189,7 @@ def test_leave_kind_out_student_crops_never_show_the_kind(dataset):
     n_val = int((val["label"] >= 0).sum())
     assert len(_val_set(ds, 10_000)[1]) == n_val
     for k in set(val["kind"].tolist()):  # each kind of the validation tiles drops its samples
-        reach = RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
+        reach = 22 * ds.tile(0)[0].resolution * np.sqrt(2)  # the 45-cell field's half diagonal
         near = near_kinds(ds, val, (k,), reach) & (val["label"] >= 0)
         held = _val_set(ds, 10_000, (k,))
         assert (0 if held is None else len(held[1])) == n_val - int(near.sum()) < n_val

@@ -79,7 +79,7 @@ class StudentConfig:
             crops; 0 = the paper's clean maps); needs ``model.mask_input``.
         exclude_kinds: leave-kind-out (benchmarks/leave_kind_out.py): no crop shows a cell of
             these terrain kinds, nor do the teacher patches of its supervised cells
-            (:func:`excluded_corners`), and validation leaves out the samples whose receptive
+            (:func:`excluded_centres`), and validation leaves out the samples whose receptive
             field reaches them; empty = every kind.
     """
 
@@ -197,7 +197,7 @@ def distillation_crops(
         )
         allowed = 1.0
         if cfg.exclude_kinds:  # leave-kind-out: only crops that show none of the kinds
-            allowed = ~excluded_corners(kind_map, kind_names, cfg.exclude_kinds, c, margin)
+            allowed = ~excluded_centres(kind_map, kind_names, cfg.exclude_kinds, c, margin)
             if not allowed.any():
                 continue  # the tile is all held-out terrain, or nearly
             kind_w = allowed * (1.0 if kind_w is None else kind_w)
@@ -231,7 +231,7 @@ def distillation_crops(
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def excluded_corners(
+def excluded_centres(
     kind_map: np.ndarray, names: tuple, kinds: tuple[str, ...], crop: int, margin: int
 ) -> np.ndarray:
     """(H, W) bool, indexed by crop centre (top-left + crop // 2, as :func:`_centres` reads
@@ -530,12 +530,17 @@ def validation_scores(truth: np.ndarray, p: np.ndarray) -> dict:
     }
 
 
+def receptive_reach_m(resolution: float) -> float:
+    """Farthest distance (m) from a cell that the student's output there reads: the receptive
+    field's half diagonal."""
+    return RECEPTIVE_FIELD // 2 * resolution * float(np.sqrt(2))
+
+
 def _val_set(ds: Dataset, limit: int, exclude_kinds: tuple[str, ...] = ()):
     s = ds.samples("val")
     valid = s["label"] >= 0
-    if exclude_kinds:  # a held-out kind within the receptive field's half diagonal
-        reach = RECEPTIVE_FIELD // 2 * ds.tile(0)[0].resolution * np.sqrt(2)
-        valid &= ~near_kinds(ds, s, exclude_kinds, reach)
+    if exclude_kinds:  # a held-out kind within the receptive field
+        valid &= ~near_kinds(ds, s, exclude_kinds, receptive_reach_m(ds.tile(0)[0].resolution))
     keep = np.nonzero(valid)[0]
     if keep.size == 0:
         return None
