@@ -40,8 +40,11 @@ def scores(truth: np.ndarray, p: np.ndarray, tau: float) -> dict:
     """Accuracy, balanced accuracy and false "go" of P >= tau where P is known."""
     known = np.isfinite(p)
     m = binary_metrics(truth[known], p[known] >= tau)
-    false_go = float((p[known & ~truth] >= tau).mean())
-    return {"accuracy": m["accuracy"], "balanced": m["balanced_accuracy"], "false_go": false_go}
+    return {
+        "accuracy": m["accuracy"],
+        "balanced": m["balanced_accuracy"],
+        "false_go": m["false_traversable_rate"],
+    }
 
 
 def best_tau(truth: np.ndarray, p: np.ndarray) -> float:

@@ -45,10 +45,9 @@ def _sha(path: Path) -> str:
 def row(name: str, truth: np.ndarray, p: np.ndarray) -> str:
     known = np.isfinite(p)
     m = binary_metrics(truth[known], p[known] >= 0.5)
-    false_go = float((p[known & ~truth] >= 0.5).mean())
     return (
         f"{name:40s} {known.sum():8d} {100 * m['accuracy']:8.2f} "
-        f"{100 * m['balanced_accuracy']:9.2f} {100 * false_go:9.2f}"
+        f"{100 * m['balanced_accuracy']:9.2f} {100 * m['false_traversable_rate']:9.2f}"
     )
 
 

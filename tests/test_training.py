@@ -104,7 +104,10 @@ def test_teacher_loss_falls_on_a_tiny_real_dataset(dataset, teacher):
     assert last < 0.8 * first and last < 0.9 * constant, (first, last, constant)
     truth, prob = held_out(teacher / "best", dataset)
     assert auc(truth, prob) > 0.8  # any constant answer: 0.5
-    assert binary_metrics(truth, prob >= 0.5)["balanced_accuracy"] > 0.7
+    m = binary_metrics(truth, prob >= 0.5)
+    assert m["balanced_accuracy"] > 0.7
+    (_, _), (false_go, true_no) = m["confusion"]
+    assert m["false_traversable_rate"] == pytest.approx(false_go / (false_go + true_no))
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_weights(dataset, tmp_path):

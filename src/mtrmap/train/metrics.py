@@ -7,7 +7,9 @@ import numpy as np
 
 def binary_metrics(truth: np.ndarray, pred: np.ndarray) -> dict:
     """Metrics for bool arrays (True = traversable): accuracy, balanced accuracy, precision and
-    recall per class, confusion matrix [[TT, TN], [NT, NN]] (rows = truth), n_samples."""
+    recall per class, confusion matrix [[TT, TN], [NT, NN]] (rows = truth), n_samples, and the
+    false-traversable rate ("false go": the share of non-traversable samples predicted
+    traversable, NaN without any)."""
     truth, pred = np.asarray(truth, bool), np.asarray(pred, bool)
     out: dict = {"n_samples": int(truth.size)}
     if truth.size == 0:
@@ -30,6 +32,7 @@ def binary_metrics(truth: np.ndarray, pred: np.ndarray) -> dict:
         [int((~truth & pred).sum()), int((~truth & ~pred).sum())],
     ]
     out["traversable_fraction"] = float(truth.mean())
+    out["false_traversable_rate"] = 1.0 - per_class["non_traversable"]["recall"]
     return out
 
 

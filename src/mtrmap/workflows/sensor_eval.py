@@ -207,11 +207,10 @@ def _scores(truth: np.ndarray, p: np.ndarray) -> dict:
         return out
     t, pred = truth[covered], p[covered] >= 0.5
     m = binary_metrics(t, pred)
-    non = ~t
     out.update(
         accuracy=m["accuracy"],
         balanced_accuracy=m["balanced_accuracy"],
-        false_traversable_rate=float(pred[non].mean()) if non.any() else float("nan"),
+        false_traversable_rate=m["false_traversable_rate"],
         scored=int(covered.sum()),
     )
     return out
