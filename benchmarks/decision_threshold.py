@@ -23,7 +23,7 @@ import numpy as np
 from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.train.metrics import binary_metrics
+from mtrmap.train.metrics import balanced_threshold, binary_metrics
 from mtrmap.workflows.evaluate import (
     geometric_outputs,
     load_split,
@@ -32,8 +32,6 @@ from mtrmap.workflows.evaluate import (
     student_outputs,
     teacher_outputs,
 )
-
-GRID = np.round(np.arange(0.30, 0.91, 0.01), 2)
 
 
 def scores(truth: np.ndarray, p: np.ndarray, tau: float) -> dict:
@@ -45,12 +43,6 @@ def scores(truth: np.ndarray, p: np.ndarray, tau: float) -> dict:
         "balanced": m["balanced_accuracy"],
         "false_go": m["false_traversable_rate"],
     }
-
-
-def best_tau(truth: np.ndarray, p: np.ndarray) -> float:
-    """The grid value of tau with the highest balanced accuracy (the lowest of ties)."""
-    balanced = [scores(truth, p, tau)["balanced"] for tau in GRID]
-    return float(GRID[int(np.argmax(balanced))])
 
 
 def outputs(models: dict, ds: Dataset, split: str) -> tuple[np.ndarray, dict]:
@@ -81,7 +73,7 @@ def main() -> None:
         f"{'false go':>9} {'margin':>7}"
     )
     for name, p in test.items():
-        taus = (0.5,) if name == "geometric" else (0.5, best_tau(val_truth, val[name]))
+        taus = (0.5,) if name == "geometric" else (0.5, balanced_threshold(val_truth, val[name]))
         for tau in taus:
             s, v = scores(truth, p, tau), scores(val_truth, val[name], tau)
             print(

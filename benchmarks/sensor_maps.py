@@ -11,7 +11,10 @@ and what the unknown mask and the footprint policy cost.
    at least half observed, the share that gets a value at any heading and at all 8, for each
    model (the clean-map one also with ``--fill-holes 3000``).
 2. **Simulated lidar maps** of the dataset's test tiles (``mtrmap evaluate --sensor``): each
-   tile from 3 random trajectories of 20 poses, with a VLP-16 and with an OS1-32.
+   tile from 3 random trajectories of 20 poses, with a VLP-16 and with an OS1-32. Each student
+   is scored at P >= 0.5 and at its balanced operating point (the tau of
+   ``mtrmap.train.metrics.balanced_threshold`` fitted on its map of the clean validation
+   tiles), so that the false-traversable rates of two models compare at the same rule.
 3. **Cost at 20 m** (500 x 500 cells): the mask-input student with its footprint policy against
    the same network without the mask channel and with the receptive-field rule, on the same
    map and for the same output cells, PyTorch fp32, ``--repeats`` rounds timed in alternation
@@ -45,6 +48,7 @@ from mtrmap.workflows.sensor_eval import (  # noqa: E402
     SensorEvalConfig,
     evaluate_sensor,
     format_sensor_table,
+    operating_points,
 )
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
@@ -236,9 +240,16 @@ def main() -> None:
         ]
         print(f"  {row['map']:<28} {row['eligible']:>6} cells: " + "; ".join(parts))
     students = {"mask": (args.model, 0), "clean": (args.clean_student, args.fill_holes)}
+    results["operating_points"] = taus = operating_points(students, args.data)
+    print(
+        "balanced operating points (fitted on the clean val tiles): "
+        + ", ".join(f"{name} P >= {tau:.2f}" for name, tau in taus.items())
+    )
     results["sensor_eval"] = {}
     for lidar in ("vlp16", "os1-32"):
-        r = evaluate_sensor(students, args.data, lidar_preset(lidar), SensorEvalConfig())
+        r = evaluate_sensor(
+            students, args.data, lidar_preset(lidar), SensorEvalConfig(), thresholds=taus
+        )
         results["sensor_eval"][lidar] = r
         print(format_sensor_table(r))
     report_cost(results, args)

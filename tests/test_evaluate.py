@@ -18,7 +18,7 @@ from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.plan import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
-from mtrmap.train.metrics import calibration
+from mtrmap.train.metrics import THRESHOLD_GRID, balanced_threshold, binary_metrics, calibration
 from mtrmap.train.teacher import manifest_sha256
 from mtrmap.workflows.baseline import BASELINE_KEY, attach_baseline, fit_baseline
 from mtrmap.workflows.evaluate import evaluate, format_table, load_split, student_outputs
@@ -217,6 +217,27 @@ def test_calibration_error_of_known_cases():
     assert constant["bins"][9]["count"] == 1000 and constant["bins"][9]["observed"] == 0.5
     assert constant["bins"][0]["mean_p"] is None
     assert calibration(np.array([True]), np.array([1.0]))["bins"][9]["count"] == 1
+
+
+def test_the_balanced_operating_point_is_the_best_grid_threshold():
+    """Against every grid value: no threshold has a higher balanced accuracy, ties go to the
+    lowest; a model whose P is the label shifted by 0.2 is split exactly; NaN P is left out."""
+    rng = np.random.default_rng(3)
+    truth = rng.random(4000) < 0.7
+    p = np.clip(0.55 * truth + 0.45 * rng.random(4000), 0, 1)  # traversable: P in [0.55, 1]
+    tau = balanced_threshold(truth, p)
+    best = max(binary_metrics(truth, p >= t)["balanced_accuracy"] for t in THRESHOLD_GRID)
+    assert binary_metrics(truth, p >= tau)["balanced_accuracy"] == best
+    earlier = [t for t in THRESHOLD_GRID if t < tau]
+    assert all(binary_metrics(truth, p >= t)["balanced_accuracy"] < best for t in earlier)
+    # every threshold above the highest non-traversable P (< 0.45) separates the classes
+    assert tau == min(t for t in THRESHOLD_GRID if t > p[~truth].max())
+    shifted = np.where(truth, 0.8, 0.6)
+    assert balanced_threshold(truth, shifted) == pytest.approx(0.61)
+    with_nan = np.concatenate([shifted, [np.nan, np.nan]])
+    assert balanced_threshold(np.concatenate([truth, [True, False]]), with_nan) == 0.61
+    with pytest.raises(ValueError, match="both classes"):
+        balanced_threshold(np.ones(10, bool), np.full(10, 0.9))
 
 
 def test_evaluate_reports_calibration_and_draws_the_reliability_diagram(

@@ -390,3 +390,18 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     assert clean["coverage"] < 0.9 and clean["fill_holes_cells"] == 50
     assert 0 <= mask["false_traversable_rate"] <= 1 and "balanced_accuracy" in mask["clean"]
     assert "geometric" in results["models"]
+    # at an operating point: 0.5 gives the plain scores, one above every P never says "go"
+    from mtrmap.sensing.lidar import lidar_preset
+    from mtrmap.workflows.sensor_eval import SensorEvalConfig, evaluate_sensor
+
+    same = {"half": (run / "best", 0), "never": (run / "best", 0)}
+    scan = SensorEvalConfig(trajectories=1, poses=4)
+    r = evaluate_sensor(
+        same, dataset, lidar_preset("vlp16"), scan, thresholds={"half": 0.5, "never": 1.01}
+    )
+    half, never = r["models"]["half"], r["models"]["never"]["operating_point"]
+    for key in ("accuracy", "balanced_accuracy", "false_traversable_rate"):
+        assert half["operating_point"][key] == half[key]
+        assert half["operating_point"]["clean"][key] == half["clean"][key]
+    assert never["false_traversable_rate"] == 0 and never["balanced_accuracy"] == 0.5
+    assert never["clean"]["false_traversable_rate"] == 0

@@ -36,6 +36,24 @@ def binary_metrics(truth: np.ndarray, pred: np.ndarray) -> dict:
     return out
 
 
+THRESHOLD_GRID = np.round(np.arange(0.30, 0.91, 0.01), 2)
+
+
+def balanced_threshold(truth: np.ndarray, prob: np.ndarray, grid=THRESHOLD_GRID) -> float:
+    """The operating point: the value tau of ``grid`` at which "P >= tau is traversable" has
+    the highest balanced accuracy (the lowest of ties), over the samples with a finite P.
+
+    A calibrated model is scored at 0.5, which maximises accuracy; with most samples
+    traversable, balanced accuracy peaks higher (at the class prior, for a perfectly calibrated
+    model). Fit it on validation samples, never on the ones it is scored on."""
+    known = np.isfinite(prob)
+    truth, prob = np.asarray(truth, bool)[known], np.asarray(prob)[known]
+    if not truth.any() or truth.all():
+        raise ValueError("balanced_threshold needs samples of both classes")
+    balanced = [binary_metrics(truth, prob >= tau)["balanced_accuracy"] for tau in grid]
+    return float(grid[int(np.argmax(balanced))])
+
+
 def grouped_accuracy(truth, pred, groups) -> dict[str, dict]:
     """{group: {accuracy, balanced_accuracy, n_samples}} per distinct value of ``groups``."""
     out = {}

@@ -34,7 +34,7 @@ from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.mapping.geometric import features
 from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
 from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
-from mtrmap.train.metrics import binary_metrics
+from mtrmap.train.metrics import balanced_threshold, binary_metrics
 from mtrmap.workflows.baseline import checkpoint_baseline, thresholds_of
 from mtrmap.workflows.evaluate import load_split, mapped_outputs
 
@@ -105,9 +105,15 @@ def evaluate_sensor(
     cfg: SensorEvalConfig = SensorEvalConfig(),
     split: str = "test",
     json_out: str | Path | None = None,
+    thresholds: dict[str, float] | None = None,
 ) -> dict:
     """Coverage and scores of each student (name -> (checkpoint, fill_holes cells)) and of the
-    geometric baseline on lidar maps of ``split``'s tiles; see the module docstring."""
+    geometric baseline on lidar maps of ``split``'s tiles; see the module docstring.
+
+    ``thresholds`` (name -> tau, e.g. from :func:`operating_points`): also score those
+    students at "P >= tau is traversable", on the lidar maps and on the clean tiles
+    (``operating_point`` of their entry). The baseline's thresholds are already fitted for
+    balanced accuracy, so it is at its operating point in both."""
     ds = Dataset(data)
     samples = load_split(ds, split)
     robot = ds.robot()
@@ -178,6 +184,13 @@ def evaluate_sensor(
                 truth_obs[observed], np.concatenate(clean_at[name])[observed]
             )
             entry["unseen_penalty"] = mappers[name][0].unseen_penalty
+            if thresholds and name in thresholds:
+                tau = thresholds[name]
+                entry["operating_point"] = {
+                    "threshold": tau,
+                    **_scores(truth_obs[observed], p[observed], tau),
+                    "clean": _scores(truth, clean[name], tau),
+                }
         else:
             entry["fill_holes_cells"] = baseline_fill
         results["models"][name] = entry
@@ -198,14 +211,27 @@ def _baseline(students, mappers):
     return (fills[0] if fills else 0), entry
 
 
-def _scores(truth: np.ndarray, p: np.ndarray) -> dict:
-    """Coverage, and on the covered samples: accuracy, balanced accuracy, false-traversable
-    rate (share of the simulation's non-traversable samples predicted traversable)."""
+def operating_points(students: dict[str, tuple[Path, int]], data, split: str = "val") -> dict:
+    """{name: tau}: each student's balanced operating point (:func:`balanced_threshold`),
+    fitted on its MTrMap of ``split``'s clean tiles (the validation split: never the one
+    it is then scored on)."""
+    samples = load_split(Dataset(data), split)
+    out = {}
+    for name, (path, _) in students.items():
+        p = mapped_outputs(MTrMapper.from_checkpoint(path), samples)
+        out[name] = balanced_threshold(samples.traversable, p)
+    return out
+
+
+def _scores(truth: np.ndarray, p: np.ndarray, threshold: float = 0.5) -> dict:
+    """Coverage, and on the covered samples, at "P >= ``threshold`` is traversable": accuracy,
+    balanced accuracy, false-traversable rate (share of the simulation's non-traversable
+    samples predicted traversable)."""
     covered = np.isfinite(p)
     out = {"samples": int(len(p)), "coverage": float(covered.mean()) if len(p) else 0.0}
     if not covered.any():
         return out
-    t, pred = truth[covered], p[covered] >= 0.5
+    t, pred = truth[covered], p[covered] >= threshold
     m = binary_metrics(t, pred)
     out.update(
         accuracy=m["accuracy"],
@@ -241,6 +267,15 @@ def format_sensor_table(results: dict) -> str:
             f"| clean, same samples: {_pct(same, 'balanced_accuracy')} "
             f"{_pct(same, 'false_traversable_rate', 10)}"
         )
+    for name, m in results["models"].items():
+        if op := m.get("operating_point"):
+            clean = op["clean"]
+            lines.append(
+                f"{name + ' at P >= ' + format(op['threshold'], '.2f'):<22} {'':>5} "
+                f"{op['coverage']:>9.1%} {_pct(op, 'accuracy')} {_pct(op, 'balanced_accuracy')} "
+                f"{_pct(op, 'false_traversable_rate', 10)} | clean: {_pct(clean, 'accuracy')} "
+                f"{_pct(clean, 'balanced_accuracy')} {_pct(clean, 'false_traversable_rate', 10)}"
+            )
     penalties = [
         f"{name} {m['unseen_penalty']:.2f}"
         for name, m in results["models"].items()
