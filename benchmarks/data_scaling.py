@@ -2,7 +2,7 @@
 baseline fitted on the same training tiles, against the number of training tiles.
 
     python benchmarks/data_scaling.py --data runs/v04rel/data --out runs/scale
-        [--fractions 0.25,0.5,1] [--full RUN/teacher] [--json FILE]
+        [--fractions 0.25,0.5,1] [--compute 1,2] [--full RUN/teacher] [--json FILE]
 
 For each fraction f, a view of the dataset keeps a share f of its training tiles (drawn once
 with seed 0, so each smaller set is part of every larger one) and all of its validation and
@@ -12,6 +12,9 @@ the preset's epochs divided by f, so that every run takes the same optimiser ste
 the terrain it learns from differs. The geometric baseline's thresholds are fitted on the
 same training tiles (the margin of issue 15 is defined against that baseline). Both are scored
 on the full test split at P >= 0.5 (the baseline at its fitted thresholds).
+
+``--compute`` adds runs on the whole dataset at multiples of that compute (the preset's epochs
+times c), to tell a teacher short of data from one short of training.
 
 ``--full`` reuses a teacher already trained with the release recipe on the whole dataset for
 f = 1 (the shipped teacher's run) instead of training it again. Runs resume (a finished one is
@@ -75,11 +78,11 @@ def tile_subset(src: Path, dst: Path, fraction: float, seed: int = 0) -> Path:
     return dst
 
 
-def train_at_equal_compute(data: Path, out: Path, fraction: float) -> Path:
-    """The release recipe's teacher on ``data`` for the preset's epochs / ``fraction``
-    (trained, or resumed to the end); its best checkpoint."""
+def train_at_compute(data: Path, out: Path, fraction: float, compute: float = 1.0) -> Path:
+    """The release recipe's teacher on ``data`` for the preset's epochs x ``compute`` /
+    ``fraction`` (trained, or resumed to the end); its best checkpoint."""
     cfg = from_dict(TeacherConfig, stage("release", "teacher"), where="release preset")
-    epochs = max(1, round(cfg.train.epochs / fraction))
+    epochs = max(1, round(cfg.train.epochs * compute / fraction))
     train_teacher(data, out, replace(cfg, train=replace(cfg.train, epochs=epochs)))
     return out / "best"
 
@@ -115,25 +118,34 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="the full dataset")
     parser.add_argument("--out", type=Path, required=True, help="folder for the views and runs")
     parser.add_argument("--fractions", default="0.25,0.5,1", help="shares of the training tiles")
+    parser.add_argument(
+        "--compute", default="1", help="multiples of the preset's compute, on the whole data"
+    )
     parser.add_argument("--full", type=Path, help="a release-recipe teacher run on all of --data")
     parser.add_argument("--json", type=Path, help="write the rows here")
     args = parser.parse_args()
     fractions = sorted(float(f) for f in args.fractions.split(","))
     if not fractions or fractions[0] <= 0 or fractions[-1] > 1:
         parser.error(f"--fractions must lie in (0, 1], got {args.fractions}")
+    computes = sorted(float(c) for c in args.compute.split(","))
+    if not computes or computes[0] <= 0:
+        parser.error(f"--compute must be positive multiples, got {args.compute}")
+    runs = [(f, 1.0) for f in fractions] + [(1.0, c) for c in computes if c != 1]
     print(machine_summary(), flush=True)
     test = load_split(Dataset(args.data), "test")
     robot = Dataset(args.data).robot()
     rows = []
-    for f in fractions:
+    for f, c in runs:
         view = args.data if f == 1 else tile_subset(args.data, args.out / f"f{f:g}" / "data", f)
-        if f == 1 and args.full:
+        name = f"f{f:g}" if c == 1 else f"f{f:g}_x{c:g}"
+        if f == 1 and c == 1 and args.full:
             teacher = args.full / "best"
         else:
-            teacher = train_at_equal_compute(view, args.out / f"f{f:g}" / "teacher", f)
+            teacher = train_at_compute(view, args.out / name / "teacher", f, c)
         ds = Dataset(view)
         row = {
             "fraction": f,
+            "compute": c,
             "train_tiles": sum(t.split == "train" for t in ds.tiles),
             "train_samples": ds.manifest["counts"]["train"]["samples"],
             "teacher": str(teacher),
@@ -141,15 +153,17 @@ def main() -> None:
         }
         rows.append(row)
         print(
-            f"f {f:4g}: {row['train_tiles']:3d} tiles, {row['train_samples']:7d} samples: "
+            f"f {f:4g}, compute x{c:g}: {row['train_tiles']:3d} tiles, "
+            f"{row['train_samples']:7d} samples: "
             f"teacher {100 * row['teacher_balanced']:.2f} % balanced "
             f"({100 * row['teacher_accuracy']:.2f} % acc, ECE {row['teacher_ece']:.3f}, "
             f"false go {100 * row['teacher_false_go']:.1f} %), baseline "
             f"{100 * row['geometric_balanced']:.2f} %, margin {100 * row['margin']:+.2f}",
             flush=True,
         )
-    if len(rows) >= 2:
-        slope, need = extrapolate(rows)
+    same_compute = [r for r in rows if r["compute"] == 1]
+    if len(same_compute) >= 2:
+        slope, need = extrapolate(same_compute)
         print(
             f"margin per doubling of the training samples: {100 * slope:+.2f} points; the line "
             f"reaches +{100 * MARGIN_AIM:.0f} at ~{need:,.0f} training samples (extrapolated)"
