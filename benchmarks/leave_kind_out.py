@@ -27,7 +27,8 @@ reference teacher into a student on all kinds the same way; both are scored by t
 each tile, at a temperature fitted (as the release pipeline does) on the validation samples
 whose receptive field shows none of the family. ``--views`` reuses the lidar views of a run on
 the same dataset (the release recipe's privileged distillation reads them) instead of
-simulating them again.
+simulating them again. The folds' students are distilled before the all-kinds one, so a cut run
+has the held-out students first; ``--held-out-only`` leaves the all-kinds student out.
 """
 
 from __future__ import annotations
@@ -163,11 +164,13 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tu
         "teacher_all_kinds": teacher_outputs(ref_teacher, samples, robot, "cpu")[0],
         "geometric_all_kinds": geometric_outputs(fit_baseline(args.data), samples, robot),
     }
-    if ref_student is not None:
+    if args.distil_epochs:
         held_out = distil_fold(args, teacher, args.out / fold / "student", kinds)
         outputs["student_held_out"], t = calibrated(held_out, ds, kinds, samples)
+        print(f"  student temperature: held out {t:.2f}", flush=True)
+    if ref_student is not None:
         outputs["student_recipe_all"], t_all = calibrated(ref_student, ds, (), samples)
-        print(f"  student temperatures: held out {t:.2f}, all kinds {t_all:.2f}", flush=True)
+        print(f"  student temperature: all kinds {t_all:.2f}", flush=True)
     if student:  # the same rows, in the same order, as held_out_samples keeps
         outputs["student_all_kinds"] = student["p"][np.isin(student["kind"], kinds)]
     scores = {name: per_kind(prob, samples) for name, prob in outputs.items()}
@@ -238,6 +241,11 @@ def main() -> None:
     parser.add_argument(
         "--views", type=Path, help="lidar views of a run on --data to reuse (RUN/lidar_views)"
     )
+    parser.add_argument(
+        "--held-out-only",
+        action="store_true",
+        help="with --distil-epochs: no student on all kinds (only the folds' students)",
+    )
     parser.add_argument("--json", type=Path, help="write the per-kind results here")
     args = parser.parse_args()
     folds = [f for f in args.folds.split(",") if f] or list(FAMILIES)
@@ -255,7 +263,11 @@ def main() -> None:
     if args.distil_epochs:
         crops = args.distil_crops or "the preset's"
         print(f"students: release recipe, {args.distil_epochs} epochs, {crops} crops", flush=True)
-        ref_student = distil_fold(args, reference, args.out / REFERENCE / "student", ())
+        for f in folds:  # the held-out students first: a cut run has the ones that matter most
+            teacher = train_fold(args, args.out / f / "teacher", FAMILIES[f])
+            distil_fold(args, teacher, args.out / f / "student", FAMILIES[f])
+        if not args.held_out_only:
+            ref_student = distil_fold(args, reference, args.out / REFERENCE / "student", ())
     student = {}
     if args.student:  # every tile mapped once, for all folds
         every = held_out_samples(ds, tuple(k for f in FAMILIES.values() for k in f))
