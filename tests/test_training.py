@@ -405,3 +405,14 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
         assert half["operating_point"]["clean"][key] == half["clean"][key]
     assert never["false_traversable_rate"] == 0 and never["balanced_accuracy"] == 0.5
     assert never["clean"]["false_traversable_rate"] == 0
+    # the operating point fitted on validation maps is the grid's best there, so no worse than 0.5
+    from mtrmap.train.metrics import THRESHOLD_GRID
+    from mtrmap.workflows.evaluate import load_split, mapped_outputs
+    from mtrmap.workflows.sensor_eval import operating_points
+
+    tau = operating_points({"half": same["half"]}, dataset)["half"]
+    val = load_split(Dataset(dataset), "val")
+    p = mapped_outputs(MTrMapper.from_checkpoint(run / "best"), val)
+    assert tau in THRESHOLD_GRID
+    at = [binary_metrics(val.traversable, p >= t)["balanced_accuracy"] for t in (tau, 0.5)]
+    assert at[0] >= at[1]
