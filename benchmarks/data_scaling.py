@@ -132,8 +132,8 @@ def main() -> None:
         parser.error(f"--compute must be positive multiples, got {args.compute}")
     runs = [(f, 1.0) for f in fractions] + [(1.0, c) for c in computes if c != 1]
     print(machine_summary(), flush=True)
-    test = load_split(Dataset(args.data), "test")
-    robot = Dataset(args.data).robot()
+    full = Dataset(args.data)
+    test, robot = load_split(full, "test"), full.robot()
     rows = []
     for f, c in runs:
         view = args.data if f == 1 else tile_subset(args.data, args.out / f"f{f:g}" / "data", f)

@@ -147,13 +147,16 @@ def calibrated(student: Path, ds: Dataset, kinds: tuple[str, ...], samples: Spli
     return apply_temperature(student_probabilities(student, samples), t), t
 
 
-def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tuple, student: dict):
+def run_fold(
+    args, ds: Dataset, fold: str, held_out: tuple, reference: tuple, student: dict
+) -> tuple[dict, dict, np.ndarray]:
     """({model: per-kind scores}, {model: (N,) P or class}, (N,) labels) of one fold;
-    ``reference``: (teacher, student or None) trained on all kinds; ``student``: {kind column,
-    P} of the given all-kinds student on every val + test sample, or {}."""
+    ``held_out``: (teacher, student or None) trained without its kinds; ``reference``: the
+    same trained on all kinds; ``student``: {kind column, P} of the given all-kinds student on
+    every val + test sample, or {}."""
+    kinds = FAMILIES[fold]
     print(f"fold {fold}: holding out {', '.join(kinds)}", flush=True)
-    teacher = train_fold(args, args.out / fold / "teacher", kinds)
-    ref_teacher, ref_student = reference
+    (teacher, held_out_student), (ref_teacher, ref_student) = held_out, reference
     samples = held_out_samples(ds, kinds)
     robot = ds.robot()
     outputs = {
@@ -164,9 +167,8 @@ def run_fold(args, ds: Dataset, fold: str, kinds: tuple[str, ...], reference: tu
         "teacher_all_kinds": teacher_outputs(ref_teacher, samples, robot, "cpu")[0],
         "geometric_all_kinds": geometric_outputs(fit_baseline(args.data), samples, robot),
     }
-    if args.distil_epochs:
-        held_out = distil_fold(args, teacher, args.out / fold / "student", kinds)
-        outputs["student_held_out"], t = calibrated(held_out, ds, kinds, samples)
+    if held_out_student is not None:
+        outputs["student_held_out"], t = calibrated(held_out_student, ds, kinds, samples)
         print(f"  student temperature: held out {t:.2f}", flush=True)
     if ref_student is not None:
         outputs["student_recipe_all"], t_all = calibrated(ref_student, ds, (), samples)
@@ -259,20 +261,24 @@ def main() -> None:
     heights = "preset" if args.height_channel is None else bool(args.height_channel)
     print(f"teacher: token patch {tokens}, patch cells {cells}, heights {heights}", flush=True)
     reference = train_fold(args, args.out / REFERENCE / "teacher", ())
-    ref_student = None
+    ref_student, teachers, students = None, {}, {}
     if args.distil_epochs:
         crops = args.distil_crops or "the preset's"
         print(f"students: release recipe, {args.distil_epochs} epochs, {crops} crops", flush=True)
         for f in folds:  # the held-out students first: a cut run has the ones that matter most
-            teacher = train_fold(args, args.out / f / "teacher", FAMILIES[f])
-            distil_fold(args, teacher, args.out / f / "student", FAMILIES[f])
+            teachers[f] = train_fold(args, args.out / f / "teacher", FAMILIES[f])
+            students[f] = distil_fold(args, teachers[f], args.out / f / "student", FAMILIES[f])
         if not args.held_out_only:
             ref_student = distil_fold(args, reference, args.out / REFERENCE / "student", ())
     student = {}
     if args.student:  # every tile mapped once, for all folds
         every = held_out_samples(ds, tuple(k for f in FAMILIES.values() for k in f))
         student = {"kind": every.cols["kind"], "p": student_probabilities(args.student, every)}
-    runs = {f: run_fold(args, ds, f, FAMILIES[f], (reference, ref_student), student) for f in folds}
+    runs = {}
+    for f in folds:  # each run is trained once: resuming a finished one reloads its data
+        teacher = teachers.get(f) or train_fold(args, args.out / f / "teacher", FAMILIES[f])
+        held_out = (teacher, students.get(f))
+        runs[f] = run_fold(args, ds, f, held_out, (reference, ref_student), student)
     results = {f: scores for f, (scores, _, _) in runs.items()}
     models = list(next(iter(results.values())))
     print(format_table(results, models))
