@@ -40,7 +40,7 @@ from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
 from mtrmap.fsutil import atomic_write_bytes  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
-from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
+from mtrmap.train.metrics import calibration, scores_at  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
 from mtrmap.workflows.evaluate import geometric_outputs, load_split, teacher_outputs  # noqa: E402
@@ -91,8 +91,7 @@ def score(teacher: Path, view: Path, test, robot) -> dict:
     """Teacher and baseline (fitted on ``view``'s train split) on the test samples."""
     p = teacher_outputs(teacher, test, robot, "cpu")[0]
     geometric = geometric_outputs(fit_baseline(view), test, robot)
-    t = binary_metrics(test.traversable, p >= 0.5)
-    g = binary_metrics(test.traversable, geometric >= 0.5)
+    t, g = scores_at(test.traversable, p), scores_at(test.traversable, geometric)
     return {
         "teacher_accuracy": t["accuracy"],
         "teacher_balanced": t["balanced_accuracy"],

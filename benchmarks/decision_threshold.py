@@ -23,7 +23,7 @@ import numpy as np
 from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.train.metrics import balanced_threshold, binary_metrics
+from mtrmap.train.metrics import balanced_threshold, scores_at
 from mtrmap.workflows.evaluate import (
     geometric_outputs,
     load_split,
@@ -32,17 +32,6 @@ from mtrmap.workflows.evaluate import (
     student_outputs,
     teacher_outputs,
 )
-
-
-def scores(truth: np.ndarray, p: np.ndarray, tau: float) -> dict:
-    """Accuracy, balanced accuracy and false "go" of P >= tau where P is known."""
-    known = np.isfinite(p)
-    m = binary_metrics(truth[known], p[known] >= tau)
-    return {
-        "accuracy": m["accuracy"],
-        "balanced": m["balanced_accuracy"],
-        "false_go": m["false_traversable_rate"],
-    }
 
 
 def outputs(models: dict, ds: Dataset, split: str) -> tuple[np.ndarray, dict]:
@@ -67,7 +56,7 @@ def main() -> None:
     ds = Dataset(args.data)
     models = model_roles(args.model, args.teacher)
     (val_truth, val), (truth, test) = outputs(models, ds, "val"), outputs(models, ds, "test")
-    base = scores(truth, test["geometric"], 0.5)
+    base = scores_at(truth, test["geometric"], 0.5)
     print(
         f"{'model':10} {'tau':>5} {'val bal':>8} {'accuracy':>9} {'balanced':>9} "
         f"{'false go':>9} {'margin':>7}"
@@ -75,11 +64,12 @@ def main() -> None:
     for name, p in test.items():
         taus = (0.5,) if name == "geometric" else (0.5, balanced_threshold(val_truth, val[name]))
         for tau in taus:
-            s, v = scores(truth, p, tau), scores(val_truth, val[name], tau)
+            s, v = scores_at(truth, p, tau), scores_at(val_truth, val[name], tau)
             print(
-                f"{name:10} {tau:5.2f} {100 * v['balanced']:8.2f} {100 * s['accuracy']:9.2f} "
-                f"{100 * s['balanced']:9.2f} {100 * s['false_go']:9.2f} "
-                f"{100 * (s['balanced'] - base['balanced']):+7.2f}"
+                f"{name:10} {tau:5.2f} {100 * v['balanced_accuracy']:8.2f} "
+                f"{100 * s['accuracy']:9.2f} "
+                f"{100 * s['balanced_accuracy']:9.2f} {100 * s['false_traversable_rate']:9.2f} "
+                f"{100 * (s['balanced_accuracy'] - base['balanced_accuracy']):+7.2f}"
             )
     print("(test split; tau fitted on val; margin: balanced accuracy over the geometric baseline)")
 

@@ -36,6 +36,23 @@ def binary_metrics(truth: np.ndarray, pred: np.ndarray) -> dict:
     return out
 
 
+def scores_at(truth: np.ndarray, prob: np.ndarray, threshold: float = 0.5) -> dict:
+    """Coverage (share of finite P), and on the covered samples, at "P >= ``threshold`` is
+    traversable": accuracy, balanced accuracy, false-traversable rate and the count scored."""
+    covered = np.isfinite(prob)
+    out = {"samples": int(len(prob)), "coverage": float(covered.mean()) if len(prob) else 0.0}
+    if not covered.any():
+        return out
+    m = binary_metrics(np.asarray(truth, bool)[covered], prob[covered] >= threshold)
+    out.update(
+        accuracy=m["accuracy"],
+        balanced_accuracy=m["balanced_accuracy"],
+        false_traversable_rate=m["false_traversable_rate"],
+        scored=int(covered.sum()),
+    )
+    return out
+
+
 THRESHOLD_GRID = np.round(np.arange(0.30, 0.91, 0.01), 2)
 
 

@@ -34,7 +34,7 @@ from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.mapping.geometric import features
 from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
 from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
-from mtrmap.train.metrics import balanced_threshold, binary_metrics
+from mtrmap.train.metrics import balanced_threshold, scores_at
 from mtrmap.workflows.baseline import checkpoint_baseline, thresholds_of
 from mtrmap.workflows.evaluate import load_split, mapped_outputs
 
@@ -170,17 +170,17 @@ def evaluate_sensor(
         if not parts:
             continue
         p = np.concatenate(parts)
-        entry = _scores(truth_obs[observed], p[observed])
-        entry["border"] = _scores(truth_obs[border], p[border])
+        entry = scores_at(truth_obs[observed], p[observed])
+        entry["border"] = scores_at(truth_obs[border], p[border])
         entry["border"]["confident_false_traversable_rate"] = _confident_false(
             truth_obs[border], p[border]
         )
         if name in students:
             path, fill = students[name]
             entry.update(checkpoint=str(path), fill_holes_cells=fill)
-            entry["clean"] = _scores(truth, clean[name])
+            entry["clean"] = scores_at(truth, clean[name])
             # the same model on the clean tiles, at the samples each scan observed
-            entry["clean_observed"] = _scores(
+            entry["clean_observed"] = scores_at(
                 truth_obs[observed], np.concatenate(clean_at[name])[observed]
             )
             entry["unseen_penalty"] = mappers[name][0].unseen_penalty
@@ -188,8 +188,8 @@ def evaluate_sensor(
                 tau = thresholds[name]
                 entry["operating_point"] = {
                     "threshold": tau,
-                    **_scores(truth_obs[observed], p[observed], tau),
-                    "clean": _scores(truth, clean[name], tau),
+                    **scores_at(truth_obs[observed], p[observed], tau),
+                    "clean": scores_at(truth, clean[name], tau),
                 }
         else:
             entry["fill_holes_cells"] = baseline_fill
@@ -220,25 +220,6 @@ def operating_points(students: dict[str, tuple[Path, int]], data, split: str = "
     for name, (path, _) in students.items():
         p = mapped_outputs(MTrMapper.from_checkpoint(path), samples)
         out[name] = balanced_threshold(samples.traversable, p)
-    return out
-
-
-def _scores(truth: np.ndarray, p: np.ndarray, threshold: float = 0.5) -> dict:
-    """Coverage, and on the covered samples, at "P >= ``threshold`` is traversable": accuracy,
-    balanced accuracy, false-traversable rate (share of the simulation's non-traversable
-    samples predicted traversable)."""
-    covered = np.isfinite(p)
-    out = {"samples": int(len(p)), "coverage": float(covered.mean()) if len(p) else 0.0}
-    if not covered.any():
-        return out
-    t, pred = truth[covered], p[covered] >= threshold
-    m = binary_metrics(t, pred)
-    out.update(
-        accuracy=m["accuracy"],
-        balanced_accuracy=m["balanced_accuracy"],
-        false_traversable_rate=m["false_traversable_rate"],
-        scored=int(covered.sum()),
-    )
     return out
 
 
