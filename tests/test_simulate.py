@@ -87,6 +87,23 @@ def test_force_split_puts_every_tile_in_one_split(tiles, tmp_path):
     assert set(ds.samples()["split"]) == {"test"}
 
 
+def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles, tmp_path):
+    full = simulate_dataset(tiles, tmp_path / "full", config(), workers=1)
+    part = simulate_dataset(tiles, tmp_path / "part", config(), workers=1, only_splits=("test",))
+    whole, some = (json.loads((d / "manifest.json").read_text()) for d in (full, part))
+    assert some["tiles"] == whole["tiles"]  # every tile, with its split, listed
+    assert {s["split"] for s in some["shards"]} == {"test"}
+    assert some["shards"] == [s for s in whole["shards"] if s["split"] == "test"]
+    with pytest.raises(MtrmapError, match="no samples in split 'train'"):
+        Dataset(part).samples("train")
+    assert len(Dataset(part).samples("test")) == len(Dataset(full).samples("test")) > 0
+    simulate_dataset(tiles, part, config(), workers=1)  # the rest, same plan
+    assert shard_digests(part) == shard_digests(full)
+    with pytest.raises(MtrmapError, match="unknown split 'tset'"):
+        simulate_dataset(tiles, tmp_path / "bad", config(), workers=1, only_splits=("tset",))
+    assert not (tmp_path / "bad").exists()
+
+
 def test_split_fractions_follow_the_paper():
     splits = assign_splits(100, PlanConfig(), seed=0)
     assert (splits.count("train"), splits.count("val"), splits.count("test")) == (70, 15, 15)

@@ -122,6 +122,51 @@ def test_resume_after_a_kill_gives_the_uninterrupted_weights(dataset, tmp_path):
         torch.testing.assert_close(p, q, atol=0, rtol=0, msg=name)
 
 
+def test_ema_is_the_moving_average_of_the_raw_weights_and_resumes_exactly(dataset, tmp_path):
+    """ema/ = e_t with e_1 = w_1, e_t = d e_(t-1) + (1 - d) w_t over the raw weights w_t after
+    every optimiser step; a run killed mid-epoch and resumed ends with the same average; best/
+    holds the average of its epoch and metrics.csv logs the raw weights' scores beside it."""
+    from mtrmap.train import loop
+
+    decay, trail = 0.8, []
+    original = loop.Trainer._train_step
+
+    def step_and_record(self, indices):
+        result = original(self, indices)
+        trail.append({k: v.detach().clone() for k, v in self.model.state_dict().items()})
+        return result
+
+    full = tmp_path / "full"
+    loop.Trainer._train_step = step_and_record
+    try:
+        train_teacher(dataset, full, teacher_cfg(epochs=2, ema_decay=decay))
+    finally:
+        loop.Trainer._train_step = original
+    expect = dict(trail[0])
+    for w in trail[1:]:
+        expect = {k: decay * expect[k] + (1 - decay) * w[k] for k in expect}
+    ema = load_model(full / "ema").state_dict()
+    raw = load_model(full / "last").state_dict()
+    for name, value in ema.items():
+        if value.is_floating_point() and name in expect:
+            torch.testing.assert_close(value, expect[name], atol=1e-6, rtol=1e-5, msg=name)
+    assert any(not torch.equal(ema[k], raw[k]) for k in ema)  # the average is not the last step
+    rows = _csv(full / "metrics.csv")
+    assert {"balanced_accuracy", "raw_balanced_accuracy"} <= set(rows[0])
+    best = read_meta(full / "best")["metrics"]["balanced_accuracy"]
+    assert best == pytest.approx(max(float(r["balanced_accuracy"]) for r in rows), abs=1e-5)
+
+    cut = tmp_path / "cut"
+    cfg = teacher_cfg(epochs=2, ema_decay=decay, checkpoint_every_steps=3)
+    _train_until(dataset, cut, cfg, stop_step=3)
+    train_teacher(dataset, cut, cfg)
+    resumed = load_model(cut / "ema").state_dict()
+    for name, value in ema.items():
+        torch.testing.assert_close(resumed[name], value, atol=0, rtol=0, msg=name)
+    with pytest.raises(MtrmapError, match="without ema_decay|another training config"):
+        train_teacher(dataset, cut, teacher_cfg(epochs=2, checkpoint_every_steps=3))
+
+
 def test_leave_kind_out_drops_every_sample_whose_patch_reaches_the_kind(dataset):
     """exclude_kinds: the teacher's training and validation samples, and the baseline's fit,
     leave out exactly the samples within the patch's reach of a held-out cell (checked against

@@ -104,6 +104,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         workers=args.workers,
         backend=args.backend,
         address=args.address,
+        only_splits=tuple(args.only_splits.split(",")) if args.only_splits else (),
     )
     from mtrmap.data import Dataset
 
@@ -202,6 +203,13 @@ def add_parsers(sub) -> None:
         "--split",
         choices=("train", "val", "test"),
         help="put every tile in this split (default: 70/15/15 by tile)",
+    )
+    p.add_argument(
+        "--only-splits",
+        metavar="SPLITS",
+        help="simulate only these splits' shards, e.g. val,test (the plan and every tile's "
+        "split stay the whole dataset's: a model's test figures without its training split; "
+        "rerun without it to add the rest)",
     )
     p.add_argument("--workers", type=NATURAL, default=0, help="processes (default: all cores)")
     p.add_argument(

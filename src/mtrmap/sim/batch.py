@@ -41,7 +41,7 @@ from mtrmap.fsutil import (
     remove_stale_temporaries,
 )
 from mtrmap.io import load_elevation
-from mtrmap.sim.plan import assign_splits, samples_per_tile
+from mtrmap.sim.plan import SPLITS, assign_splits, samples_per_tile
 from mtrmap.sim.ray_backend import run_on_ray
 from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, plan_record, run_shard
 from mtrmap.terrain.tile import UNREADABLE_NPZ
@@ -165,20 +165,30 @@ def simulate_dataset(
     workers: int = 0,
     backend: str = "local",
     address: str | None = None,
+    only_splits: tuple[str, ...] = (),
 ) -> Path:
     """Simulate every shard not yet on disk, then write the manifest. Returns ``out``.
 
-    Raises MtrmapError, before any work, for a bad worker count or backend, a folder another
-    process is writing, or one holding another dataset; and for a damaged terrain file, naming
-    it, after removing whatever this run had created.
+    ``only_splits`` (e.g. ``("val", "test")``) simulates only those splits' shards: the plan,
+    the split of every tile and every simulated sample are those of the whole dataset (the
+    manifest lists every tile), so the test figures of a model can be reproduced without
+    paying for its training split, and a later run without the option adds the rest.
+
+    Raises MtrmapError, before any work, for a bad worker count, backend or split, a folder
+    another process is writing, or one holding another dataset; and for a damaged terrain
+    file, naming it, after removing whatever this run had created.
     """
     workers = resolve_workers(workers)
     if backend not in BACKENDS:
         raise MtrmapError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
+    unknown = sorted(set(only_splits) - set(SPLITS))
+    if unknown:
+        raise MtrmapError(f"unknown split {unknown[0]!r} in only_splits; use {', '.join(SPLITS)}")
     refuse_if_locked(terrains)
     with folder_lock(out):
-        jobs = _prepare_and_run(terrains, out, cfg, workers, backend, address)
-        write_manifest(out, jobs, cfg)
+        jobs = _prepare_and_run(terrains, out, cfg, workers, backend, address, only_splits)
+        chosen = [j for j in jobs if not only_splits or j.split in only_splits]
+        write_manifest(out, chosen, cfg, tile_jobs=jobs)
     return out
 
 
@@ -189,12 +199,15 @@ def _prepare_and_run(
     workers: int,
     backend: str,
     address: str | None,
+    only_splits: tuple[str, ...] = (),
 ) -> list[ShardJob]:
-    """prepare + run; a failure before the first new shard undoes what this run created."""
+    """prepare + run (the shards of ``only_splits``, or all); returns every job of the plan.
+    A failure before the first new shard undoes what this run created."""
     before = _entries(out)
     try:
         jobs = prepare(out, terrains, cfg)
-        _run([j for j in jobs if not j.path.is_file()], jobs, workers, backend, address)
+        chosen = [j for j in jobs if not only_splits or j.split in only_splits]
+        _run([j for j in chosen if not j.path.is_file()], chosen, workers, backend, address)
     except BaseException:
         if not any(p.parent.name == "shards" for p in _entries(out) - before):
             _remove_new(out, before)

@@ -22,6 +22,7 @@ from typing import Protocol
 import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from mtrmap.checkpoint import load_weights, read_meta
@@ -38,6 +39,11 @@ class TrainConfig:
         precision: "fp32" or "bf16" (autocast; this CPU has AMX, a GPU has tensor cores).
         checkpoint_every_steps: also checkpoint inside an epoch (for long epochs).
         threads: torch CPU threads (0 = leave torch's default).
+        ema_decay: keep an exponential moving average of the weights, updated after every
+            optimiser step with this decay (torch.optim.swa_utils; 0 = off). When on, the
+            average is what is validated, selected for ``best/`` and written to ``ema/`` each
+            epoch; ``last/`` keeps the raw weights (and the average) to resume from, and
+            metrics.csv logs the raw weights' scores beside it as ``raw_*``.
     """
 
     epochs: int = 10
@@ -51,6 +57,7 @@ class TrainConfig:
     precision: str = "fp32"
     checkpoint_every_steps: int = 1000
     threads: int = 0
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         if self.precision not in ("fp32", "bf16"):
@@ -67,6 +74,7 @@ class TrainConfig:
             seed="[0, inf)",
             checkpoint_every_steps="[1, inf)",
             threads="[0, inf)",
+            ema_decay="[0, 1)",
         )
         if self.lr_min > self.lr:
             raise MtrmapError(f"lr_min ({self.lr_min}) must not exceed lr ({self.lr})")
@@ -134,7 +142,19 @@ class Trainer:
         self.sched = cosine_schedule(self.opt, cfg, cfg.epochs * self.steps_per_epoch)
         self.step, self.best = 0, -math.inf
         self.select_metric = select_metric
+        self.ema = None
+        if cfg.ema_decay:
+            # parameters only: the models' buffers are constants (no running statistics), and
+            # the symmetric layers' integer permutations cannot be averaged
+            self.ema = AveragedModel(
+                self.model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=False
+            )
         self._resume()
+
+    @property
+    def validated(self) -> torch.nn.Module:
+        """The weights that are validated, selected and shipped: the average when EMA is on."""
+        return self.model if self.ema is None else self.ema.module
 
     # --- checkpoints ----------------------------------------------------------------------
 
@@ -149,7 +169,12 @@ class Trainer:
         }
 
     def _save(self, name: str, metrics: dict) -> None:
+        """``last/``: the raw weights and everything to resume; with EMA on, any other name
+        (``best/``, ``ema/``) holds the average alone."""
         if self.rank != 0:
+            return
+        if name != "last" and self.ema is not None:
+            save_checkpoint(self.out / name, self.validated, self._meta(metrics))
             return
         state = {
             "optimizer": self.opt.state_dict(),
@@ -158,6 +183,8 @@ class Trainer:
             "best": self.best,
             "select_metric": self.select_metric,
         }
+        if self.ema is not None:
+            state["ema"] = self.ema.state_dict()
         save_checkpoint(self.out / name, self.model, self._meta(metrics), state)
 
     def _resume(self) -> None:
@@ -177,6 +204,10 @@ class Trainer:
         self.opt.load_state_dict(state["optimizer"])
         self.sched.load_state_dict(state["scheduler"])
         self.step, self.best = int(state["step"]), float(state["best"])
+        if self.ema is not None:
+            if "ema" not in state:
+                raise MtrmapError(f"{last} was trained without ema_decay; use another --out")
+            self.ema.load_state_dict(state["ema"])
         if state.get("select_metric", "balanced_accuracy") != self.select_metric:
             # a run begun under another selection rule: its best is no score of this metric,
             # so the next validation sets best/ afresh
@@ -203,6 +234,8 @@ class Trainer:
         loss.backward()
         self.opt.step()
         self.sched.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.model)
         self.step += 1
         return float(loss.detach()), accuracy
 
@@ -246,14 +279,20 @@ class Trainer:
         return read_meta(self.out / "best")["metrics"] if (self.out / "best").exists() else metrics
 
     def _end_epoch(self, epoch: int) -> dict:
-        metrics = self.task.validate(self.model, self.device) if self.rank == 0 else {}
-        if self.rank == 0:
-            _CsvLog(self.out / "metrics.csv").write(epoch=epoch + 1, step=self.step, **metrics)
-            score = metrics.get(self.select_metric, -math.inf)
-            if score > self.best:
-                self.best = score
-                self._save("best", metrics)
-            self._save("last", metrics)
+        if self.rank != 0:
+            return {}
+        metrics = self.task.validate(self.validated, self.device)
+        raw = {}
+        if self.ema is not None:
+            raw = {f"raw_{k}": v for k, v in self.task.validate(self.model, self.device).items()}
+        _CsvLog(self.out / "metrics.csv").write(epoch=epoch + 1, step=self.step, **metrics, **raw)
+        score = metrics.get(self.select_metric, -math.inf)
+        if score > self.best:
+            self.best = score
+            self._save("best", metrics)
+        if self.ema is not None:
+            self._save("ema", metrics)
+        self._save("last", metrics)
         return metrics
 
 
