@@ -53,6 +53,7 @@ def test_the_cards_simulate_commands_regenerate_the_runs_simulation_config():
     assert written == cfg.simulate
     assert written.sim.physics.timestep_s == 0.004 and written.refine.kinds
     assert lines[-1].startswith("mtrmap simulate --terrains tiles --out data --config simulate")
+    assert lines[-1].endswith("--only-splits test")  # the test figures need no training split
 
 
 def test_the_card_names_the_clean_rates_the_unseen_penalty_was_fitted_to():

@@ -116,7 +116,8 @@ def _acc(report: dict, split: str, name: str) -> str:
 def dataset_commands(cfg: dict) -> list[str]:
     """The shell lines that regenerate a run's dataset from its resolved pipeline config:
     `mtrmap terrain` with the options the release preset sets, and `mtrmap simulate` with the
-    run's whole simulation config (step, refinement, robot, plan) written to a file first."""
+    run's whole simulation config (step, refinement, robot, plan) written to a file first,
+    for the test split only (the whole plan, every tile; dropping the option adds the rest)."""
     terrain = cfg["terrain"]
     weights = terrain["tile"].get("kind_weights") or {}
     extra = (
@@ -127,7 +128,8 @@ def dataset_commands(cfg: dict) -> list[str]:
         "cat > simulate.yaml <<'EOF'",
         yaml.safe_dump(cfg["simulate"], sort_keys=False).rstrip(),
         "EOF",
-        f"mtrmap simulate --terrains tiles --out data --config simulate.yaml --seed {cfg['seed']}",
+        f"mtrmap simulate --terrains tiles --out data --config simulate.yaml --seed {cfg['seed']}"
+        " --only-splits test",
     ]
 
 
