@@ -58,6 +58,29 @@ def test_cosine_schedule_gives_the_closed_form_rates():
         sched.step()
 
 
+def test_auto_precision_is_bf16_only_where_the_cpu_computes_it(monkeypatch):
+    """auto follows the CPU; bf16 asked for where it is emulated still runs, with a warning
+    that names the fix; an unknown precision names the choices."""
+    from mtrmap.train import loop
+
+    cpu = torch.device("cpu")
+    for native in (False, True):
+        monkeypatch.setattr(loop, "native_bf16", lambda native=native: native)
+        assert loop.autocast_bf16("auto", cpu) is native
+        assert loop.autocast_bf16("fp32", cpu) is False
+    monkeypatch.setattr(loop, "native_bf16", lambda: False)
+    with pytest.warns(UserWarning, match="emulated.*use precision auto or fp32"):
+        assert loop.autocast_bf16("bf16", cpu) is True
+    monkeypatch.setattr(loop, "native_bf16", lambda: True)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert loop.autocast_bf16("bf16", cpu) is True
+    with pytest.raises(MtrmapError, match="fp32, bf16, auto"):
+        TrainConfig(precision="fp16")
+
+
 def test_unitrat_shapes_for_both_tokenisations():
     x = torch.randn(3, 27, 27) * 0.05
     assert UniTraT(UniTraTConfig(token_patch=1, depth=1)).forward(x).shape == (3, 2)
@@ -151,6 +174,7 @@ def test_ema_is_the_moving_average_of_the_raw_weights_and_resumes_exactly(datase
         if value.is_floating_point() and name in expect:
             torch.testing.assert_close(value, expect[name], atol=1e-6, rtol=1e-5, msg=name)
     assert any(not torch.equal(ema[k], raw[k]) for k in ema)  # the average is not the last step
+    assert read_meta(full / "last")["precision_used"] == "fp32"
     rows = _csv(full / "metrics.csv")
     assert {"balanced_accuracy", "raw_balanced_accuracy"} <= set(rows[0])
     best = read_meta(full / "best")["metrics"]["balanced_accuracy"]

@@ -15,6 +15,7 @@ import csv
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -28,7 +29,31 @@ from tqdm import tqdm
 from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import require, to_dict
 from mtrmap.errors import MtrmapError
+from mtrmap.hardware import native_bf16
 from mtrmap.train.checkpoint import load_state, save_checkpoint
+
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+def device_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes bf16 natively (else autocast emulates it, slower than fp32)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and native_bf16()
+
+
+def autocast_bf16(precision: str, device: torch.device) -> bool:
+    """Whether training at ``precision`` on ``device`` runs under bf16 autocast; warns when
+    bf16 is asked for where it is emulated."""
+    if precision == "auto":
+        return device_bf16(device)
+    if precision == "bf16" and not device_bf16(device):
+        warnings.warn(
+            f"precision bf16 on a {device.type} without native bf16 (no AMX or AVX-512 BF16): "
+            "it is emulated and about 10x slower than fp32 here; use precision auto or fp32",
+            stacklevel=2,
+        )
+    return precision == "bf16"
 
 
 @dataclass(frozen=True)
@@ -36,7 +61,11 @@ class TrainConfig:
     """Optimisation recipe (paper teacher: batch 540, 80 epochs, cosine 5e-4 -> 5e-6, Adam 0.9).
 
     Attributes:
-        precision: "fp32" or "bf16" (autocast; this CPU has AMX, a GPU has tensor cores).
+        precision: "fp32", "bf16" (autocast) or "auto": bf16 where the device computes it
+            natively (a CPU with AMX or AVX-512 BF16, a GPU with bf16 support), fp32 elsewhere.
+            Emulated bf16 is no recipe worth keeping: on a 2-core AVX2 CPU a release-student
+            step takes 7.0 s in bf16 against 0.69 s in fp32 (README, "Training on a CPU
+            without native bf16"); asking for bf16 there warns.
         checkpoint_every_steps: also checkpoint inside an epoch (for long epochs).
         threads: torch CPU threads (0 = leave torch's default).
         ema_decay: keep an exponential moving average of the weights, updated after every
@@ -60,8 +89,10 @@ class TrainConfig:
     ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.precision not in ("fp32", "bf16"):
-            raise MtrmapError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            raise MtrmapError(
+                f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
+            )
         require(
             self,
             epochs="[1, inf)",
@@ -142,6 +173,7 @@ class Trainer:
         self.sched = cosine_schedule(self.opt, cfg, cfg.epochs * self.steps_per_epoch)
         self.step, self.best = 0, -math.inf
         self.select_metric = select_metric
+        self.bf16 = autocast_bf16(cfg.precision, self.device)
         self.ema = None
         if cfg.ema_decay:
             # parameters only: the models' buffers are constants (no running statistics), and
@@ -162,6 +194,7 @@ class Trainer:
         return {
             **self.meta,
             "train": to_dict(self.cfg),
+            "precision_used": "bf16" if self.bf16 else "fp32",
             "step": self.step,
             "epoch": self.step / self.steps_per_epoch,
             "metrics": metrics,
@@ -225,9 +258,7 @@ class Trainer:
             indices, self.cfg.seed * 1_000_003 + self.step, self.device
         )
         self.net.train()
-        with torch.autocast(
-            self.device.type, dtype=torch.bfloat16, enabled=self.cfg.precision == "bf16"
-        ):
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             outputs = self.net(inputs)
         loss, accuracy = self.task.loss(outputs.float(), targets)
         self.opt.zero_grad(set_to_none=True)
