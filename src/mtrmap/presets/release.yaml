@@ -30,7 +30,7 @@ teacher:
 student:
   model: {width: 16, residual_blocks: 1, hdc_dilations: [3, 5, 10], mask_input: true, grad_clip_m: 0.7}
   # auto: bf16 where the CPU computes it (AMX, AVX-512 BF16; v0.5 was trained so), fp32 on an
-  # AVX2 CPU, where emulated bf16 makes a step 10x slower (README, "Training on a CPU ...")
+  # AVX2 CPU, where emulated bf16 makes a step 8.6x slower (benchmarks/student_train_speed.py)
   train: {epochs: 30, batch_size: 128, lr: 2.0e-3, lr_min: 1.0e-5, beta1: 0.9, precision: auto}
   crops_per_tile: 500
   crop_kind_weights: {narrow_path: 4.0}

@@ -50,7 +50,8 @@ def autocast_bf16(precision: str, device: torch.device) -> bool:
     if precision == "bf16" and not device_bf16(device):
         warnings.warn(
             f"precision bf16 on a {device.type} without native bf16 (no AMX or AVX-512 BF16): "
-            "it is emulated and about 10x slower than fp32 here; use precision auto or fp32",
+            "it is emulated and several times slower than fp32 (8.6x for the release student on "
+            "an AVX2 CPU); use precision auto or fp32",
             stacklevel=2,
         )
     return precision == "bf16"
@@ -64,8 +65,8 @@ class TrainConfig:
         precision: "fp32", "bf16" (autocast) or "auto": bf16 where the device computes it
             natively (a CPU with AMX or AVX-512 BF16, a GPU with bf16 support), fp32 elsewhere.
             Emulated bf16 is no recipe worth keeping: on a 2-core AVX2 CPU a release-student
-            step takes 7.0 s in bf16 against 0.69 s in fp32 (README, "Training on a CPU
-            without native bf16"); asking for bf16 there warns.
+            step takes 4.65 s in bf16 against 0.54 s in fp32
+            (benchmarks/student_train_speed.py); asking for bf16 there warns.
         checkpoint_every_steps: also checkpoint inside an epoch (for long epochs).
         threads: torch CPU threads (0 = leave torch's default).
         ema_decay: keep an exponential moving average of the weights, updated after every
