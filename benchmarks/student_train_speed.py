@@ -6,9 +6,9 @@ Times the release preset's distillation step on random crops the shape the disti
 feeds it: a batch of (crop_cells x crop_cells) elevation crops with every third row unknown
 (the mask input is on), the KL loss against random soft labels at the supervised cells,
 backward and Adam. Median over ``--steps`` steps after one warm-up, 2 threads. The epoch and
-run times scale the step by the preset's steps (500 crops on each of 44 training tiles, v0.4's
-dataset), without validation or soft labels. bf16 is autocast, as ``precision: bf16``
-trains; where the CPU has no AMX or AVX-512 BF16 it is emulated.
+run times scale the step by the preset's steps (its crops per tile on each training tile of
+its terrain and plan: 44 of 64), without validation or soft labels. bf16 is autocast, as
+``precision: bf16`` trains; where the CPU has no AMX or AVX-512 BF16 it is emulated.
 """
 
 from __future__ import annotations
@@ -23,10 +23,9 @@ from machine import machine_summary
 
 from mtrmap.hardware import machine, native_bf16
 from mtrmap.models.multitcnn import MultiTCNN
+from mtrmap.sim.plan import assign_splits
 from mtrmap.train.distill import kl_loss, supervised_positions
 from mtrmap.workflows.pipeline import pipeline_config
-
-TRAIN_TILES = 44  # v0.4's training split
 
 
 def step_seconds(model, cfg, steps: int, bf16: bool) -> float:
@@ -61,15 +60,22 @@ def main() -> None:
     parser.add_argument("--json", help="also write the results here")
     args = parser.parse_args()
     torch.set_num_threads(2)
-    cfg = pipeline_config("release").student
-    steps_per_epoch = math.ceil(cfg.crops_per_tile * TRAIN_TILES / cfg.train.batch_size)
+    release = pipeline_config("release")
+    cfg = release.student
+    splits = assign_splits(release.terrain.count, release.simulate.plan, release.seed)
+    steps_per_epoch = math.ceil(cfg.crops_per_tile * splits.count("train") / cfg.train.batch_size)
     print(f"# python benchmarks/student_train_speed.py --steps {args.steps}")
     print(machine_summary(), f"native bf16: {native_bf16()}, torch {torch.__version__}")
     print(
         f"release student, batch {cfg.train.batch_size} crops of {cfg.crop_cells} x "
         f"{cfg.crop_cells} cells, {steps_per_epoch} steps per epoch, {cfg.train.epochs} epochs"
     )
-    results = {"machine": machine(), "steps_per_epoch": steps_per_epoch, "precisions": {}}
+    results = {
+        "machine": machine(),
+        "torch": torch.__version__,
+        "steps_per_epoch": steps_per_epoch,
+        "precisions": {},
+    }
     for precision in ("fp32", "bf16"):
         torch.manual_seed(0)
         s = step_seconds(MultiTCNN(cfg.model), cfg, args.steps, precision == "bf16")
@@ -81,7 +87,7 @@ def main() -> None:
         )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+            f.write(json.dumps(results, indent=2) + "\n")
 
 
 if __name__ == "__main__":

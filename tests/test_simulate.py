@@ -94,11 +94,22 @@ def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles
     assert some["tiles"] == whole["tiles"]  # every tile, with its split, listed
     assert {s["split"] for s in some["shards"]} == {"test"}
     assert some["shards"] == [s for s in whole["shards"] if s["split"] == "test"]
-    with pytest.raises(MtrmapError, match="no samples in split 'train'"):
+    assert "train" in Dataset(part).unsimulated_splits
+    with pytest.raises(MtrmapError, match="train tiles but their samples were not simulated"):
         Dataset(part).samples("train")
+    val = simulate_dataset(tiles, tmp_path / "part", config(), workers=1, only_splits=("val",))
+    assert {s["split"] for s in json.loads((val / "manifest.json").read_text())["shards"]} == {
+        "val",
+        "test",
+    }  # the test shards an earlier run made stay listed
     assert len(Dataset(part).samples("test")) == len(Dataset(full).samples("test")) > 0
     simulate_dataset(tiles, part, config(), workers=1)  # the rest, same plan
     assert shard_digests(part) == shard_digests(full)
+    again = simulate_dataset(tiles, full, config(), workers=1, only_splits=("test",))
+    assert shard_digests(again) == shard_digests(part)  # a complete dataset keeps every shard
+    one = simulate_dataset(tiles, tmp_path / "one", config(force_split="val"), workers=1)
+    with pytest.raises(MtrmapError, match="puts no tile in 'test'"):
+        simulate_dataset(tiles, one, config(force_split="val"), workers=1, only_splits=("test",))
     with pytest.raises(MtrmapError, match="unknown split 'tset'"):
         simulate_dataset(tiles, tmp_path / "bad", config(), workers=1, only_splits=("tset",))
     assert not (tmp_path / "bad").exists()

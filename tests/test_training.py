@@ -2,6 +2,7 @@
 
 import json
 import math
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -72,13 +73,32 @@ def test_auto_precision_is_bf16_only_where_the_cpu_computes_it(monkeypatch):
     with pytest.warns(UserWarning, match="emulated.*use precision auto or fp32"):
         assert loop.autocast_bf16("bf16", cpu) is True
     monkeypatch.setattr(loop, "native_bf16", lambda: True)
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert loop.autocast_bf16("bf16", cpu) is True
     with pytest.raises(MtrmapError, match="fp32, bf16, auto"):
         TrainConfig(precision="fp16")
+
+
+def test_same_recipe_ignores_how_a_run_ran_and_fields_it_predates():
+    from mtrmap.config import to_dict
+    from mtrmap.train.loop import same_recipe
+
+    preset = TrainConfig(epochs=30, precision="auto")
+    ran = to_dict(replace(preset, precision="bf16", threads=2))
+    del ran["ema_decay"]  # a run from before the field
+    assert same_recipe(ran, preset)
+    assert not same_recipe(to_dict(replace(preset, epochs=29)), preset)
+    assert not same_recipe(to_dict(TrainConfig(precision="fp32")), TrainConfig(precision="bf16"))
+    assert not same_recipe(None, preset)
+
+
+def test_trainer_under_auto_records_the_precision_it_ran(dataset, tmp_path, monkeypatch):
+    from mtrmap.train import loop
+
+    monkeypatch.setattr(loop, "native_bf16", lambda: True)
+    train_teacher(dataset, tmp_path / "t", teacher_cfg(epochs=1, precision="auto"))
+    assert read_meta(tmp_path / "t" / "last")["precision_used"] == "bf16"
 
 
 def test_unitrat_shapes_for_both_tokenisations():
@@ -134,11 +154,19 @@ def test_teacher_loss_falls_on_a_tiny_real_dataset(dataset, teacher):
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_weights(dataset, tmp_path):
+    """Also from a checkpoint written before TrainConfig had ema_decay (its field defaults),
+    and without EMA nothing of it is written."""
     full = tmp_path / "full"
     train_teacher(dataset, full, teacher_cfg(epochs=2))
+    assert not (full / "ema").exists()
+    assert not any(k.startswith("raw_") for k in _csv(full / "metrics.csv")[0])
     cut = tmp_path / "cut"
     # a run killed just after its mid-epoch checkpoint at step 3, then restarted
     _train_until(dataset, cut, teacher_cfg(epochs=2, checkpoint_every_steps=3), stop_step=3)
+    meta_path = cut / "last" / "checkpoint.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["train"]["ema_decay"]
+    meta_path.write_text(json.dumps(meta))
     train_teacher(dataset, cut, teacher_cfg(epochs=2, checkpoint_every_steps=3))
     a, b = load_model(full / "last"), load_model(cut / "last")
     for (name, p), (_, q) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
@@ -165,9 +193,14 @@ def test_ema_is_the_moving_average_of_the_raw_weights_and_resumes_exactly(datase
         train_teacher(dataset, full, teacher_cfg(epochs=2, ema_decay=decay))
     finally:
         loop.Trainer._train_step = original
-    expect = dict(trail[0])
+    averages = [dict(trail[0])]
     for w in trail[1:]:
-        expect = {k: decay * expect[k] + (1 - decay) * w[k] for k in expect}
+        averages.append({k: decay * averages[-1][k] + (1 - decay) * w[k] for k in w})
+    expect = averages[-1]
+    best_step = read_meta(full / "best")["step"]
+    for name, value in load_model(full / "best").state_dict().items():
+        if value.is_floating_point():  # best/ is the average at its epoch's last step
+            torch.testing.assert_close(value, averages[best_step - 1][name], atol=1e-6, rtol=1e-5)
     ema = load_model(full / "ema").state_dict()
     raw = load_model(full / "last").state_dict()
     for name, value in ema.items():
@@ -187,7 +220,7 @@ def test_ema_is_the_moving_average_of_the_raw_weights_and_resumes_exactly(datase
     resumed = load_model(cut / "ema").state_dict()
     for name, value in ema.items():
         torch.testing.assert_close(resumed[name], value, atol=0, rtol=0, msg=name)
-    with pytest.raises(MtrmapError, match="without ema_decay|another training config"):
+    with pytest.raises(MtrmapError, match="another training config"):
         train_teacher(dataset, cut, teacher_cfg(epochs=2, checkpoint_every_steps=3))
 
 

@@ -141,7 +141,11 @@ def add_training_args(p: argparse.ArgumentParser, config_name: str) -> None:
     p.add_argument("--batch-size", dest="batch_size", type=COUNT)
     p.add_argument("--lr", type=POSITIVE)
     p.add_argument("--seed", type=NATURAL)
-    p.add_argument("--precision", choices=("fp32", "bf16"))
+    p.add_argument(
+        "--precision",
+        choices=("fp32", "bf16", "auto"),
+        help="training precision; auto: bf16 where the device computes it natively, else fp32",
+    )
     p.add_argument("--threads", type=NATURAL, help="torch CPU threads (0 = torch's default)")
     p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:1, ...")
 

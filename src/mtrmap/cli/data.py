@@ -104,7 +104,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         workers=args.workers,
         backend=args.backend,
         address=args.address,
-        only_splits=tuple(args.only_splits.split(",")) if args.only_splits else (),
+        only_splits=tuple(s.strip() for s in (args.only_splits or "").split(",") if s.strip()),
     )
     from mtrmap.data import Dataset
 
@@ -207,9 +207,9 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--only-splits",
         metavar="SPLITS",
-        help="simulate only these splits' shards, e.g. val,test (the plan and every tile's "
-        "split stay the whole dataset's: a model's test figures without its training split; "
-        "rerun without it to add the rest)",
+        help="simulate only these splits, e.g. val,test: the same plan, tiles and samples as "
+        "the whole dataset, without paying for the training split (a model's test figures); "
+        "rerun without the option to add the rest",
     )
     p.add_argument("--workers", type=NATURAL, default=0, help="processes (default: all cores)")
     p.add_argument(

@@ -128,10 +128,22 @@ class Dataset:
         """The :class:`~mtrmap.robot.RobotSpec` the dataset was simulated with."""
         return from_dict(RobotSpec, self.manifest["config"]["sim"]["robot"], where="dataset robot")
 
+    @property
+    def unsimulated_splits(self) -> tuple[str, ...]:
+        """Splits that have tiles but no shards (``mtrmap simulate --only-splits`` left them)."""
+        simulated = {s["split"] for s in self.manifest["shards"]}
+        return tuple(sorted({t.split for t in self.tiles} - simulated))
+
     def samples(self, split: str | None = None) -> dict[str, np.ndarray]:
         """All samples (of one split), columns concatenated over shards in manifest order."""
         shards = [s for s in self.manifest["shards"] if split is None or s["split"] == split]
         if not shards:
+            if split in self.unsimulated_splits:
+                raise MtrmapError(
+                    f"{self.root} has {split} tiles but their samples were not simulated "
+                    "(--only-splits); rerun mtrmap simulate on the same --out without "
+                    "--only-splits to add them"
+                )
             raise MtrmapError(f"{self.root} has no samples in split {split!r}")
         tables = [self._read_shard(s) for s in shards]
         self.checked.save()

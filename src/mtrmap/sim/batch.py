@@ -183,13 +183,31 @@ def simulate_dataset(
         raise MtrmapError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
     unknown = sorted(set(only_splits) - set(SPLITS))
     if unknown:
-        raise MtrmapError(f"unknown split {unknown[0]!r} in only_splits; use {', '.join(SPLITS)}")
+        raise MtrmapError(
+            f"unknown split {unknown[0]!r} in --only-splits; use some of {', '.join(SPLITS)}"
+        )
     refuse_if_locked(terrains)
     with folder_lock(out):
-        jobs = _prepare_and_run(terrains, out, cfg, workers, backend, address, only_splits)
-        chosen = [j for j in jobs if not only_splits or j.split in only_splits]
+        jobs, chosen = _prepare_and_run(terrains, out, cfg, workers, backend, address, only_splits)
         write_manifest(out, chosen, cfg, tile_jobs=jobs)
     return out
+
+
+def _chosen(jobs: list[ShardJob], only_splits: tuple[str, ...]) -> list[ShardJob]:
+    """The shards to simulate and list: those of ``only_splits`` (all when empty), and those of
+    every other split already complete on disk, so that a run with the option never drops what
+    an earlier run simulated."""
+    if not only_splits:
+        return jobs
+    present = {j.split for j in jobs}
+    missing = sorted(set(only_splits) - present)
+    if missing:
+        raise MtrmapError(
+            f"--only-splits {','.join(only_splits)}: this plan puts no tile in {missing[0]!r} "
+            f"(its tiles are in {', '.join(sorted(present))})"
+        )
+    done = {s for s in present if all(j.path.is_file() for j in jobs if j.split == s)}
+    return [j for j in jobs if j.split in set(only_splits) | done]
 
 
 def _prepare_and_run(
@@ -200,19 +218,19 @@ def _prepare_and_run(
     backend: str,
     address: str | None,
     only_splits: tuple[str, ...] = (),
-) -> list[ShardJob]:
-    """prepare + run (the shards of ``only_splits``, or all); returns every job of the plan.
+) -> tuple[list[ShardJob], list[ShardJob]]:
+    """prepare + run the shards :func:`_chosen` picks; returns (every job of the plan, those).
     A failure before the first new shard undoes what this run created."""
     before = _entries(out)
     try:
         jobs = prepare(out, terrains, cfg)
-        chosen = [j for j in jobs if not only_splits or j.split in only_splits]
+        chosen = _chosen(jobs, only_splits)
         _run([j for j in chosen if not j.path.is_file()], chosen, workers, backend, address)
     except BaseException:
         if not any(p.parent.name == "shards" for p in _entries(out) - before):
             _remove_new(out, before)
         raise
-    return jobs
+    return jobs, chosen
 
 
 def _entries(out: Path) -> set[Path]:

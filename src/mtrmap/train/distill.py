@@ -559,6 +559,8 @@ def distill(
     robot = from_dict(RobotSpec, teacher_meta["robot"], where="teacher robot")
     teacher = load_model(teacher_path, device)
     dataset_sha = manifest_sha256(data)
+    # before the lidar views and the soft labels: a dataset without a val split fails now
+    val = _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds)
     views = None
     if cfg.sensor.enabled:
         views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha})
@@ -584,7 +586,7 @@ def distill(
     task = DistillTask(
         training_crops(ds, crops, cfg, views),
         dense_labels(grid, cfg),
-        _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds),
+        val,
         weight,
     )
     torch.manual_seed(cfg.train.seed)

@@ -16,7 +16,7 @@ import math
 import os
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -27,7 +27,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from mtrmap.checkpoint import load_weights, read_meta
-from mtrmap.config import require, to_dict
+from mtrmap.config import from_dict, require, to_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.hardware import native_bf16
 from mtrmap.train.checkpoint import load_state, save_checkpoint
@@ -38,7 +38,8 @@ PRECISIONS = ("fp32", "bf16", "auto")
 def device_bf16(device: torch.device) -> bool:
     """Whether ``device`` computes bf16 natively (else autocast emulates it, slower than fp32)."""
     if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
+        with torch.cuda.device(device):
+            return torch.cuda.is_bf16_supported(including_emulation=False)
     return device.type == "cpu" and native_bf16()
 
 
@@ -48,13 +49,27 @@ def autocast_bf16(precision: str, device: torch.device) -> bool:
     if precision == "auto":
         return device_bf16(device)
     if precision == "bf16" and not device_bf16(device):
+        hardware = "AMX or AVX-512 BF16" if device.type == "cpu" else "bf16 tensor cores"
         warnings.warn(
-            f"precision bf16 on a {device.type} without native bf16 (no AMX or AVX-512 BF16): "
-            "it is emulated and several times slower than fp32 (8.6x for the release student on "
-            "an AVX2 CPU); use precision auto or fp32",
+            f"precision bf16 on a {device.type} without native bf16 (no {hardware}): it is "
+            "emulated and several times slower than fp32 (benchmarks/student_train_speed.py); "
+            "use precision auto or fp32",
             stacklevel=2,
         )
     return precision == "bf16"
+
+
+def same_recipe(recorded: dict | None, cfg: TrainConfig) -> bool:
+    """Whether a run's recorded ``train`` dict is ``cfg``'s recipe. Fields it predates take
+    their defaults; ``threads`` is how it ran, not what, and so is the precision when either
+    side says ``auto`` (which resolves per machine)."""
+    if recorded is None:
+        return False
+    ran = from_dict(TrainConfig, recorded, where="recorded train config")
+    ignore = {"threads": 0}
+    if "auto" in (ran.precision, cfg.precision):
+        ignore["precision"] = "auto"
+    return replace(ran, **ignore) == replace(cfg, **ignore)
 
 
 @dataclass(frozen=True)
@@ -65,7 +80,7 @@ class TrainConfig:
         precision: "fp32", "bf16" (autocast) or "auto": bf16 where the device computes it
             natively (a CPU with AMX or AVX-512 BF16, a GPU with bf16 support), fp32 elsewhere.
             Emulated bf16 is no recipe worth keeping: on a 2-core AVX2 CPU a release-student
-            step takes 4.65 s in bf16 against 0.54 s in fp32
+            step is several times slower in bf16 than in fp32
             (benchmarks/student_train_speed.py); asking for bf16 there warns.
         checkpoint_every_steps: also checkpoint inside an epoch (for long epochs).
         threads: torch CPU threads (0 = leave torch's default).
@@ -229,7 +244,7 @@ class Trainer:
         for key in ("kind", "model", "dataset_sha256"):
             if meta.get(key) != self.meta.get(key):
                 raise MtrmapError(f"{last} was trained with another {key}; use another --out")
-        if meta.get("train") != to_dict(self.cfg):
+        if from_dict(TrainConfig, meta.get("train") or {}, where=str(last)) != self.cfg:
             raise MtrmapError(f"{last} was trained with another training config; use another --out")
         load_weights(last, self.model)
         state = load_state(last)
@@ -238,10 +253,16 @@ class Trainer:
         self.opt.load_state_dict(state["optimizer"])
         self.sched.load_state_dict(state["scheduler"])
         self.step, self.best = int(state["step"]), float(state["best"])
-        if self.ema is not None:
-            if "ema" not in state:
-                raise MtrmapError(f"{last} was trained without ema_decay; use another --out")
+        if self.ema is not None:  # the config check above guarantees the state has it
             self.ema.load_state_dict(state["ema"])
+        ran = meta.get("precision_used")
+        if ran and ran != ("bf16" if self.bf16 else "fp32"):
+            warnings.warn(
+                f"{last} trained in {ran} so far and this device continues in "
+                f"{'bf16' if self.bf16 else 'fp32'} (precision {self.cfg.precision}); the "
+                "checkpoints record the precision of the last part only",
+                stacklevel=2,
+            )
         if state.get("select_metric", "balanced_accuracy") != self.select_metric:
             # a run begun under another selection rule: its best is no score of this metric,
             # so the next validation sets best/ afresh
@@ -324,7 +345,8 @@ class Trainer:
             self._save("best", metrics)
         if self.ema is not None:
             self._save("ema", metrics)
-        self._save("last", metrics)
+        # last/ holds the raw weights: their scores under the plain names
+        self._save("last", {k.removeprefix("raw_"): v for k, v in raw.items()} or metrics)
         return metrics
 
 

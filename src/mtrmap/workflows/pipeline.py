@@ -23,13 +23,14 @@ from pathlib import Path
 
 from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict, load_config, merge_dicts, require, save_config, to_dict
-from mtrmap.data.dataset import MANIFEST
+from mtrmap.data.dataset import MANIFEST, Dataset
 from mtrmap.errors import MtrmapError
 from mtrmap.presets import load_preset
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
+from mtrmap.train.loop import same_recipe
 from mtrmap.train.teacher import TeacherConfig, train_teacher
 from mtrmap.workflows.baseline import attach_baseline
 from mtrmap.workflows.bench import run_bench
@@ -107,8 +108,10 @@ def _terrain(out, cfg, device, workers):
 
 
 def _simulate(out, cfg, device, workers):
-    if not (out / "data" / MANIFEST).is_file():
-        simulate_dataset(out / "tiles", out / "data", cfg.simulate, workers=workers)
+    data = out / "data"
+    # a dataset made with --only-splits is resumed to the whole plan
+    if not (data / MANIFEST).is_file() or Dataset(data).unsimulated_splits:
+        simulate_dataset(out / "tiles", data, cfg.simulate, workers=workers)
 
 
 def _finished(run: Path, stage_cfg) -> bool:
@@ -117,17 +120,11 @@ def _finished(run: Path, stage_cfg) -> bool:
     if not last.exists():
         return False
     meta = read_meta(last)
-    if meta.get("model") != to_dict(stage_cfg.model) or _recipe(meta.get("train")) != _recipe(
-        to_dict(stage_cfg.train)
+    if meta.get("model") != to_dict(stage_cfg.model) or not same_recipe(
+        meta.get("train"), stage_cfg.train
     ):
         raise MtrmapError(f"{run} was trained with another config; use another --out")
     return (run / "best").exists() and meta["epoch"] >= stage_cfg.train.epochs - 1e-9
-
-
-def _recipe(train: dict | None) -> dict | None:
-    """A training config without how it was run: a run trained with ``--threads 2`` is the
-    same recipe as the preset's ``threads: 0``."""
-    return None if train is None else {k: v for k, v in train.items() if k != "threads"}
 
 
 def _teacher(out, cfg, device, workers):
