@@ -95,7 +95,7 @@ def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles
     assert {s["split"] for s in some["shards"]} == {"test"}
     assert some["shards"] == [s for s in whole["shards"] if s["split"] == "test"]
     assert "train" in Dataset(part).unsimulated_splits
-    with pytest.raises(MtrmapError, match="train tiles but their samples were not simulated"):
+    with pytest.raises(MtrmapError, match="lists train tiles but holds no samples of them"):
         Dataset(part).samples("train")
     val = simulate_dataset(tiles, tmp_path / "part", config(), workers=1, only_splits=("val",))
     assert {s["split"] for s in json.loads((val / "manifest.json").read_text())["shards"]} == {
@@ -315,7 +315,7 @@ def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path, m
     original, again = Dataset(data), Dataset(tmp_path / "same")
     assert n == len(original.samples("test")["label"])
     np.testing.assert_array_equal(again.samples("test")["label"], original.samples("test")["label"])
-    with pytest.raises(MtrmapError, match="no samples in split 'train'"):
+    with pytest.raises(MtrmapError, match="lists train tiles but holds no samples of them"):
         again.samples("train")
     assert [t.index for t in again.tiles] == [t.index for t in original.tiles]
     for record in original.tiles:

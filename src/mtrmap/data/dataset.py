@@ -140,9 +140,9 @@ class Dataset:
         if not shards:
             if split in self.unsimulated_splits:
                 raise MtrmapError(
-                    f"{self.root} has {split} tiles but their samples were not simulated "
-                    "(--only-splits); rerun mtrmap simulate on the same --out without "
-                    "--only-splits to add them"
+                    f"{self.root} lists {split} tiles but holds no samples of them (a dataset of "
+                    "some splits, e.g. from mtrmap simulate --only-splits); rerun mtrmap "
+                    "simulate on the same --out without --only-splits to add them"
                 )
             raise MtrmapError(f"{self.root} has no samples in split {split!r}")
         tables = [self._read_shard(s) for s in shards]

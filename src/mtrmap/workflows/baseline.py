@@ -46,7 +46,10 @@ def split_sizes(ds: Dataset) -> dict[str, int]:
 def describe_splits(ds: Dataset) -> str:
     """The dataset's splits for a message, e.g. "test (96 samples)"."""
     sizes = split_sizes(ds)
-    return ", ".join(f"{s} ({n} samples)" for s, n in sizes.items()) or "no samples at all"
+    text = ", ".join(f"{s} ({n} samples)" for s, n in sizes.items()) or "no samples at all"
+    if ds.unsimulated_splits:  # tiles listed, shards not made (mtrmap simulate --only-splits)
+        text += f"; listed but not simulated: {', '.join(ds.unsimulated_splits)}"
+    return text
 
 
 def thresholds_of(entry: dict) -> GeometricThresholds:
