@@ -97,6 +97,10 @@ def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles
     assert "train" in Dataset(part).unsimulated_splits
     with pytest.raises(MtrmapError, match="lists train tiles but holds no samples of them"):
         Dataset(part).samples("train")
+    from mtrmap.workflows.evaluate import load_split
+
+    with pytest.raises(MtrmapError, match="listed but not simulated: train, val"):
+        load_split(Dataset(part), "train")
     val = simulate_dataset(tiles, tmp_path / "part", config(), workers=1, only_splits=("val",))
     assert {s["split"] for s in json.loads((val / "manifest.json").read_text())["shards"]} == {
         "val",
