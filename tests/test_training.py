@@ -99,6 +99,13 @@ def test_trainer_under_auto_records_the_precision_it_ran(dataset, tmp_path, monk
     monkeypatch.setattr(loop, "native_bf16", lambda: True)
     train_teacher(dataset, tmp_path / "t", teacher_cfg(epochs=1, precision="auto"))
     assert read_meta(tmp_path / "t" / "last")["precision_used"] == "bf16"
+    # the same run resumed on a CPU without native bf16 goes on in fp32, and says so
+    cfg = teacher_cfg(epochs=2, precision="auto", checkpoint_every_steps=3)
+    _train_until(dataset, tmp_path / "cut", cfg, stop_step=3)
+    monkeypatch.setattr(loop, "native_bf16", lambda: False)
+    with pytest.warns(UserWarning, match="bf16 so far and this device continues in fp32"):
+        train_teacher(dataset, tmp_path / "cut", cfg)
+    assert read_meta(tmp_path / "cut" / "last")["precision_used"] == "fp32"
 
 
 def test_unitrat_shapes_for_both_tokenisations():

@@ -200,6 +200,10 @@ class Trainer:
         self._resume()
 
     @property
+    def precision_used(self) -> str:
+        return "bf16" if self.bf16 else "fp32"
+
+    @property
     def validated(self) -> torch.nn.Module:
         """The weights that are validated, selected and shipped: the average when EMA is on."""
         return self.model if self.ema is None else self.ema.module
@@ -210,7 +214,7 @@ class Trainer:
         return {
             **self.meta,
             "train": to_dict(self.cfg),
-            "precision_used": "bf16" if self.bf16 else "fp32",
+            "precision_used": self.precision_used,
             "step": self.step,
             "epoch": self.step / self.steps_per_epoch,
             "metrics": metrics,
@@ -256,10 +260,10 @@ class Trainer:
         if self.ema is not None:  # the config check above guarantees the state has it
             self.ema.load_state_dict(state["ema"])
         ran = meta.get("precision_used")
-        if ran and ran != ("bf16" if self.bf16 else "fp32"):
+        if ran and ran != self.precision_used:
             warnings.warn(
                 f"{last} trained in {ran} so far and this device continues in "
-                f"{'bf16' if self.bf16 else 'fp32'} (precision {self.cfg.precision}); the "
+                f"{self.precision_used} (precision {self.cfg.precision}); the "
                 "checkpoints record the precision of the last part only",
                 stacklevel=2,
             )
