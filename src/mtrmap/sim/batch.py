@@ -207,7 +207,8 @@ def _chosen(jobs: list[ShardJob], only_splits: tuple[str, ...]) -> list[ShardJob
             f"(its tiles are in {', '.join(sorted(present))})"
         )
     done = {s for s in present if all(j.path.is_file() for j in jobs if j.split == s)}
-    return [j for j in jobs if j.split in set(only_splits) | done]
+    keep = set(only_splits) | done
+    return [j for j in jobs if j.split in keep]
 
 
 def _prepare_and_run(

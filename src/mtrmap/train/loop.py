@@ -339,18 +339,19 @@ class Trainer:
         if self.rank != 0:
             return {}
         metrics = self.task.validate(self.validated, self.device)
-        raw = {}
-        if self.ema is not None:
-            raw = {f"raw_{k}": v for k, v in self.task.validate(self.model, self.device).items()}
-        _CsvLog(self.out / "metrics.csv").write(epoch=epoch + 1, step=self.step, **metrics, **raw)
+        # the raw weights' scores: the same as the validated ones unless EMA is on
+        raw = metrics if self.ema is None else self.task.validate(self.model, self.device)
+        logged = {} if raw is metrics else {f"raw_{k}": v for k, v in raw.items()}
+        _CsvLog(self.out / "metrics.csv").write(
+            epoch=epoch + 1, step=self.step, **metrics, **logged
+        )
         score = metrics.get(self.select_metric, -math.inf)
         if score > self.best:
             self.best = score
             self._save("best", metrics)
         if self.ema is not None:
             self._save("ema", metrics)
-        # last/ holds the raw weights: their scores under the plain names
-        self._save("last", {k.removeprefix("raw_"): v for k, v in raw.items()} or metrics)
+        self._save("last", raw)  # last/ holds the raw weights
         return metrics
 
 
