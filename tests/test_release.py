@@ -69,3 +69,9 @@ def test_the_card_names_the_clean_rates_the_unseen_penalty_was_fitted_to():
     text_new = "\n".join(calibration_lines(temperature, new))
     assert "at the same samples 12.0%" in text_old  # checkpoints fitted before the split rate
     assert "12.0% (the lower of 20.0% at the same samples and 12.0% over the split)" in text_new
+    assert "larger of" not in text_new  # fitted before the balanced b: the safety b alone
+    both = new | {"value": 2.1, "safety_value": 1.3, "balanced_value": 2.1}
+    both |= {"balanced_accuracy_before": 0.84, "balanced_accuracy_after": 0.86}
+    text_both = "\n".join(calibration_lines(temperature, both))
+    assert "b = 2.10" in text_both and "the larger of the safety b 1.30" in text_both
+    assert "balanced b 2.10 (the best balanced accuracy there: 84.0% -> 86.0%)" in text_both

@@ -217,6 +217,64 @@ def test_unseen_penalty_target_is_the_lower_clean_rate_of_seen_samples_and_split
     assert unseen_target(truth_seen, np.zeros(5), truth, clean) == (0.0, 0.0, 1 / 7)
 
 
+def _penalty_samples(rng, n=20_000):
+    """(truth, P, observed): a lidar student's samples, less sure where less was seen."""
+    truth = rng.random(n) < 0.6
+    observed = np.where(rng.random(n) < 0.3, 1.0, rng.uniform(0.5, 1.0, n))
+    # the unseen share hides what stops the robot: non-traversable samples look better there
+    z = np.where(truth, 1.5, -1.0 + 4.0 * (1 - observed)) + rng.normal(0, 1.5, n)
+    return truth, (1 / (1 + np.exp(-z))).astype(np.float32), observed
+
+
+def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rng):
+    from mtrmap.workflows.calibrate import _logit, balanced_after, most_balanced_penalty
+
+    truth, prob, observed = _penalty_samples(rng)
+    b = most_balanced_penalty(truth, prob, observed)
+    best = balanced_after(truth, prob, observed, b)
+    grid = np.linspace(0, 8, 801)
+    on_grid = np.array([balanced_after(truth, prob, observed, g) for g in grid])
+    assert 0 < b < 8 and best >= on_grid.max() - 1e-12  # no b on a fine grid does better
+    assert best > balanced_after(truth, prob, observed, 0.0) + 0.01
+    # the smallest such b, exactly (in float64; the mapper's float32 blurs the last digits)
+    z, u = _logit(prob), 1 - observed
+
+    def exact(b):
+        go = z - b * (1 - observed) >= 0
+        return (go[truth].mean() + (~go[~truth]).mean()) / 2
+
+    assert exact(b * (1 - 1e-12)) < exact(b) and exact(b) >= exact(np.float64(b) * 1.01)
+    assert (u > 0).any()
+    # nothing to gain where the unseen share does not mislead: b stays near 0
+    calm = np.where(truth, 1.25, -1.25) + rng.normal(0, 1.5, len(truth))  # best at P = 0.5
+    calm_p = (1 / (1 + np.exp(-calm))).astype(np.float32)
+    assert most_balanced_penalty(truth, calm_p, observed) < b / 4
+    assert most_balanced_penalty(np.ones(5, bool), prob[:5], observed[:5]) == 0.0
+
+
+def test_the_penalty_is_the_safer_of_the_safety_and_the_balanced_b(rng):
+    from mtrmap.workflows.calibrate import (
+        _false_rate,
+        balanced_after,
+        choose_unseen_penalty,
+        most_balanced_penalty,
+    )
+
+    truth, prob, observed = _penalty_samples(rng)
+    before = _false_rate(truth, prob, observed, 0.0)
+    balanced = most_balanced_penalty(truth, prob, observed)
+    for target in (before, 0.9 * before, 0.3 * before):
+        b, safe, bal = choose_unseen_penalty(truth, prob, observed, target)
+        assert bal == balanced and b == max(safe, bal)
+        assert _false_rate(truth, prob, observed, b) <= target  # safety is never given away
+        assert balanced_after(truth, prob, observed, b) >= min(
+            balanced_after(truth, prob, observed, safe), balanced_after(truth, prob, observed, bal)
+        )
+    assert choose_unseen_penalty(truth, prob, observed, before)[0] == balanced  # loose target
+    strict, safe, _ = choose_unseen_penalty(truth, prob, observed, 0.3 * before)
+    assert strict == safe > balanced  # a strict target sets b
+
+
 def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(
     masked_student, rng, tmp_path
 ):

@@ -88,13 +88,22 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 # stop the robot); its probabilities stay calibrated on average, so temperature scaling does
 # not move the decision. A robot should not be exposed to more false "go" because its map has
 # gaps. The penalty b takes b * (1 - observed) logits off a partly seen cell (observed: the
-# share of its footprint that was seen, mapping/observed.py), and is the smallest b with which
-# the validation lidar maps are falsely traversable no more often than the same model on the
-# clean tiles, counted both at the same samples and over the whole split, whichever is lower:
-# the samples a lidar sees well, near its trajectories, can be harder or easier than the split
-# (on v0.4's validation split the clean map says "go" at 20.0 % of the seen non-traversable
-# samples and at 17.8 % of all; on its test split at 12.5 % of all), and a robot is promised no
-# more false "go" than on complete maps. Complete maps do not change away from their edge.
+# share of its footprint that was seen, mapping/observed.py). It is the larger of two values
+# fitted on the validation lidar maps:
+#
+# - the safety b: the smallest b with which they are falsely traversable no more often than the
+#   same model on the clean tiles, counted both at the same samples and over the whole split,
+#   whichever is lower. The samples a lidar sees well, near its trajectories, can be harder or
+#   easier than the split (on v0.4's validation split the clean map says "go" at 20.0 % of the
+#   seen non-traversable samples and at 17.8 % of all; on its test split at 12.5 % of all), and
+#   a robot is promised no more false "go" than on complete maps;
+# - the balanced b: the b at which the lidar maps' decisions have their best balanced accuracy.
+#   Decisions on partly seen cells are their own operating point; where the best one is more
+#   conservative than the safety b, keeping the safety b would give away both safety and
+#   balanced accuracy. A safety b fitted exactly on ten validation tiles also undershoots on
+#   other tiles about as often as not (README "The unseen penalty").
+#
+# Complete maps do not change away from their edge.
 
 UNSEEN_KEY = "unseen_penalty"
 UNSEEN_LIDARS = ("vlp16", "os1-32")
@@ -120,22 +129,68 @@ def fit_unseen_penalty(
     return float(np.nextafter(movable[keep], np.inf))  # just above the (keep+1)-th largest
 
 
+def most_balanced_penalty(truth: np.ndarray, prob: np.ndarray, observed: np.ndarray) -> float:
+    """The smallest b >= 0 at which "P >= 0.5" after P -> sigmoid(logit P - b (1 - observed))
+    has the highest balanced accuracy on ``truth`` (N,) bool (``prob``, ``observed`` as in
+    :func:`fit_unseen_penalty`). Exact: a sample with logit z >= 0 and unseen share u > 0
+    stays "go" while b <= z / u, so balanced accuracy only changes just past those values."""
+    y = np.asarray(truth, bool)
+    z, u = _logit(prob), 1 - np.asarray(observed, np.float64)
+    if y.all() or not y.any():
+        return 0.0
+    movable = (z >= 0) & (u > 0)
+    fixed = (z >= 0) & (u <= 0)  # "go" at every b
+    candidates = np.concatenate([[0.0], np.nextafter(np.sort(z[movable] / u[movable]), np.inf)])
+
+    def go_rate(cls: bool) -> np.ndarray:  # share of class ``cls`` called "go" at each candidate
+        k = np.sort(z[movable & (y == cls)] / u[movable & (y == cls)])
+        go = fixed[y == cls].sum() + len(k) - np.searchsorted(k, candidates, side="left")
+        return go / (y == cls).sum()
+
+    balanced = (go_rate(True) + 1 - go_rate(False)) / 2
+    return float(candidates[int(np.argmax(balanced))])
+
+
+def balanced_after(truth: np.ndarray, prob: np.ndarray, observed: np.ndarray, b: float) -> float:
+    """Balanced accuracy of "P >= 0.5" after the penalty b, computed as the mapper does."""
+    y = np.asarray(truth, bool)
+    p = penalised(prob, observed, b)
+    return float(((p[y] >= 0.5).mean() + (p[~y] < 0.5).mean()) / 2)
+
+
+def choose_unseen_penalty(
+    truth: np.ndarray, prob: np.ndarray, observed: np.ndarray, target: float
+) -> tuple[float, float, float]:
+    """(b, safety b, balanced b): the penalty the mapper applies, the larger of the smallest b
+    whose false-traversable rate is at most ``target`` (:func:`fit_unseen_penalty`, checked as
+    the mapper computes, in float32) and :func:`most_balanced_penalty`."""
+    safe = fit_unseen_penalty(truth, prob, observed, target)
+    for _ in range(100):  # the fit is exact in float64; the mapper applies it in float32
+        if _false_rate(truth, prob, observed, safe) <= target or safe == 0.0:
+            break
+        safe = safe * 1.0001 + 1e-6
+    balanced = most_balanced_penalty(truth, prob, observed)
+    return max(safe, balanced), safe, balanced
+
+
 def attach_unseen_penalty(
-    student: Path, data: Path, split: str = "val", lidars: tuple[str, ...] = UNSEEN_LIDARS
+    student: Path,
+    data: Path,
+    split: str = "val",
+    lidars: tuple[str, ...] = UNSEEN_LIDARS,
+    refit: bool = False,
 ) -> dict:
     """Fit the unseen penalty of a mask-input student on lidar maps of ``split``'s tiles
     (:mod:`mtrmap.workflows.sensor_eval`'s scans, every lidar of ``lidars``) and store it in
-    its ``checkpoint.json`` (unless it carries one); empty for clean-map students and datasets
-    without that split."""
+    its ``checkpoint.json`` (unless it carries one and not ``refit``); empty for clean-map
+    students and datasets without that split."""
     from mtrmap.mapping.mtrmapper import MTrMapper
-    from mtrmap.sensing.lidar import lidar_preset
     from mtrmap.workflows.baseline import split_sizes
     from mtrmap.workflows.evaluate import load_split, mapped_outputs
-    from mtrmap.workflows.sensor_eval import SensorEvalConfig, lidar_samples
 
     student = Path(student)
     meta = read_meta(student)
-    if UNSEEN_KEY in meta or not meta.get("model", {}).get("mask_input"):
+    if not meta.get("model", {}).get("mask_input") or (UNSEEN_KEY in meta and not refit):
         return meta.get(UNSEEN_KEY, {})
     ds = Dataset(data)
     if not split_sizes(ds).get(split):
@@ -143,30 +198,15 @@ def attach_unseen_penalty(
     samples = load_split(ds, split)
     mapper = MTrMapper.from_checkpoint(student, unseen_penalty=0.0)
     clean = mapped_outputs(mapper, samples)
-    cfg = SensorEvalConfig()
-    parts = {"truth": [], "prob": [], "clean": [], "observed": []}
-    for lidar in lidars:
-        for scan in lidar_samples(samples, lidar_preset(lidar), cfg, ds.robot(), "unseen penalty"):
-            d, r, c = scan.where
-            prob = mapper.map(scan.heights).mtrmap.trav[d, r, c]
-            seen = (scan.observed >= cfg.observed_threshold) & np.isfinite(prob)
-            seen &= np.isfinite(clean[scan.sel])
-            for key, value in (
-                ("truth", samples.traversable[scan.sel]),
-                ("prob", prob),
-                ("clean", clean[scan.sel]),
-                ("observed", scan.observed),
-            ):
-                parts[key].append(value[seen])
-    truth, prob, clean_p, observed = (np.concatenate(parts[k]) for k in parts)
+    seen = lidar_decisions(mapper, samples, clean, lidars, ds.robot())
+    truth, prob, clean_p, observed = (seen[k] for k in ("truth", "prob", "clean", "observed"))
     target, same, whole = unseen_target(truth, clean_p, samples.traversable, clean)
-    b = fit_unseen_penalty(truth, prob, observed, target)
-    for _ in range(100):  # the fit is exact in float64; the mapper applies it in float32
-        if _false_rate(truth, prob, observed, b) <= target or b == 0.0:
-            break
-        b = b * 1.0001 + 1e-6
+    b, safe, balanced = choose_unseen_penalty(truth, prob, observed, target)
     entry = {
         "value": b,
+        "rule": "the larger of the safety and the balanced penalty",
+        "safety_value": safe,
+        "balanced_value": balanced,
         "fitted_on": f"{split} split of {data}, lidar maps ({', '.join(lidars)})",
         "samples": int(len(truth)),
         "clean_false_traversable_rate": target,
@@ -174,9 +214,43 @@ def attach_unseen_penalty(
         "clean_false_traversable_rate_split": whole,
         "false_traversable_rate_before": float((prob[~truth] >= 0.5).mean()),
         "false_traversable_rate_after": _false_rate(truth, prob, observed, b),
+        "balanced_accuracy_before": balanced_after(truth, prob, observed, 0.0),
+        "balanced_accuracy_after": balanced_after(truth, prob, observed, b),
     }
     write_meta(student, {**meta, UNSEEN_KEY: entry})
     return entry
+
+
+def lidar_decisions(
+    mapper, samples, clean: np.ndarray, lidars: tuple[str, ...], robot, scan_seed: int = 0
+) -> dict[str, np.ndarray]:
+    """Every observed sample of :mod:`mtrmap.workflows.sensor_eval`'s scans of ``samples``'
+    tiles (each lidar of ``lidars``, scans seeded by ``scan_seed``) where both maps give a value:
+    (n,) arrays ``truth``, ``prob`` (``mapper``'s P on the lidar map, as it maps it),
+    ``clean`` (its P on the clean tile, from ``clean`` (N,)), ``observed`` (footprint share
+    seen), ``tile`` and ``lidar`` (index into ``lidars``)."""
+    from mtrmap.sensing.lidar import lidar_preset
+    from mtrmap.workflows.sensor_eval import SensorEvalConfig, lidar_samples
+
+    cfg = SensorEvalConfig(seed=scan_seed)
+    parts = {k: [] for k in ("truth", "prob", "clean", "observed", "tile", "lidar")}
+    for i, lidar in enumerate(lidars):
+        for scan in lidar_samples(samples, lidar_preset(lidar), cfg, robot, f"{lidar} scans"):
+            d, r, c = scan.where
+            prob = mapper.map(scan.heights).mtrmap.trav[d, r, c]
+            seen = (scan.observed >= cfg.observed_threshold) & np.isfinite(prob)
+            seen &= np.isfinite(clean[scan.sel])
+            n = int(seen.sum())
+            for key, value in (
+                ("truth", samples.traversable[scan.sel][seen]),
+                ("prob", prob[seen]),
+                ("clean", clean[scan.sel][seen]),
+                ("observed", scan.observed[seen]),
+                ("tile", np.full(n, scan.tile)),
+                ("lidar", np.full(n, i)),
+            ):
+                parts[key].append(value)
+    return {k: np.concatenate(v) for k, v in parts.items()}
 
 
 def unseen_target(
@@ -192,9 +266,15 @@ def unseen_target(
     return min(same, whole), same, whole
 
 
-def _false_rate(truth, prob, observed, b) -> float:
+def penalised(prob, observed, b) -> np.ndarray:
+    """(N,) P after the penalty b, in float32 as the mapper applies it."""
     from mtrmap.mapping.mtrmapper import penalise_unseen
 
     p = np.asarray(prob, np.float32)[None, None].copy()
     penalise_unseen(p, np.asarray(observed, np.float32)[None, None], b)
-    return float((p[0, 0][~truth] >= 0.5).mean()) if (~truth).any() else float("nan")
+    return p[0, 0]
+
+
+def _false_rate(truth, prob, observed, b) -> float:
+    p = penalised(prob, observed, b)
+    return float((p[~truth] >= 0.5).mean()) if (~truth).any() else float("nan")

@@ -229,6 +229,18 @@ def _clean_rates(unseen: dict) -> str:
     )
 
 
+def _penalty_rule(unseen: dict) -> str:
+    """How b was chosen, for checkpoints that record both candidates."""
+    if "balanced_value" not in unseen:  # fitted before the balanced b: the safety b alone
+        return ""
+    return (
+        f"; b is the larger of the safety b {unseen['safety_value']:.2f} (the smallest with no "
+        f'more false "go" than that) and the balanced b {unseen["balanced_value"]:.2f} (the '
+        f"best balanced accuracy there: {unseen['balanced_accuracy_before']:.1%} -> "
+        f"{unseen['balanced_accuracy_after']:.1%})"
+    )
+
+
 def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> list[str]:
     if not temperature:
         return []
@@ -240,7 +252,7 @@ def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> l
             f"({unseen['samples']} samples): false-traversable rate there "
             f"{unseen['false_traversable_rate_before']:.1%} -> "
             f"{unseen['false_traversable_rate_after']:.1%}, the model's own on the clean tiles "
-            f"{_clean_rates(unseen)}. Stored as "
+            f"{_clean_rates(unseen)}{_penalty_rule(unseen)}. Stored as "
             "`unseen_penalty`; `mtrmap map --unseen-penalty 0` turns it off.",
             "",
         ]
