@@ -12,7 +12,9 @@ the clean test tiles and the clean-map student's (the sensor-map aim: no higher 
 latter). Then the fit's own uncertainty: the validation tiles are resampled with replacement
 (``--resamples`` times), both rules refitted on each resample and scored on the same test scans;
 the share of resamples meeting the aim on both lidars is printed. The test scans can be drawn
-with several seeds (``--test-scan-seeds``): other trajectories over the same tiles.
+with several seeds (``--test-scan-seeds``): other trajectories over the same tiles; every scan
+set is scored with the same resampled fits. Also printed: the validation balanced accuracy
+along b, and what each b does to the edge band of a complete map (flat ground).
 """
 
 from __future__ import annotations
@@ -25,34 +27,30 @@ import numpy as np
 from machine import machine_summary
 
 from mtrmap.data import Dataset
+from mtrmap.grid import ElevationMap
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.train.metrics import scores_at
 from mtrmap.workflows.calibrate import (
     UNSEEN_LIDARS,
+    balanced_after,
     choose_unseen_penalty,
-    lidar_decisions,
     penalised,
+    split_decisions,
     unseen_target,
 )
-from mtrmap.workflows.evaluate import load_split, mapped_outputs
+from mtrmap.workflows.evaluate import mapped_outputs
+
+RULES = ("safety b", "max(safety, balanced) b")
 
 
-def decisions(mapper, ds: Dataset, split: str, seed: int) -> tuple[dict, dict]:
-    """(lidar samples, the split's clean samples) of :func:`lidar_decisions` for ``split``."""
-    samples = load_split(ds, split)
-    clean = mapped_outputs(mapper, samples)
-    whole = {"truth": samples.traversable, "clean": clean, "tile": samples.cols["tile_index"]}
-    return lidar_decisions(mapper, samples, clean, UNSEEN_LIDARS, ds.robot(), seed), whole
-
-
-def fit(seen: dict, whole: dict) -> dict:
-    """{rule: b} of both rules on the lidar samples ``seen`` and clean samples ``whole``."""
-    target = unseen_target(seen["truth"], seen["clean"], whole["truth"], whole["clean"])[0]
+def fit(seen: dict, truth_all: np.ndarray, clean_all: np.ndarray) -> dict:
+    """{rule: b} of both rules on the lidar samples ``seen`` and the split's clean samples."""
+    target = unseen_target(seen["truth"], seen["clean"], truth_all, clean_all)[0]
     b, safe, _ = choose_unseen_penalty(seen["truth"], seen["prob"], seen["observed"], target)
-    return {"safety b": safe, "max(safety, balanced) b": b}
+    return dict(zip(RULES, (safe, b), strict=True))
 
 
-def resample(arrays: dict, tiles: np.ndarray) -> dict:
+def pick(arrays: dict, tiles: np.ndarray) -> dict:
     """``arrays`` (n,) restricted to ``tiles``, a tile drawn k times counted k times."""
     idx = np.concatenate([np.nonzero(arrays["tile"] == t)[0] for t in tiles])
     return {k: v[idx] for k, v in arrays.items()}
@@ -71,6 +69,21 @@ def spread(x: np.ndarray) -> str:
     return f"{np.median(x):.3f} [{np.percentile(x, 5):.3f}, {np.percentile(x, 95):.3f}]"
 
 
+def edge_band(model: Path, penalties: dict) -> None:
+    """What the penalty does to a complete map's edge band: flat ground, 8 m square."""
+    emap = ElevationMap(resolution=0.04, heights=np.zeros((200, 200), np.float32))
+    print("complete flat map, edge band (footprint partly off the map):")
+    for name, b in penalties.items():
+        m = MTrMapper.from_checkpoint(model, unseen_penalty=b).map(emap).mtrmap
+        band = (m.observed < 1) & np.isfinite(m.trav)
+        half = band & (np.abs(m.observed - 0.52) < 0.02)
+        print(
+            f"  {name:26s} b = {b:4.2f}: where ~48 % is off P median {np.median(m.trav[half]):.3f}"
+            f", lowest {m.trav[half].min():.3f}; P < 0.5 on {(m.trav[band] < 0.5).mean():.1%}"
+            " of the band"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", type=Path, required=True, help="mask-input student")
@@ -83,31 +96,49 @@ def main() -> None:
     print(machine_summary(), flush=True)
     ds = Dataset(args.data)
     mapper = MTrMapper.from_checkpoint(args.model, unseen_penalty=0.0)
-    test = load_split(ds, "test")
-    clean2 = mapped_outputs(MTrMapper.from_checkpoint(args.clean_student), test)
-    aim = scores_at(test.traversable, clean2)["false_traversable_rate"]
-    val_seen, val_whole = decisions(mapper, ds, "val", 0)
-    rules = fit(val_seen, val_whole)
-    report = {"fitted": rules, "aim": aim, "test": {}}
+    val, val_samples, val_clean = split_decisions(mapper, ds, "val")
+    rules = fit(val, val_samples.traversable, val_clean)
+    whole = {"truth": val_samples.traversable, "clean": val_clean}
+    whole["tile"] = val_samples.cols["tile_index"]
     print(
-        f"fitted on val ({len(val_seen['truth'])} lidar samples): "
+        f"fitted on val ({len(val['truth'])} lidar samples): "
         + ", ".join(f"{k} = {v:.2f}" for k, v in rules.items())
     )
+    curve = {
+        b: balanced_after(val["truth"], val["prob"], val["observed"], b)
+        for b in sorted({0.0, 1.0, 2.0, 3.0, 4.0, *rules.values()})
+    }
+    print(
+        "  val balanced accuracy at b: " + ", ".join(f"{b:.2f}: {v:.2%}" for b, v in curve.items())
+    )
+    edge_band(args.model, {"no penalty": 0.0, **rules})
+    # the fit's own uncertainty: the validation tiles resampled once, both rules refitted on
+    # each resample, every test scan set scored with the same fits
+    rng = np.random.default_rng(0)
+    tiles = np.unique(val["tile"])
+    fits = []
+    for _ in range(args.resamples):
+        ts = rng.choice(tiles, len(tiles))
+        part = pick(whole, ts)
+        fits.append(fit(pick(val, ts), part["truth"], part["clean"]))
+    report = {"fitted": rules, "val_balanced": curve, "test": {}}
+    test_aim = None
     for seed in args.test_scan_seeds:
-        seen, whole = decisions(mapper, ds, "test", seed)
-        own = scores_at(whole["truth"], whole["clean"])["false_traversable_rate"]
+        seen, samples, clean = split_decisions(mapper, ds, "test", scan_seed=seed)
+        if test_aim is None:
+            clean2 = mapped_outputs(MTrMapper.from_checkpoint(args.clean_student), samples)
+            test_aim = scores_at(samples.traversable, clean2)["false_traversable_rate"]
+            report["aim"] = test_aim
+        own = scores_at(samples.traversable, clean)
         print(
             f"test scans, seed {seed}: {len(seen['truth'])} observed samples; clean tiles: "
-            f"this model {own:.2%} false trav, the clean-map student {aim:.2%} (the aim)"
+            f"this model {own['false_traversable_rate']:.2%} false trav (balanced "
+            f"{own['balanced_accuracy']:.2%}), the clean-map student {test_aim:.2%} (the aim)"
         )
-        rows = {"no penalty": 0.0, **rules}
-        report["test"][seed] = {"own_clean_false_traversable_rate": own}
-        for name, b in rows.items():
+        entry = report["test"][seed] = {"own_clean": own}
+        for name, b in {"no penalty": 0.0, **rules}.items():
             got = score(seen, b)
-            report["test"][seed][name] = {
-                "b": b,
-                "scores": dict(zip(UNSEEN_LIDARS, got, strict=True)),
-            }
+            entry[name] = {"b": b, "scores": dict(zip(UNSEEN_LIDARS, got, strict=True))}
             print(
                 f"  {name:26s} b = {b:4.2f}: "
                 + "; ".join(
@@ -116,25 +147,36 @@ def main() -> None:
                     for lidar, s in zip(UNSEEN_LIDARS, got, strict=True)
                 )
             )
-        rng = np.random.default_rng(seed)
-        tiles = np.unique(val_seen["tile"])
-        draws = {name: [] for name in rules}
-        for _ in range(args.resamples):
-            ts = rng.choice(tiles, len(tiles))
-            for name, b in fit(resample(val_seen, ts), resample(val_whole, ts)).items():
-                draws[name].append([b, *(s["false_traversable_rate"] for s in score(seen, b))])
-        print(f"  {args.resamples} resamples of the {len(tiles)} validation tiles:")
-        for name, d in draws.items():
-            d = np.array(d)
-            met = float(np.mean((d[:, 1:] <= aim).all(axis=1)))
+        print(
+            f"  {args.resamples} resamples of the {len(tiles)} validation tiles "
+            "(the same fits for every scan set):"
+        )
+        for name in RULES:
+            rows = []
+            for f in fits:
+                got = score(seen, f[name])
+                rows.append(
+                    [
+                        f[name],
+                        *(g["false_traversable_rate"] for g in got),
+                        *(g["balanced_accuracy"] for g in got),
+                    ]
+                )
+            d = np.array(rows)
+            k = len(UNSEEN_LIDARS)
+            met = float(np.mean((d[:, 1 : 1 + k] <= test_aim).all(axis=1)))
             print(
                 f"    {name:26s} b {spread(d[:, 0])}; test false trav "
                 + ", ".join(
-                    f"{lidar} {spread(d[:, i + 1])}" for i, lidar in enumerate(UNSEEN_LIDARS)
+                    f"{lidar} {spread(d[:, 1 + i])}" for i, lidar in enumerate(UNSEEN_LIDARS)
+                )
+                + "; balanced "
+                + ", ".join(
+                    f"{lidar} {spread(d[:, 1 + k + i])}" for i, lidar in enumerate(UNSEEN_LIDARS)
                 )
                 + f"; meets the aim on both: {met:.0%}"
             )
-            report["test"][seed][f"resampled {name}"] = {"met": met, "draws": d.tolist()}
+            entry[f"resampled {name}"] = {"met": met, "draws": d.tolist()}
     print("(median [5 %, 95 %])")
     if args.json:
         args.json.write_text(json.dumps(report, indent=1))

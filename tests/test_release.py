@@ -74,4 +74,6 @@ def test_the_card_names_the_clean_rates_the_unseen_penalty_was_fitted_to():
     both |= {"balanced_accuracy_before": 0.84, "balanced_accuracy_after": 0.86}
     text_both = "\n".join(calibration_lines(temperature, both))
     assert "b = 2.10" in text_both and "the larger of the safety b 1.30" in text_both
-    assert "balanced b 2.10 (the best balanced accuracy there: 84.0% -> 86.0%)" in text_both
+    assert "balanced b 2.10 (the best balanced accuracy there: 84.0% -> 86.0%)." in text_both
+    noted = "\n".join(calibration_lines(temperature, both | {"note": "refitted in May"}))
+    assert "84.0% -> 86.0%) (refitted in May)." in noted

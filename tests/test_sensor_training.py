@@ -226,8 +226,16 @@ def _penalty_samples(rng, n=20_000):
     return truth, (1 / (1 + np.exp(-z))).astype(np.float32), observed
 
 
+def _every_switch(prob, observed) -> np.ndarray:
+    """Every b at which some decision changes, and a b between each two (float64)."""
+    p = np.clip(prob.astype(np.float64), 1e-7, 1 - 1e-7)
+    z, u = np.log(p / (1 - p)), 1 - observed
+    t = np.unique((z / np.where(u > 0, u, np.nan))[(z >= 0) & (u > 0)])
+    return np.unique(np.concatenate([[0.0], t, (t[1:] + t[:-1]) / 2, t * 1.001, [t.max() + 1]]))
+
+
 def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rng):
-    from mtrmap.workflows.calibrate import _logit, balanced_after, most_balanced_penalty
+    from mtrmap.workflows.calibrate import balanced_after, most_balanced_penalty
 
     truth, prob, observed = _penalty_samples(rng)
     b = most_balanced_penalty(truth, prob, observed)
@@ -236,15 +244,6 @@ def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rn
     on_grid = np.array([balanced_after(truth, prob, observed, g) for g in grid])
     assert 0 < b < 8 and best >= on_grid.max() - 1e-12  # no b on a fine grid does better
     assert best > balanced_after(truth, prob, observed, 0.0) + 0.01
-    # the smallest such b, exactly (in float64; the mapper's float32 blurs the last digits)
-    z, u = _logit(prob), 1 - observed
-
-    def exact(b):
-        go = z - b * (1 - observed) >= 0
-        return (go[truth].mean() + (~go[~truth]).mean()) / 2
-
-    assert exact(b * (1 - 1e-12)) < exact(b) and exact(b) >= exact(np.float64(b) * 1.01)
-    assert (u > 0).any()
     # nothing to gain where the unseen share does not mislead: b stays near 0
     calm = np.where(truth, 1.25, -1.25) + rng.normal(0, 1.5, len(truth))  # best at P = 0.5
     calm_p = (1 / (1 + np.exp(-calm))).astype(np.float32)
@@ -252,27 +251,52 @@ def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rn
     assert most_balanced_penalty(np.ones(5, bool), prob[:5], observed[:5]) == 0.0
 
 
+@pytest.mark.parametrize("case", ["random", "ties", "half"])
+def test_the_balanced_penalty_beats_every_switching_point_as_the_mapper_computes(rng, case):
+    """Brute force on small sets, in the mapper's float32: no b at or between the switching
+    points scores higher, and every smaller one scores lower."""
+    from mtrmap.workflows.calibrate import balanced_after, most_balanced_penalty
+
+    for _ in range(20):
+        truth, prob, observed = _penalty_samples(rng, 60)
+        if case == "ties":  # repeated P and shares: several samples switch at the same b
+            prob, observed = np.round(prob, 1).astype(np.float32), np.round(observed, 1)
+        if case == "half":  # P = 0.5 exactly: "go" until any penalty
+            prob[:10] = 0.5
+        if truth.all() or not truth.any():
+            continue
+        b = most_balanced_penalty(truth, prob, observed)
+        got = balanced_after(truth, prob, observed, b)
+        every = _every_switch(prob, observed)
+        scores = np.array([balanced_after(truth, prob, observed, c) for c in every])
+        assert got >= scores.max() - 1e-12
+        assert (scores[every < b * (1 - 1e-5)] < got).all()  # the smallest b that scores so
+
+
 def test_the_penalty_is_the_safer_of_the_safety_and_the_balanced_b(rng):
     from mtrmap.workflows.calibrate import (
         _false_rate,
         balanced_after,
         choose_unseen_penalty,
+        fit_unseen_penalty,
         most_balanced_penalty,
     )
 
     truth, prob, observed = _penalty_samples(rng)
     before = _false_rate(truth, prob, observed, 0.0)
     balanced = most_balanced_penalty(truth, prob, observed)
+    best = balanced_after(truth, prob, observed, balanced)
     for target in (before, 0.9 * before, 0.3 * before):
-        b, safe, bal = choose_unseen_penalty(truth, prob, observed, target)
-        assert bal == balanced and b == max(safe, bal)
+        b, safe, _ = choose_unseen_penalty(truth, prob, observed, target)
         assert _false_rate(truth, prob, observed, b) <= target  # safety is never given away
-        assert balanced_after(truth, prob, observed, b) >= min(
-            balanced_after(truth, prob, observed, safe), balanced_after(truth, prob, observed, bal)
-        )
+        assert safe >= fit_unseen_penalty(truth, prob, observed, target)
+        # the most balanced b whenever it is safe enough; never less safe than the target
+        assert b == balanced if balanced >= safe else b == safe
+        assert balanced_after(truth, prob, observed, b) <= best + 1e-12
     assert choose_unseen_penalty(truth, prob, observed, before)[0] == balanced  # loose target
     strict, safe, _ = choose_unseen_penalty(truth, prob, observed, 0.3 * before)
     assert strict == safe > balanced  # a strict target sets b
+    assert balanced_after(truth, prob, observed, strict) < best  # and costs balanced accuracy
 
 
 def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(

@@ -525,3 +525,23 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     assert tau in THRESHOLD_GRID
     at = [binary_metrics(val.traversable, p >= t)["balanced_accuracy"] for t in (tau, 0.5)]
     assert at[0] >= at[1]
+    # the unseen penalty: both rules fitted on the validation lidar maps and stored with the
+    # value; an entry is kept unless refitted, and the scans are seeded, so a refit agrees
+    import shutil
+
+    from mtrmap.checkpoint import read_meta
+    from mtrmap.workflows.calibrate import attach_unseen_penalty
+
+    student = tmp_path / "penalised"
+    shutil.copytree(run / "best", student)
+    entry = attach_unseen_penalty(student, dataset)
+    assert entry["samples"] > 0 and read_meta(student)["unseen_penalty"] == entry
+    assert entry["value"] == max(entry["safety_value"], entry["balanced_value"])
+    assert entry["false_traversable_rate_after"] <= entry["clean_false_traversable_rate"]
+    assert entry["balanced_accuracy_after"] >= entry["balanced_accuracy_before"] or (
+        entry["value"] == entry["safety_value"] > entry["balanced_value"]
+    )
+    assert attach_unseen_penalty(student, dataset) == entry
+    again = attach_unseen_penalty(student, dataset, refit=True, note="refitted in a test")
+    assert again == {**entry, "note": "refitted in a test"}
+    assert MTrMapper.from_checkpoint(student).unseen_penalty == entry["value"]

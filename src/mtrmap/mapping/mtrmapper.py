@@ -474,14 +474,14 @@ def penalise_unseen(trav: np.ndarray, observed: np.ndarray, penalty: float) -> N
     """In place: P -> sigmoid(logit(P) - penalty * (1 - observed)) where part of the footprint
     was not seen (trav, observed: (8, H, W) float32; NaN stays NaN, fully seen cells stay as
     they are). :meth:`MTrMapper.map` does the same on the logits, for less."""
-    with np.errstate(divide="ignore"):  # P = 0 or 1: logit -inf / inf, and back
+    with np.errstate(divide="ignore", over="ignore"):  # P near 0 or 1: logit and exp saturate
         z = np.log(trav)
         z -= np.log1p(-trav)
-    z -= np.float32(penalty) * (np.float32(1) - observed)
-    np.negative(z, out=z)
-    np.exp(z, out=z)
-    z += 1
-    np.reciprocal(z, out=z)
+        z -= np.float32(penalty) * (np.float32(1) - observed)
+        np.negative(z, out=z)
+        np.exp(z, out=z)  # inf where P -> 0, and 1 / (1 + inf) = 0
+        z += 1
+        np.reciprocal(z, out=z)
     np.copyto(trav, z, where=observed < 1)
 
 

@@ -17,7 +17,7 @@ from scipy.optimize import minimize_scalar
 
 from mtrmap.checkpoint import read_meta, write_meta
 from mtrmap.data.dataset import Dataset
-from mtrmap.train.metrics import calibration
+from mtrmap.train.metrics import calibration, scores_at
 
 TEMPERATURE_KEY = "temperature"
 BOUNDS = (0.2, 10.0)
@@ -132,8 +132,11 @@ def fit_unseen_penalty(
 def most_balanced_penalty(truth: np.ndarray, prob: np.ndarray, observed: np.ndarray) -> float:
     """The smallest b >= 0 at which "P >= 0.5" after P -> sigmoid(logit P - b (1 - observed))
     has the highest balanced accuracy on ``truth`` (N,) bool (``prob``, ``observed`` as in
-    :func:`fit_unseen_penalty`). Exact: a sample with logit z >= 0 and unseen share u > 0
-    stays "go" while b <= z / u, so balanced accuracy only changes just past those values."""
+    :func:`fit_unseen_penalty`). A sample with logit z >= 0 and unseen share u > 0 stays "go"
+    while b <= z / u, so balanced accuracy only changes just past those values: the count over
+    them is exact. The chosen b is then checked as the mapper computes it, in float32, and
+    moved up by a relative 1e-6 while rounding keeps the sample that switches there on the
+    wrong side (as :func:`choose_unseen_penalty` does for the safety b)."""
     y = np.asarray(truth, bool)
     z, u = _logit(prob), 1 - np.asarray(observed, np.float64)
     if y.all() or not y.any():
@@ -148,14 +151,18 @@ def most_balanced_penalty(truth: np.ndarray, prob: np.ndarray, observed: np.ndar
         return go / (y == cls).sum()
 
     balanced = (go_rate(True) + 1 - go_rate(False)) / 2
-    return float(candidates[int(np.argmax(balanced))])
+    i = int(np.argmax(balanced))
+    b = float(candidates[i])
+    for _ in range(100):
+        if i == 0 or balanced_after(y, prob, observed, b) >= balanced[i] - 1e-12:
+            break
+        b = b * (1 + 1e-6) + 1e-12
+    return b
 
 
 def balanced_after(truth: np.ndarray, prob: np.ndarray, observed: np.ndarray, b: float) -> float:
     """Balanced accuracy of "P >= 0.5" after the penalty b, computed as the mapper does."""
-    y = np.asarray(truth, bool)
-    p = penalised(prob, observed, b)
-    return float(((p[y] >= 0.5).mean() + (p[~y] < 0.5).mean()) / 2)
+    return scores_at(truth, penalised(prob, observed, b))["balanced_accuracy"]
 
 
 def choose_unseen_penalty(
@@ -179,14 +186,15 @@ def attach_unseen_penalty(
     split: str = "val",
     lidars: tuple[str, ...] = UNSEEN_LIDARS,
     refit: bool = False,
+    note: str | None = None,
 ) -> dict:
     """Fit the unseen penalty of a mask-input student on lidar maps of ``split``'s tiles
     (:mod:`mtrmap.workflows.sensor_eval`'s scans, every lidar of ``lidars``) and store it in
-    its ``checkpoint.json`` (unless it carries one and not ``refit``); empty for clean-map
-    students and datasets without that split."""
+    its ``checkpoint.json`` (unless it carries one and not ``refit``; ``note``, e.g. why it was
+    refitted, is stored with it and printed on the model card); empty for clean-map students
+    and datasets without that split."""
     from mtrmap.mapping.mtrmapper import MTrMapper
     from mtrmap.workflows.baseline import split_sizes
-    from mtrmap.workflows.evaluate import load_split, mapped_outputs
 
     student = Path(student)
     meta = read_meta(student)
@@ -195,12 +203,10 @@ def attach_unseen_penalty(
     ds = Dataset(data)
     if not split_sizes(ds).get(split):
         return {}
-    samples = load_split(ds, split)
     mapper = MTrMapper.from_checkpoint(student, unseen_penalty=0.0)
-    clean = mapped_outputs(mapper, samples)
-    seen = lidar_decisions(mapper, samples, clean, lidars, ds.robot())
-    truth, prob, clean_p, observed = (seen[k] for k in ("truth", "prob", "clean", "observed"))
-    target, same, whole = unseen_target(truth, clean_p, samples.traversable, clean)
+    seen, samples, clean_all = split_decisions(mapper, ds, split, lidars)
+    truth, prob, observed = seen["truth"], seen["prob"], seen["observed"]
+    target, same, whole = unseen_target(truth, seen["clean"], samples.traversable, clean_all)
     b, safe, balanced = choose_unseen_penalty(truth, prob, observed, target)
     entry = {
         "value": b,
@@ -217,8 +223,24 @@ def attach_unseen_penalty(
         "balanced_accuracy_before": balanced_after(truth, prob, observed, 0.0),
         "balanced_accuracy_after": balanced_after(truth, prob, observed, b),
     }
+    if note:
+        entry["note"] = note
     write_meta(student, {**meta, UNSEEN_KEY: entry})
     return entry
+
+
+def split_decisions(
+    mapper, ds: Dataset, split: str, lidars: tuple[str, ...] = UNSEEN_LIDARS, scan_seed: int = 0
+) -> tuple[dict[str, np.ndarray], object, np.ndarray]:
+    """(:func:`lidar_decisions` of ``split``'s scans, the split's samples
+    (:func:`~mtrmap.workflows.evaluate.load_split`) and ``mapper``'s P (N,) on their clean
+    tiles)."""
+    from mtrmap.workflows.evaluate import load_split, mapped_outputs
+
+    samples = load_split(ds, split)
+    clean = mapped_outputs(mapper, samples)
+    seen = lidar_decisions(mapper, samples, clean, lidars, ds.robot(), scan_seed)
+    return seen, samples, clean
 
 
 def lidar_decisions(

@@ -233,11 +233,12 @@ def _penalty_rule(unseen: dict) -> str:
     """How b was chosen, for checkpoints that record both candidates."""
     if "balanced_value" not in unseen:  # fitted before the balanced b: the safety b alone
         return ""
+    note = f" ({unseen['note']})" if unseen.get("note") else ""
     return (
         f"; b is the larger of the safety b {unseen['safety_value']:.2f} (the smallest with no "
         f'more false "go" than that) and the balanced b {unseen["balanced_value"]:.2f} (the '
         f"best balanced accuracy there: {unseen['balanced_accuracy_before']:.1%} -> "
-        f"{unseen['balanced_accuracy_after']:.1%})"
+        f"{unseen['balanced_accuracy_after']:.1%}){note}"
     )
 
 
