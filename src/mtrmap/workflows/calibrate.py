@@ -101,7 +101,7 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 #   Decisions on partly seen cells are their own operating point; where the best one is more
 #   conservative than the safety b, keeping the safety b would give away both safety and
 #   balanced accuracy. A safety b fitted exactly on ten validation tiles also undershoots on
-#   other tiles about as often as not (README "The unseen penalty").
+#   other tiles more often than not (README "The unseen penalty").
 #
 # Complete maps do not change away from their edge.
 
@@ -152,11 +152,24 @@ def most_balanced_penalty(truth: np.ndarray, prob: np.ndarray, observed: np.ndar
 
     balanced = (go_rate(True) + 1 - go_rate(False)) / 2
     i = int(np.argmax(balanced))
-    b = float(candidates[i])
+    if i == 0:
+        return 0.0
+    best = balanced[i]
+    return _raised(
+        float(candidates[i]),
+        lambda b: balanced_after(y, prob, observed, b) >= best - 1e-12,
+        1e-6,
+        1e-12,
+    )
+
+
+def _raised(b: float, holds, rel: float, step: float) -> float:
+    """``b``, raised by ``b * rel + step`` at a time (at most 100 times) until ``holds(b)``: a
+    b fitted exactly in float64 checked as the mapper applies it, in float32."""
     for _ in range(100):
-        if i == 0 or balanced_after(y, prob, observed, b) >= balanced[i] - 1e-12:
+        if holds(b):
             break
-        b = b * (1 + 1e-6) + 1e-12
+        b = b * (1 + rel) + step
     return b
 
 
@@ -172,10 +185,8 @@ def choose_unseen_penalty(
     whose false-traversable rate is at most ``target`` (:func:`fit_unseen_penalty`, checked as
     the mapper computes, in float32) and :func:`most_balanced_penalty`."""
     safe = fit_unseen_penalty(truth, prob, observed, target)
-    for _ in range(100):  # the fit is exact in float64; the mapper applies it in float32
-        if _false_rate(truth, prob, observed, safe) <= target or safe == 0.0:
-            break
-        safe = safe * 1.0001 + 1e-6
+    if safe > 0:
+        safe = _raised(safe, lambda b: _false_rate(truth, prob, observed, b) <= target, 1e-4, 1e-6)
     balanced = most_balanced_penalty(truth, prob, observed)
     return max(safe, balanced), safe, balanced
 
