@@ -13,6 +13,31 @@ SHARED_DATA = Path(os.environ.get("MTRMAP_SHARED_DATA", REPO.parent / "shared" /
 REAL = SHARED_DATA / "real"
 
 
+def pytest_report_header(config) -> list[str]:
+    """The machine and the simulator at the top of every run, so a failure on a new kind of
+    machine names it: the CPU and its vector ISA, MuJoCo (against the version constraints.txt
+    pins) and numpy."""
+    import mujoco
+    import numpy as np
+
+    from mtrmap.hardware import machine
+
+    m = machine()
+    pinned = next(
+        (
+            line.split("==")[1].strip()
+            for line in (REPO / "constraints.txt").read_text().splitlines()
+            if line.startswith("mujoco==")
+        ),
+        "",
+    )
+    pin = "the pinned version" if mujoco.__version__ == pinned else f"constraints.txt: {pinned}"
+    return [
+        f"machine: {m['cpu']}, {m['cores']} cores, ISA {' '.join(m['isa']) or 'below AVX2'}",
+        f"simulator: MuJoCo {mujoco.__version__} ({pin}); numpy {np.__version__}",
+    ]
+
+
 @pytest.fixture
 def real_data() -> Path:
     if not REAL.is_dir():

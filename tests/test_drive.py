@@ -1,7 +1,6 @@
 """Driving in the simulation (issue 11): steering, the path follower, ``mtrmap drive``, and the
 labelling scene left exactly as it was."""
 
-import hashlib
 import json
 import math
 from pathlib import Path
@@ -14,20 +13,21 @@ from mtrmap.cli import main
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.io import save_elevation
+from mtrmap.labels import label_of
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec, SteeringSpec
 from mtrmap.sim import probe_terrains as pt
 from mtrmap.sim.config import PhysicsConfig, SimConfig
 from mtrmap.sim.drive import DriveConfig, drive_path, read_path_csv
 from mtrmap.sim.mujoco_scene import HeightField, TerrainScene, scene_xml
-from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
+from mtrmap.sim.rollout import OUTCOME_FIELDS, RawOutcome, Rollout
 
 ROBOT = RobotSpec()
 STEERING = HUNTER_SE_STEERING
-# Recorded from the code before steering existed (commit 0fe86d5): the MJCF text's SHA-256
-# and the raw outcomes of rollouts on probe terrains.
-BASELINE = json.loads(
-    (Path(__file__).parent / "data" / "labelling_scene_baseline.json").read_text()
-)
+# Recorded from the code before steering existed (commit 0fe86d5): the raw outcomes of
+# rollouts on probe terrains (MuJoCo 4.1.0 reproduces them exactly) and the compiled scene.
+DATA = Path(__file__).parent / "data"
+BASELINE = json.loads((DATA / "labelling_scene_baseline.json").read_text())
+MODEL_BASELINE = json.loads((DATA / "labelling_scene_model.json").read_text())
 PROBES = {
     "flat": pt.flat,
     "slope30_up": lambda: pt.slope(30.0),
@@ -64,27 +64,135 @@ def fitted_radius(xy: np.ndarray) -> float:
 
 # --- the labelling scene is unchanged --------------------------------------------------------
 
+# The compiled model's physical content: what the physics reads. Names, sizes, masses,
+# inertias, frames, contact and actuator parameters, and the options of the solver.
+MODEL_FIELDS = (
+    "body_mass",
+    "body_inertia",
+    "body_pos",
+    "body_quat",
+    "body_ipos",
+    "body_iquat",
+    "body_parentid",
+    "geom_type",
+    "geom_size",
+    "geom_pos",
+    "geom_quat",
+    "geom_bodyid",
+    "geom_friction",
+    "geom_solref",
+    "geom_solimp",
+    "geom_margin",
+    "geom_gap",
+    "geom_condim",
+    "geom_contype",
+    "geom_conaffinity",
+    "geom_priority",
+    "jnt_type",
+    "jnt_axis",
+    "jnt_pos",
+    "jnt_range",
+    "jnt_limited",
+    "dof_damping",
+    "dof_armature",
+    "dof_frictionloss",
+    "actuator_trntype",
+    "actuator_trnid",
+    "actuator_gainprm",
+    "actuator_biasprm",
+    "actuator_ctrlrange",
+    "actuator_forcerange",
+    "actuator_gear",
+    "hfield_size",
+    "hfield_nrow",
+    "hfield_ncol",
+)
+OPTION_FIELDS = (
+    "timestep",
+    "gravity",
+    "integrator",
+    "cone",
+    "jacobian",
+    "solver",
+    "iterations",
+    "tolerance",
+    "noslip_iterations",
+    "impratio",
+    "o_margin",
+)
 
-def test_labelling_scene_mjcf_is_byte_identical_to_before_steering():
+
+def model_content(model) -> dict:
+    """{field: value as JSON data} of a compiled MjModel's physical content."""
+    out = {f: np.asarray(getattr(model, f)).tolist() for f in MODEL_FIELDS}
+    out.update({f"opt.{f}": np.asarray(getattr(model.opt, f)).tolist() for f in OPTION_FIELDS})
+    out["names"] = model.names.decode().split("\x00")
+    return out
+
+
+def differences(got: dict, want: dict) -> list[str]:
+    """The fields of two :func:`model_content` records that differ (floats to 1e-12)."""
+    out = []
+    for name in sorted(set(got) | set(want)):
+        a, b = got.get(name), want.get(name)
+        if a is None or b is None or np.shape(a) != np.shape(b):
+            out.append(f"{name}: {a!r} != {b!r}")
+        elif name != "names" and not np.allclose(a, b, rtol=1e-12, atol=0):
+            out.append(f"{name}: {a} != {b}")
+        elif name == "names" and a != b:
+            out.append(f"names: {a} != {b}")
+    return out
+
+
+def test_labelling_scene_compiles_to_the_same_physics_as_before_steering():
+    """The scene's compiled content, field by field, is the one recorded from the code before
+    steering existed (its MJCF text was then byte-identical to commit 0fe86d5's): a change
+    that does not touch the physics (attribute order, a comment) passes, and one that does
+    names the field. No steering joint or actuator is in it."""
     emap, cfg = pt.flat(), SimConfig()
     fine = HeightField.from_map(emap)
-    plain = scene_xml(cfg.robot, cfg.physics, fine, None)
-    pooled = scene_xml(
-        cfg.robot, PhysicsConfig(chassis_pool=3), fine, HeightField.from_map(emap, 3)
+    cases = {
+        "flat": scene_xml(cfg.robot, cfg.physics, fine, None),
+        "flat_pool3": scene_xml(
+            cfg.robot, PhysicsConfig(chassis_pool=3), fine, HeightField.from_map(emap, 3)
+        ),
+    }
+    for name, xml in cases.items():
+        got = model_content(mujoco.MjModel.from_xml_string(xml))
+        assert differences(got, MODEL_BASELINE[name]) == [], name
+    names = TerrainScene(emap, ROBOT, cfg.physics).model.names.decode()
+    assert "steer" not in cases["flat"] and "steer" not in names
+    finer = scene_xml(cfg.robot, PhysicsConfig(timestep_s=0.002), fine, None)
+    changed = differences(
+        model_content(mujoco.MjModel.from_xml_string(finer)), MODEL_BASELINE["flat"]
     )
-    assert hashlib.sha256(plain.encode()).hexdigest() == BASELINE["mjcf_sha256_flat"]
-    assert hashlib.sha256(pooled.encode()).hexdigest() == BASELINE["mjcf_sha256_flat_pool3"]
-    assert (
-        "steer" not in plain
-        and "steer" not in TerrainScene(emap, ROBOT, cfg.physics).model.names.decode()
-    )
+    assert [c.split(":")[0] for c in changed] == ["opt.timestep"]  # a real change is named
 
 
-def test_labelling_rollouts_give_the_same_raw_outcomes_as_before_steering():
+def test_labelling_rollouts_keep_their_labels():
+    """The probe rollouts' labels, under any MuJoCo the package allows: each case has a wide
+    physical margin (flat ground and a 5 cm step pass in 0.32-0.40 s of the 0.8 s allowed; a
+    30 deg climb, a wall and a path across a 0.3 m ridge never pass), and the raw outcomes of
+    MuJoCo 4.1.0 and 4.2.0 differ by at most 2 cm of settle displacement and 0.13 rad of pitch
+    on them (the ridge, where the robot tips off the path either way)."""
     for case in BASELINE["rollouts"]:
-        emap = PROBES[case["terrain"]]()
-        x, y = emap.cell_to_world(*pt.centre_cell(emap))
-        got = Rollout(emap, SimConfig()).run(float(x), float(y), case["heading_rad"]).as_dict()
+        got = _probe_rollout(case)
+        assert label_of(got) == label_of(RawOutcome(**case["outcome"])), case["terrain"]
+
+
+@pytest.mark.skipif(
+    mujoco.__version__ != BASELINE["mujoco"],
+    reason=f"the raw outcomes are pinned for MuJoCo {BASELINE['mujoco']} (constraints.txt); "
+    f"this is {mujoco.__version__}",
+)
+def test_labelling_rollouts_give_the_same_raw_outcomes_as_before_steering():
+    """With the pinned MuJoCo the raw outcomes are those recorded before steering existed, to
+    rel 1e-6. Measured across CPUs they agree to the last digit (recorded on an AMX Xeon,
+    reproduced exactly on an AVX2 EPYC and an AVX-512 BF16 EPYC: MuJoCo's library has no
+    CPU dispatch of its own; docs/bench/label_agreement.txt). Across MuJoCo releases they do
+    not (4.2.0 moves the flat settle by 6e-5 m), hence the pin."""
+    for case in BASELINE["rollouts"]:
+        got = _probe_rollout(case).as_dict()
         want = case["outcome"]
         assert set(got) == set(OUTCOME_FIELDS) == set(want)
         for name, value in want.items():
@@ -95,6 +203,12 @@ def test_labelling_rollouts_give_the_same_raw_outcomes_as_before_steering():
                 )
             else:
                 assert got[name] == value, (case, name)
+
+
+def _probe_rollout(case: dict) -> RawOutcome:
+    emap = PROBES[case["terrain"]]()
+    x, y = emap.cell_to_world(*pt.centre_cell(emap))
+    return Rollout(emap, SimConfig()).run(float(x), float(y), case["heading_rad"])
 
 
 # --- steering ------------------------------------------------------------------------------

@@ -127,10 +127,21 @@ def test_the_shipped_onnx_export_is_the_shipped_weights():
 def test_beyond_the_edge_of_a_drop_seen_from_above_nothing_is_confidently_traversable(mapper):
     """The border of the unknown (README, "Maps as robots see them"): a robot drives toward a
     0.5 m drop and its lidar sees the top but barely the ground below the edge (a shadow).
-    Heading off the drop, the simulation lets the robot's front end cross the cells up to
-    0.16 m past the edge (its front wheels are still on top) and not the ones beyond, where
-    the wheels would fall. The shipped student must give the first a value and none of the
-    second a P(traversable) >= 0.5: they may be unknown, never confidently traversable."""
+    Heading west, off the drop, the cell at x decides where the front wheels (0.135 m behind
+    the front end, radius 0.1375 m) are while the front end crosses the cell's circle:
+
+    - x = +0.08 m: they stay on top, 0.19 m or more from the edge: traversable, with margin;
+    - x = -0.40 and -0.48 m: they start 0.24-0.32 m past the edge, more than their radius, so
+      they hang over the 0.5 m drop while the rear wheels are still on top: not traversable,
+      with 4 cells of margin to the first zero of any MuJoCo measured (x = -0.24 with 4.1.0,
+      -0.28 with 4.2.0) and 4 to the far end of the zeros (-0.64 / -0.68, where the whole
+      robot is placed below);
+    - x = -0.20 to -0.28 m: the wheels rest on the edge's corner, the borderline. Either label
+      is right there, and it moves with the simulator's version; where the simulation says 0,
+      the student must not say P >= 0.5.
+
+    The student must give the first cell a value and none of the others a P(traversable) >=
+    0.5 where they are not traversable: unknown, never confidently traversable."""
     from mtrmap.grid import ElevationMap
     from mtrmap.labels import LabelThresholds
     from mtrmap.sensing.lidar import lidar_preset
@@ -150,17 +161,20 @@ def test_beyond_the_edge_of_a_drop_seen_from_above_nothing_is_confidently_traver
     assert np.isnan(below).mean() > 0.8  # a shadow: the ground below the edge is barely seen
     trav = mapper(seen.elevation).trav[4]  # heading west: off the drop
     sim_cfg = SimConfig()
-    for col, label in (
-        (size // 2 + 2, 1),
-        (size // 2 - 6, 0),
-        (size // 2 - 8, 0),
-        (size // 2 - 10, 0),
-    ):
+
+    def simulated(col: int) -> list[int]:
         cells = [(float(x[col]), float(y), 180.0) for y in (-0.4, 0.0, 0.4)]
-        got = [lab for _, lab in simulate_poses(terrain, cells, sim_cfg, LabelThresholds())]
-        assert got == [label] * 3, (x[col], got)
+        return [lab for _, lab in simulate_poses(terrain, cells, sim_cfg, LabelThresholds())]
+
+    for col, label in ((size // 2 + 2, 1), (size // 2 - 10, 0), (size // 2 - 12, 0)):
+        assert simulated(col) == [label] * 3, x[col]
         p = trav[rows, col]
         if label:
             assert np.isfinite(p).mean() > 0.9 and (p[np.isfinite(p)] > 0.5).all(), p
         else:
             assert not (p >= 0.5).any(), (x[col], p)
+    for col in (size // 2 - 5, size // 2 - 6, size // 2 - 7):  # the borderline
+        got = simulated(col)
+        assert len(set(got)) == 1, (x[col], got)  # the same all along the edge
+        if got[0] == 0:
+            assert not (trav[rows, col] >= 0.5).any(), (x[col], trav[rows, col])

@@ -119,6 +119,26 @@ def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles
     assert not (tmp_path / "bad").exists()
 
 
+def test_a_dataset_records_its_simulator_and_warns_when_resumed_with_another(
+    tiles, tmp_path, monkeypatch
+):
+    """The MuJoCo release decides labels near a threshold (docs/bench/label_agreement.txt):
+    the dataset records it, and a resume under another release warns and names the one to
+    install, and both are listed."""
+    import mujoco
+
+    from mtrmap.sim import batch
+
+    out = simulate_dataset(tiles, tmp_path / "d", config(samples=32), workers=1)
+    first = json.loads((out / "manifest.json").read_text())["simulated_with"]
+    assert [r["mujoco"] for r in first] == [mujoco.__version__] and first[0]["machine"]
+    other = {"mujoco": "0.0.1", "machine": first[0]["machine"]}
+    monkeypatch.setattr(batch, "simulator_record", lambda: other)
+    with pytest.warns(UserWarning, match=f"pip install mujoco=={mujoco.__version__}"):
+        simulate_dataset(tiles, out, config(samples=32), workers=1)
+    assert json.loads((out / "manifest.json").read_text())["simulated_with"] == [*first, other]
+
+
 def test_split_fractions_follow_the_paper():
     splits = assign_splits(100, PlanConfig(), seed=0)
     assert (splits.count("train"), splits.count("val"), splits.count("test")) == (70, 15, 15)

@@ -1,9 +1,10 @@
 """Batch simulation into a dataset: shards, resume, local processes or Ray (DESIGN §9).
 
 The work is cut into shards of consecutive samples of one tile. A shard's samples depend only
-on (seed, tile index, config), and MuJoCo is deterministic, so a shard gives the same bytes on
-any worker and in any order; a shard file appears only when complete (atomic rename), so an
-interrupted run resumes by skipping the shard files that exist.
+on (seed, tile index, config), and MuJoCo is deterministic (for one release, on any CPU;
+simulator.json records the release), so a shard gives the same bytes on any worker and in any
+order; a shard file appears only when complete (atomic rename), so an interrupted run resumes
+by skipping the shard files that exist.
 
 The dataset folder is locked while it is written (one writer per folder). A run that fails
 before its first shard (a damaged terrain file, Ctrl-C) removes what it created, so the folder
@@ -15,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -40,7 +42,9 @@ from mtrmap.fsutil import (
     refuse_if_locked,
     remove_stale_temporaries,
 )
+from mtrmap.hardware import machine_line
 from mtrmap.io import load_elevation
+from mtrmap.sim.mujoco_scene import import_mujoco
 from mtrmap.sim.plan import SPLITS, assign_splits, samples_per_tile
 from mtrmap.sim.ray_backend import run_on_ray
 from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, plan_record, run_shard
@@ -48,6 +52,7 @@ from mtrmap.terrain.tile import UNREADABLE_NPZ
 from mtrmap.workers import resolve_workers, worker_pool
 
 TILE_SUFFIXES = (".npz", ".tif", ".tiff")
+SIMULATOR = "simulator.json"
 
 
 # --- preparing a dataset folder -------------------------------------------------------------
@@ -129,7 +134,39 @@ def prepare(out: Path, terrains: Path, cfg: SimulateConfig) -> list[ShardJob]:
     atomic_write_bytes(out / "sources.json", (json.dumps(names, indent=2) + "\n").encode())
     if not resuming:
         atomic_write_bytes(plan_path, (plan_text + "\n").encode())
+    record_simulator(out)
     return jobs
+
+
+def simulator_record() -> dict:
+    """This run's simulator: MuJoCo's version and the machine (CPU and ISA)."""
+    return {"mujoco": import_mujoco().__version__, "machine": machine_line()}
+
+
+def record_simulator(out: Path) -> list[dict]:
+    """Add this run's :func:`simulator_record` to ``out/simulator.json`` (the distinct records
+    of every run that simulated into ``out``, in order) and return the list.
+
+    A dataset resumed with another MuJoCo release warns: labels near a threshold change from
+    one release to the next (docs/bench/label_agreement.txt), so its shards would mix two
+    simulators' opinions. The CPU does not change them, and is recorded for the record.
+    """
+    path = out / SIMULATOR
+    records = json.loads(path.read_text()) if path.is_file() else []
+    now = simulator_record()
+    versions = {r["mujoco"] for r in records}
+    if versions and now["mujoco"] not in versions:
+        warnings.warn(
+            f"{out} was simulated with MuJoCo {', '.join(sorted(versions))} and this run uses "
+            f"{now['mujoco']}: labels near a threshold differ between MuJoCo releases, so the "
+            f"dataset will mix both. To continue it as it was made, pip install "
+            f"mujoco=={records[0]['mujoco']}",
+            stacklevel=2,
+        )
+    if now not in records:
+        records.append(now)
+        atomic_write_bytes(path, (json.dumps(records, indent=2) + "\n").encode())
+    return records
 
 
 def read_plan(root: Path) -> SimulateConfig:
@@ -324,12 +361,18 @@ def write_manifest(
         "mtrmap_version": __version__,
         "seed": cfg.seed,
         "config": plan_record(cfg),
+        "simulated_with": _simulated_with(out),
         "counts": {k: dict(v) for k, v in counts.items()},
         "tiles": [tiles[i] for i in sorted(tiles)],
         "shards": shards,
     }
     atomic_write_bytes(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
+
+
+def _simulated_with(out: Path) -> list[dict]:
+    path = out / SIMULATOR
+    return json.loads(path.read_text()) if path.is_file() else []
 
 
 def _tile_record(out: Path, job: ShardJob) -> dict:
