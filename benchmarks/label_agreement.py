@@ -273,9 +273,31 @@ def compare(args) -> None:
             for row in r["differing"]:
                 rules[row["closest_rule"]] = rules.get(row["closest_rule"], 0) + 1
             print("    closest rule: " + ", ".join(f"{k}: {v}" for k, v in sorted(rules.items())))
+    summary = {
+        group: summarise([r for r in pairs.values() if r["same_mujoco"] == same])
+        for group, same in (("same_mujoco", True), ("across_mujoco", False))
+    }
+    print(f"\nsummary: {json.dumps(summary)}")
     if args.json:
         sets_meta = {t: m for t, (m, _) in sets.items()}
-        Path(args.json).write_text(json.dumps({"sets": sets_meta, "pairs": pairs}, indent=2) + "\n")
+        record = {"summary": summary, "sets": sets_meta, "pairs": pairs}
+        Path(args.json).write_text(json.dumps(record, indent=2) + "\n")
+
+
+def summarise(pairs: list[dict]) -> dict:
+    """The worst pair of a group: its label agreement, differing labels and scenes."""
+    if not pairs:
+        return {"pairs": 0}
+    worst = min(pairs, key=lambda r: r["label_agreement"])
+    return {
+        "pairs": len(pairs),
+        "samples": worst["samples"],
+        "label_agreement": worst["label_agreement"],
+        "labels_differ": worst["labels_differ"],
+        "scenes_differ": max(r["scenes_differ"] for r in pairs),
+        "raw_identical": min(r["raw_identical"] for r in pairs),
+        "differ_by_margin": worst["differ_by_margin"],
+    }
 
 
 def main() -> None:
