@@ -184,9 +184,12 @@ MARGIN_BINS = (0.01, 0.05, 0.2)
 
 
 def margin_bin(m: float) -> str:
+    """The margin range ``m`` falls in: '0-1%', '1-5%', '5-20%' or '>= 20%'."""
+    low = 0.0
     for edge in MARGIN_BINS:
         if m < edge:
-            return f"< {edge:.0%}"
+            return f"{low:.0%}-{edge:.0%}".replace("%-", "-")
+        low = edge
     return f">= {MARGIN_BINS[-1]:.0%}"
 
 
@@ -216,9 +219,18 @@ def compare_pair(a: dict, b: dict) -> dict:
                 "margin": float(min(margin_a[i], margin_b[i])),
             }
         )
-    bins = {}
-    for r in rows:
-        bins[margin_bin(r["margin"])] = bins.get(margin_bin(r["margin"]), 0) + 1
+    names = [margin_bin(e * 0.99) for e in MARGIN_BINS] + [margin_bin(math.inf)]
+    bins = {name: sum(margin_bin(r["margin"]) == name for r in rows) for name in names}
+    # what a label rule with an "uncertain" band would flag: every sample that close to a
+    # threshold in either set, and how many of the differing labels it would catch
+    near = np.minimum(margin_a, margin_b)
+    band = {
+        f"< {edge:.0%}": {
+            "share_of_samples": float((near < edge).mean()),
+            "differing_caught": int((near[differ] < edge).sum()),
+        }
+        for edge in MARGIN_BINS
+    }
     return {
         "samples": int(len(common)),
         "label_agreement": float(1 - differ.mean()),
@@ -227,6 +239,7 @@ def compare_pair(a: dict, b: dict) -> dict:
         "scenes_differ": int(sum(r["key"].startswith("scene:") for r in rows)),
         "differ_by_kind": {k: v for k, v in by_kind.items() if v["differ"]},
         "differ_by_margin": bins,
+        "uncertain_band": band,
         "differing": rows,
     }
 
@@ -268,11 +281,15 @@ def compare(args) -> None:
             print(f"    {kind:<20} {v['differ']:>3} of {v['samples']}")
         if r["differing"]:
             print("    by distance to the deciding threshold: " + ", ".join(
-                f"{k}: {v}" for k, v in sorted(r["differ_by_margin"].items())))
+                f"{k}: {v}" for k, v in r["differ_by_margin"].items()))
             rules = {}
             for row in r["differing"]:
                 rules[row["closest_rule"]] = rules.get(row["closest_rule"], 0) + 1
             print("    closest rule: " + ", ".join(f"{k}: {v}" for k, v in sorted(rules.items())))
+            print("    a band marked uncertain: " + "; ".join(
+                f"{k} flags {v['share_of_samples']:.1%} of samples, catches "
+                f"{v['differing_caught']} of {r['labels_differ']}"
+                for k, v in r["uncertain_band"].items()))
     summary = {
         group: summarise([r for r in pairs.values() if r["same_mujoco"] == same])
         for group, same in (("same_mujoco", True), ("across_mujoco", False))
@@ -297,6 +314,7 @@ def summarise(pairs: list[dict]) -> dict:
         "scenes_differ": max(r["scenes_differ"] for r in pairs),
         "raw_identical": min(r["raw_identical"] for r in pairs),
         "differ_by_margin": worst["differ_by_margin"],
+        "uncertain_band": worst["uncertain_band"],
     }
 
 
