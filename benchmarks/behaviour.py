@@ -20,21 +20,21 @@ import math
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict
 from mtrmap.data.patches import uni_patches
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
+from mtrmap.hardware import machine_summary
 from mtrmap.labels import LabelThresholds
 from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.pretrained import pretrained_student, pretrained_teacher
 from mtrmap.robot import RobotSpec
-from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.poses import simulate_poses
+from mtrmap.terrain import probes as probe_terrains
 
 
 def behaviour_scenes() -> dict:

@@ -39,19 +39,18 @@ from pathlib import Path
 import mujoco
 import numpy as np
 from behaviour import behaviour_scenes
-from machine import machine_summary
 
 from mtrmap.config import from_dict
 from mtrmap.data import Dataset
 from mtrmap.grid import HEADINGS_RAD
-from mtrmap.hardware import isa_features
+from mtrmap.hardware import isa_features, machine_summary
 from mtrmap.labels import LabelThresholds
 from mtrmap.presets import stage
-from mtrmap.sim import probe_terrains
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
 from mtrmap.sim.poses import simulate_poses
 from mtrmap.sim.rollout import OUTCOME_FIELDS
+from mtrmap.sim.sampling import PlanConfig
+from mtrmap.terrain import probes as probe_terrains
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 

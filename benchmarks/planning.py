@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.hardware import machine_line
 from mtrmap.mapping.geometric import GeometricThresholds
 from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.plan.costmap import CostConfig, DirectionalCostmap, geometric_costmap, isotropic
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 from mtrmap.plan.run import planning_radius

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from machine import machine_summary
 
 from mtrmap.grid import ElevationMap
-from mtrmap.hardware import machine
+from mtrmap.hardware import machine, machine_summary
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.mapping.rolling import RollingMTrMapper
 from mtrmap.sensing.visibility import observed

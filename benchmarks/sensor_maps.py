@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -35,21 +34,19 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-sys.path.insert(0, str(Path(__file__).parent))
-from machine import machine_summary  # noqa: E402
-
-from mtrmap.checkpoint import read_meta  # noqa: E402
 from mtrmap.config import from_dict  # noqa: E402
-from mtrmap.io import load_elevation  # noqa: E402
-from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
-from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig  # noqa: E402
-from mtrmap.sensing.lidar import lidar_preset  # noqa: E402
-from mtrmap.workflows.sensor_eval import (  # noqa: E402
+from mtrmap.evaluation.sensor_eval import (  # noqa: E402
     SensorEvalConfig,
     evaluate_sensor,
     format_sensor_table,
     operating_points,
 )
+from mtrmap.hardware import machine_summary  # noqa: E402
+from mtrmap.io import load_elevation  # noqa: E402
+from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.models.checkpoint import read_meta  # noqa: E402
+from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig  # noqa: E402
+from mtrmap.sensing.lidar import lidar_preset  # noqa: E402
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 STAIR_HALL = {
@@ -157,12 +154,12 @@ def plot_figure(path: Path, mappers: dict, data: Path, k: int = 0) -> None:
     import matplotlib.pyplot as plt
 
     from mtrmap.data.dataset import Dataset
+    from mtrmap.evaluation.evaluate import load_split
+    from mtrmap.evaluation.sensor_eval import scan_tiles
     from mtrmap.grid import COMPASS
     from mtrmap.viz import save_figure
     from mtrmap.viz.directions import draw_direction
     from mtrmap.viz.elevation import draw_elevation
-    from mtrmap.workflows.evaluate import load_split
-    from mtrmap.workflows.sensor_eval import scan_tiles
 
     hall = load_elevation(
         REAL / "elevation_mapping_cupy" / "elevationMap_8_139cm.png",

@@ -24,12 +24,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
 from mtrmap.data import Dataset
+from mtrmap.hardware import machine_summary
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.config import PhysicsConfig, SimConfig
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 

@@ -20,12 +20,12 @@ import dataclasses
 import math
 
 import numpy as np
-from machine import machine_summary
 
+from mtrmap.hardware import machine_summary
 from mtrmap.labels import label_of
-from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.rollout import Rollout
+from mtrmap.terrain import probes as probe_terrains
 
 CFG = SimConfig()
 

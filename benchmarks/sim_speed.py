@@ -14,11 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import machine_summary
-
 from mtrmap.data import Dataset
+from mtrmap.hardware import machine_summary
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 

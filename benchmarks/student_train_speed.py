@@ -19,11 +19,10 @@ import math
 import time
 
 import torch
-from machine import machine_summary
 
-from mtrmap.hardware import machine, native_bf16
+from mtrmap.hardware import machine, machine_summary, native_bf16
 from mtrmap.models.multitcnn import MultiTCNN
-from mtrmap.sim.plan import assign_splits
+from mtrmap.sim.sampling import assign_splits
 from mtrmap.train.distill import kl_loss, supervised_positions
 from mtrmap.workflows.pipeline import pipeline_config
 

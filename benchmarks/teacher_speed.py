@@ -14,8 +14,8 @@ import argparse
 import time
 
 import torch
-from machine import machine_summary
 
+from mtrmap.hardware import machine_summary
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig
 
 

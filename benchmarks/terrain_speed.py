@@ -12,8 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import machine_summary
-
+from mtrmap.hardware import machine_summary
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.bench import bench_maps
 from mtrmap.grid import ElevationMap
 from mtrmap.hardware import isa_features, machine, native_bf16
 from mtrmap.sensing.visibility import LidarConfig, observed
-from mtrmap.workflows.bench import bench_maps
 
 
 def test_machine_facts_name_the_isa_and_honour_the_onednn_cap(monkeypatch):

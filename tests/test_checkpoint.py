@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from mtrmap.checkpoint import META, STATE, WEIGHTS, load_weights, read_meta
 from mtrmap.errors import MtrmapError
+from mtrmap.models.checkpoint import META, STATE, WEIGHTS, load_weights, read_meta
 from mtrmap.train import checkpoint as train_checkpoint
 from mtrmap.train.checkpoint import load_state, save_checkpoint
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -128,13 +127,12 @@ def test_docstrings_cite_the_design_document_that_exists():
     assert cited and cited <= sections, sorted(cited - sections)
 
 
-@pytest.mark.skipif(shutil.which("mkdocs") is None and not (Path(sys.prefix) / "bin" / "mkdocs").exists(), reason="mkdocs not installed (pip install -e '.[dev]')")
 def test_the_docs_site_builds_with_warnings_as_errors(tmp_path):
-    """``mkdocs build --strict``: a broken link, a page missing from the nav, a bad anchor or a
-    docstring the API reference cannot render fails the build."""
-    mkdocs = Path(sys.prefix) / "bin" / "mkdocs"
+    """``mkdocs build --strict`` (the ``dev`` extra installs MkDocs): a broken link, a page
+    missing from the nav, a bad anchor or a docstring the API reference cannot render fails
+    the build."""
     run = subprocess.run(
-        [str(mkdocs if mkdocs.exists() else "mkdocs"), "build", "--strict", "-d", str(tmp_path)],
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path)],
         cwd=REPO,
         capture_output=True,
         text=True,

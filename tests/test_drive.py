@@ -15,11 +15,11 @@ from mtrmap.grid import ElevationMap
 from mtrmap.io import save_elevation
 from mtrmap.labels import label_of
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec, SteeringSpec
-from mtrmap.sim import probe_terrains as pt
 from mtrmap.sim.config import PhysicsConfig, SimConfig
 from mtrmap.sim.drive import DriveConfig, drive_path, read_path_csv
 from mtrmap.sim.mujoco_scene import HeightField, TerrainScene, scene_xml
 from mtrmap.sim.rollout import OUTCOME_FIELDS, RawOutcome, Rollout
+from mtrmap.terrain import probes as pt
 
 ROBOT = RobotSpec()
 STEERING = HUNTER_SE_STEERING

@@ -12,16 +12,16 @@ from mtrmap.cli import main
 from mtrmap.config import save_config
 from mtrmap.data.dataset import MANIFEST, Dataset, save_dataset_tile, sha256_file
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import BASELINE_KEY, attach_baseline, fit_baseline
+from mtrmap.evaluation.evaluate import evaluate, format_table, load_split, student_outputs
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD
 from mtrmap.pretrained import pretrained_student, pretrained_teacher
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.metrics import THRESHOLD_GRID, balanced_threshold, binary_metrics, calibration
 from mtrmap.train.teacher import manifest_sha256
-from mtrmap.workflows.baseline import BASELINE_KEY, attach_baseline, fit_baseline
-from mtrmap.workflows.evaluate import evaluate, format_table, load_split, student_outputs
 from mtrmap.workflows.pipeline import pipeline_config
 from mtrmap.workflows.release import ship
 
@@ -167,7 +167,7 @@ def test_unknown_cells_give_coverage_below_one_and_one_common_sample_set(
 def test_the_shipped_student_is_unknown_exactly_where_its_footprint_is_less_than_half_seen(
     holed, shipped_copy
 ):
-    from mtrmap.mapping.observed import observed_fraction
+    from mtrmap.data.observed import observed_fraction
 
     data, holes = holed
     samples = load_split(Dataset(data), "test")

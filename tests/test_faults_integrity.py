@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch
 
-from mtrmap.checkpoint import FILES_SHA256, META, STATE, WEIGHTS, load_weights, weights_sha256
 from mtrmap.cli import main
 from mtrmap.data import dataset as dataset_module
 from mtrmap.data.dataset import (
@@ -24,10 +23,18 @@ from mtrmap.data.dataset import (
 )
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import save_npz
+from mtrmap.models.checkpoint import (
+    FILES_SHA256,
+    META,
+    STATE,
+    WEIGHTS,
+    load_weights,
+    weights_sha256,
+)
 from mtrmap.models.registry import load_model
 from mtrmap.pretrained import pretrained_student, pretrained_teacher
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.checkpoint import load_state, save_checkpoint

@@ -18,7 +18,7 @@ import pytest
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import LOCK_NAME
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain import batch as terrain_batch
 from mtrmap.terrain.batch import CONFIG_NAME, check_tile_memory, write_tiles
 from mtrmap.terrain.tile import TileConfig

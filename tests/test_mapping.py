@@ -171,8 +171,8 @@ def test_onnx_session_exports_into_the_user_cache_never_the_checkpoint(tmp_path,
     """Mapping with the ONNX backend must not write into a checkpoint: the shipped one is the
     installed package."""
     pytest.importorskip("onnxruntime")
-    from mtrmap.checkpoint import weights_sha256
     from mtrmap.mapping import export
+    from mtrmap.models.checkpoint import weights_sha256
 
     monkeypatch.setenv("MTRMAP_CACHE_DIR", str(tmp_path / "cache"))
     student = _fresh_student(tmp_path)

@@ -6,9 +6,9 @@ import json
 import pytest
 import torch
 
+from mtrmap.evaluation.bench import format_bench
+from mtrmap.evaluation.evaluate import evaluate
 from mtrmap.models.registry import load_model
-from mtrmap.workflows.bench import format_bench
-from mtrmap.workflows.evaluate import evaluate
 from mtrmap.workflows.pipeline import pipeline_config, run_pipeline
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mtrmap.mapping.mtrmapper import MTrMapper
-from mtrmap.sim import probe_terrains
+from mtrmap.terrain import probes as probe_terrains
 
 
 @pytest.fixture(scope="module")
@@ -95,15 +95,32 @@ def test_the_model_card_is_shipped_with_the_weights():
     assert card.is_file() and "test accuracy" in card.read_text().lower()
 
 
+def test_the_package_version_is_the_shipped_models_release():
+    """pyproject.toml, ``mtrmap.__version__`` and the shipped checkpoints name one release."""
+    from pathlib import Path
+
+    import tomllib
+
+    import mtrmap
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.pretrained import pretrained_student, pretrained_teacher
+    from mtrmap.workflows.release import release_name
+
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    assert tomllib.loads(pyproject.read_text())["project"]["version"] == mtrmap.__version__
+    for folder in (pretrained_student(), pretrained_teacher()):
+        assert read_meta(folder)["release"] == release_name(mtrmap.__version__) == "v0.5"
+
+
 def test_the_shipped_onnx_export_is_the_shipped_weights():
     """The runtime install maps with ``student/student.onnx``: it must be an export of the
     shipped weights (stamped with their hash) that gives PyTorch's logits within the export
     bound, on maps of other sizes than it was checked on."""
     import torch
 
-    from mtrmap.checkpoint import weights_sha256
     from mtrmap.mapping.export import MAX_LOGIT_DIFFERENCE, ONNX_NAME, WEIGHTS_KEY, cached_session
     from mtrmap.mapping.onnx_runtime import _checked_beside
+    from mtrmap.models.checkpoint import weights_sha256
     from mtrmap.models.registry import load_model
     from mtrmap.pretrained import pretrained_student
     from mtrmap.terrain.showcase import showcase_scene

@@ -103,6 +103,27 @@ def test_the_runtime_has_no_torch_and_no_mujoco(runtime, tmp_path):
         assert result.returncode != 0 and "ModuleNotFoundError" in result.stderr, module
 
 
+def test_the_public_api_imports_in_the_runtime_and_maps_a_map(runtime, terrain, tmp_path):
+    """``from mtrmap import ...`` (docs/api.md) works without PyTorch and MuJoCo, and the
+    names do what the README's three lines say: load a map, map it, plan on it."""
+    script = f"""
+import sys
+from mtrmap import (DirectionalCostmap, ElevationMap, MTrMap, MTrMapper, MtrmapError,
+                    PlannerConfig, RollingMTrMapper, load_elevation, plan_path, save_elevation)
+emap = load_elevation({str(terrain)!r})
+mtr = MTrMapper.from_pretrained()(emap)
+assert isinstance(mtr, MTrMap) and mtr.trav.shape == (8, *emap.shape)
+save_elevation(emap, {str(tmp_path / "copy.npz")!r})
+assert "torch" not in sys.modules and "mujoco" not in sys.modules
+print("ok")
+"""
+    result = subprocess.run(
+        [str(runtime / "python"), "-c", script], capture_output=True, text=True, timeout=300,
+        cwd=tmp_path, env={"HOME": str(tmp_path), "MTRMAP_CACHE_DIR": str(tmp_path / "cache")},
+    )
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-3000:]
+
+
 def test_the_runtime_environment_is_small(runtime):
     venv = runtime.parent
     size = sum(p.stat().st_size for p in venv.rglob("*") if p.is_file() and not p.is_symlink())

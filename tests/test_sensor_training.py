@@ -11,10 +11,10 @@ import torch
 from scipy import ndimage
 
 from mtrmap.config import to_dict
+from mtrmap.data.observed import footprint_offsets, observed_fraction
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
-from mtrmap.mapping.observed import footprint_offsets, observed_fraction
 from mtrmap.mapping.rolling import RollingMTrMapper
 from mtrmap.models.encoding import GradientEncoding, MaskedGradientEncoding
 from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
@@ -175,8 +175,8 @@ def test_temperature_scaling_recovers_an_overconfidence_and_the_mapper_applies_i
     import json
     import shutil
 
-    from mtrmap.checkpoint import META
-    from mtrmap.workflows.calibrate import apply_temperature, fit_temperature
+    from mtrmap.evaluation.calibrate import apply_temperature, fit_temperature
+    from mtrmap.models.checkpoint import META
 
     z = rng.normal(0, 2, 40_000)
     truth = rng.random(z.size) < 1 / (1 + np.exp(-z))
@@ -198,7 +198,7 @@ def test_temperature_scaling_recovers_an_overconfidence_and_the_mapper_applies_i
 
 @pytest.mark.parametrize("shape", [(89, 89), (97, 211), (260, 130)])
 def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
-    from mtrmap.mapping.observed import map_observed
+    from mtrmap.data.observed import map_observed
 
     want = observed_fraction(np.ones(shape, bool), 0.04, 0.82, 0.69)
     assert np.array_equal(map_observed(np.zeros(shape, bool), 0.04, 0.82, 0.69), want)
@@ -206,7 +206,7 @@ def test_complete_maps_take_the_observed_band_from_a_small_map_exactly(shape):
 
 
 def test_unseen_penalty_target_is_the_lower_clean_rate_of_seen_samples_and_split():
-    from mtrmap.workflows.calibrate import unseen_target
+    from mtrmap.evaluation.calibrate import unseen_target
 
     truth_seen = np.array([False, False, False, False, True])
     clean_seen = np.array([0.9, 0.8, 0.1, 0.2, 0.9])  # 2 of 4 non-traversable called "go"
@@ -235,7 +235,7 @@ def _every_switch(prob, observed) -> np.ndarray:
 
 
 def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rng):
-    from mtrmap.workflows.calibrate import balanced_after, most_balanced_penalty
+    from mtrmap.evaluation.calibrate import balanced_after, most_balanced_penalty
 
     truth, prob, observed = _penalty_samples(rng)
     b = most_balanced_penalty(truth, prob, observed)
@@ -255,7 +255,7 @@ def test_the_balanced_penalty_is_the_smallest_b_of_the_best_balanced_accuracy(rn
 def test_the_balanced_penalty_beats_every_switching_point_as_the_mapper_computes(rng, case):
     """Brute force on small sets, in the mapper's float32: no b at or between the switching
     points scores higher, and every smaller one scores lower."""
-    from mtrmap.workflows.calibrate import balanced_after, most_balanced_penalty
+    from mtrmap.evaluation.calibrate import balanced_after, most_balanced_penalty
 
     for _ in range(20):
         truth, prob, observed = _penalty_samples(rng, 60)
@@ -274,7 +274,7 @@ def test_the_balanced_penalty_beats_every_switching_point_as_the_mapper_computes
 
 
 def test_the_penalty_is_the_safer_of_the_safety_and_the_balanced_b(rng):
-    from mtrmap.workflows.calibrate import (
+    from mtrmap.evaluation.calibrate import (
         _false_rate,
         balanced_after,
         choose_unseen_penalty,
@@ -305,8 +305,8 @@ def test_unseen_penalty_fit_meets_its_target_exactly_and_the_mapper_applies_it(
     import json
     import shutil
 
-    from mtrmap.checkpoint import META
-    from mtrmap.workflows.calibrate import fit_unseen_penalty
+    from mtrmap.evaluation.calibrate import fit_unseen_penalty
+    from mtrmap.models.checkpoint import META
 
     n = 20_000
     truth = rng.random(n) < 0.6

@@ -1,4 +1,5 @@
-"""Physical sanity on purpose-built terrains: the outcomes a roboticist expects (DESIGN §5)."""
+"""Physical sanity on purpose-built terrains: the outcomes a roboticist expects
+(docs/design.md §5)."""
 
 import math
 
@@ -7,10 +8,10 @@ import numpy as np
 import pytest
 
 from mtrmap.labels import label_of
-from mtrmap.sim import probe_terrains
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.placement import place
 from mtrmap.sim.rollout import Rollout
+from mtrmap.terrain import probes as probe_terrains
 
 CFG = SimConfig()
 HEADINGS = [k * math.pi / 4 for k in range(8)]

@@ -17,9 +17,9 @@ from mtrmap.data.dataset import sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig, assign_splits
 from mtrmap.sim.poses import read_poses
 from mtrmap.sim.rollout import Rollout
+from mtrmap.sim.sampling import PlanConfig, assign_splits
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 
@@ -97,7 +97,7 @@ def test_only_splits_simulates_those_shards_and_a_full_rerun_adds_the_rest(tiles
     assert "train" in Dataset(part).unsimulated_splits
     with pytest.raises(MtrmapError, match="lists train tiles but holds no samples of them"):
         Dataset(part).samples("train")
-    from mtrmap.workflows.evaluate import load_split
+    from mtrmap.evaluation.evaluate import load_split
 
     with pytest.raises(MtrmapError, match="listed but not simulated: train, val"):
         load_split(Dataset(part), "train")
@@ -217,7 +217,7 @@ def test_malformed_poses_file(tmp_path, text, message):
 
 def test_pose_mode_cli_writes_labels_and_invalid_rows(tmp_path):
     from mtrmap.io import save_elevation
-    from mtrmap.sim import probe_terrains
+    from mtrmap.terrain import probes as probe_terrains
 
     save_elevation(probe_terrains.flat(), tmp_path / "flat.npz")
     (tmp_path / "p.csv").write_text("x,y,heading_deg\n3.22,3.22,45\n0.05,0.05,0\n")
@@ -324,15 +324,15 @@ def test_step_refinement_simulates_samples_near_the_refined_kinds_at_the_fine_st
         StepRefinement(kinds=("lava",))
 
 
-def _benchmark(name: str, monkeypatch):
-    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "benchmarks"))
+def _experiment(name: str, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "experiments"))
     return importlib.import_module(name)
 
 
 def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path, monkeypatch):
-    """benchmarks/relabel.py: the test split simulated again holds the same poses; at the
+    """experiments/relabel.py: the test split simulated again holds the same poses; at the
     dataset's own step it has the same labels, and every tile stays readable by its index."""
-    relabel = _benchmark("relabel", monkeypatch)
+    relabel = _experiment("relabel", monkeypatch)
     data = simulate_dataset(tiles, tmp_path / "orig", config(), workers=2)
     step = config().sim.physics.timestep_s
     n, _ = relabel.relabel(data, tmp_path / "same", "test", step, workers=1)
@@ -355,10 +355,10 @@ def test_a_split_relabelled_at_another_step_keeps_its_samples(tiles, tmp_path, m
 
 
 def test_label_noise_drives_the_moved_poses(tiles, tmp_path, monkeypatch):
-    """benchmarks/label_noise.py: without a move every sample of a two-tile split is driven
+    """experiments/label_noise.py: without a move every sample of a two-tile split is driven
     again to the label it has (deterministic physics, the dataset's own config, results put
     back in sample order); with one, every pose is moved, and by no more than asked."""
-    noise = _benchmark("label_noise", monkeypatch)
+    noise = _experiment("label_noise", monkeypatch)
     data = simulate_dataset(tiles, tmp_path / "d", config(), workers=2)
     s = Dataset(data).samples("train")
     assert len(np.unique(s["tile_index"])) == 2

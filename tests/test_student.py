@@ -253,7 +253,7 @@ def test_crop_kind_weights_choose_crop_centres_by_terrain_type():
 def test_numpy_probabilities_match_the_sigmoid_also_far_in_the_tails():
     """The runtime's P (outputs.py) is the network's softmax pair in float32: to 1e-7 absolute
     and, for small P a planner may take the log of, to 1e-5 relative; never NaN or overflow."""
-    from mtrmap.outputs import traversable_probability as numpy_probability
+    from mtrmap.models.outputs import traversable_probability as numpy_probability
 
     d = np.array([-80.0, -30.0, -17.0, -5.0, -1e-3, 0.0, 1e-3, 5.0, 17.0, 30.0, 80.0])
     logits = np.zeros((16, 1, d.size), np.float32)

@@ -140,10 +140,10 @@ def test_a_symmetric_mask_student_maps_turned_lidar_maps_exactly_turned(tmp_path
     shares per heading) and the unseen penalty all commute with the square's symmetries."""
     import json
 
-    from mtrmap.checkpoint import META
     from mtrmap.config import to_dict
     from mtrmap.grid import ElevationMap
     from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.models.checkpoint import META
     from mtrmap.robot import RobotSpec
     from mtrmap.train.checkpoint import save_checkpoint
 

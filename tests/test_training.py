@@ -9,15 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.data import Dataset
 from mtrmap.data.patches import near_kinds, split_patches, uni_patch_reach_m
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import fit_baseline
 from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.models.checkpoint import load_weights, read_meta
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig, predict_traversable
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
-from mtrmap.sim.plan import PlanConfig
+from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.generators import KINDS  # v0.1's mix: the losses below are tuned on it
 from mtrmap.terrain.tile import TileConfig
@@ -25,7 +26,6 @@ from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.loop import TrainConfig, cosine_schedule
 from mtrmap.train.metrics import binary_metrics
 from mtrmap.train.teacher import TeacherConfig, TeacherTask, train_teacher
-from mtrmap.workflows.baseline import fit_baseline
 
 TINY_TEACHER = UniTraTConfig(token_patch=5, embed_dim=32, mlp_dim=64, depth=1, heads=2)
 
@@ -337,7 +337,7 @@ def test_distillation_loss_falls_and_student_scores(dataset, teacher, tmp_path):
     # everywhere, so thresholded scores (and the best/ they select) stay near chance.
     truth, prob = held_out(tmp_path / "s" / "last", dataset)
     assert auc(truth, prob) > max(0.8, auc(*held_out(teacher / "best", dataset)) - 0.1)
-    from mtrmap.workflows.evaluate import evaluate
+    from mtrmap.evaluation.evaluate import evaluate
 
     results = evaluate(
         tmp_path / "s" / "best",
@@ -500,8 +500,8 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     assert 0 <= mask["false_traversable_rate"] <= 1 and "balanced_accuracy" in mask["clean"]
     assert "geometric" in results["models"]
     # at an operating point: 0.5 gives the plain scores, one above every P never says "go"
+    from mtrmap.evaluation.sensor_eval import SensorEvalConfig, evaluate_sensor
     from mtrmap.sensing.lidar import lidar_preset
-    from mtrmap.workflows.sensor_eval import SensorEvalConfig, evaluate_sensor
 
     same = {"half": (run / "best", 0), "never": (run / "best", 0)}
     scan = SensorEvalConfig(trajectories=1, poses=4)
@@ -515,9 +515,9 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     assert never["false_traversable_rate"] == 0 and never["balanced_accuracy"] == 0.5
     assert never["clean"]["false_traversable_rate"] == 0
     # the operating point fitted on validation maps is the grid's best there, so no worse than 0.5
+    from mtrmap.evaluation.evaluate import load_split, mapped_outputs
+    from mtrmap.evaluation.sensor_eval import operating_points
     from mtrmap.train.metrics import THRESHOLD_GRID
-    from mtrmap.workflows.evaluate import load_split, mapped_outputs
-    from mtrmap.workflows.sensor_eval import operating_points
 
     tau = operating_points({"half": same["half"]}, dataset)["half"]
     val = load_split(Dataset(dataset), "val")
@@ -529,8 +529,8 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     # value; an entry is kept unless refitted, and the scans are seeded, so a refit agrees
     import shutil
 
-    from mtrmap.checkpoint import read_meta
-    from mtrmap.workflows.calibrate import attach_unseen_penalty
+    from mtrmap.evaluation.calibrate import attach_unseen_penalty
+    from mtrmap.models.checkpoint import read_meta
 
     student = tmp_path / "penalised"
     shutil.copytree(run / "best", student)

@@ -1,4 +1,4 @@
-"""Gridded maps and the direction convention every module shares (DESIGN §2).
+"""Gridded maps and the direction convention every module shares (docs/design.md §2).
 
 Frames: map frame x east, y north, z up, SI units. ``heights[row, col]`` with ``row`` growing
 with +y and ``col`` with +x; ``origin`` is the (x, y) of the outer corner of cell (0, 0), so the
@@ -170,7 +170,7 @@ class ElevationMap(_Grid):
     """A 2.5-D elevation map: ``heights`` (rows, cols) float32 metres, NaN = unknown.
 
     Attributes:
-        heights: (H, W) float32, metres, row = +y, col = +x (DESIGN §2).
+        heights: (H, W) float32, metres, row = +y, col = +x (docs/design.md §2).
         resolution: cell size in metres.
         origin: map-frame (x, y) in metres of the outer corner of cell (0, 0).
         frame_id: name of the map frame (kept from ROS messages).

@@ -177,3 +177,9 @@ def check_device(name: str) -> str:
     elif device.type != "cpu":
         raise MtrmapError(f"--device {name}: mtrmap runs on cpu, cuda or mps")
     return name
+
+
+def machine_summary() -> str:
+    """CPU model, core count and ISA, Python and numpy versions, on one line (printed beside
+    every benchmark and experiment figure)."""
+    return f"{machine_line()}, Python {platform.python_version()}, numpy {np.__version__}"

@@ -1,4 +1,4 @@
-"""The label converter: raw rollout outcomes -> uni-directional labels (DESIGN §5).
+"""The label converter: raw rollout outcomes -> uni-directional labels (docs/design.md §5).
 
 Thresholds are config (defaults from the paper). A sample is
 

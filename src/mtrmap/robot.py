@@ -1,4 +1,4 @@
-"""The robot as plain data, and the perception geometry that follows from it (DESIGN §3).
+"""The robot as plain data, and the perception geometry that follows from it (docs/design.md §3).
 
 The default is an AgileX Hunter SE. Every number says where it comes from:
 
@@ -80,7 +80,7 @@ class RobotSpec:
     @property
     def uni_patch_centre_u_m(self) -> float:
         """Centre of the uni-directional (teacher) patch along the heading, metres: -L/2, where
-        the robot's centre is when its front centre reaches the target cell (DESIGN §3)."""
+        the robot's centre is when its front centre reaches the target cell (docs/design.md §3)."""
         return -self.length_m / 2
 
     @property
@@ -90,7 +90,7 @@ class RobotSpec:
 
 
 def circumcircle_radius(resolution_m: float) -> float:
-    """Radius r of a cell's circumcircle: res * sqrt(2) / 2 (DESIGN §3)."""
+    """Radius r of a cell's circumcircle: res * sqrt(2) / 2 (docs/design.md §3)."""
     return resolution_m * math.sqrt(2) / 2
 
 
@@ -102,7 +102,7 @@ def uni_patch_extent(robot: RobotSpec, resolution_m: float) -> tuple[float, floa
 
 
 def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: int) -> None:
-    """Refuse patch sizes too small to hold the robot's sweep (DESIGN §3).
+    """Refuse patch sizes too small to hold the robot's sweep (docs/design.md §3).
 
     The uni patch (``uni`` x ``uni`` cells, the teacher's ``patch_cells``, centred at
     :attr:`RobotSpec.uni_patch_centre_u_m`) must span the sweep's length

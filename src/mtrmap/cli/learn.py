@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.cli.common import (
     COUNT,
     NATURAL,
@@ -21,6 +20,7 @@ from mtrmap.cli.common import (
     stage_config,
 )
 from mtrmap.errors import MtrmapError
+from mtrmap.models.checkpoint import read_meta
 
 
 def cmd_train_teacher(args: argparse.Namespace) -> None:
@@ -57,7 +57,7 @@ def _start_run(args: argparse.Namespace, cfg, config_name: str) -> Path:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from mtrmap.workflows.evaluate import evaluate, format_table
+    from mtrmap.evaluation.evaluate import evaluate, format_table
 
     check_output_file(args.json, "--json")
     check_output_file(args.plot, "--plot")
@@ -85,7 +85,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 def _evaluate_sensor(args: argparse.Namespace) -> None:
     from mtrmap.cli.sensing import load_lidar
-    from mtrmap.workflows.sensor_eval import (
+    from mtrmap.evaluation.sensor_eval import (
         SensorEvalConfig,
         evaluate_sensor,
         format_sensor_table,
@@ -125,7 +125,7 @@ def cmd_encoding_stats(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from mtrmap.workflows.bench import format_bench, run_bench
+    from mtrmap.evaluation.bench import format_bench, run_bench
 
     check_output_file(args.json, "--json")
     results = run_bench(

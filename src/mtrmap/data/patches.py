@@ -1,4 +1,4 @@
-"""Patch extraction from tiles held in memory (DESIGN §3), vectorised over samples.
+"""Patch extraction from tiles held in memory (docs/design.md §3), vectorised over samples.
 
 - Uni-directional patch (teacher input): ``size x size`` cells (the teacher's ``patch_cells``,
   27 by default) at the map resolution in the robot's heading frame (u forward, v left, origin

@@ -1,6 +1,6 @@
 """``grid_map_msgs/GridMap`` messages from ROS 1 ``.bag`` files and ROS 2 bags (rosbags library).
 
-grid_map's conventions, and how they map to mtrmap's (DESIGN §2):
+grid_map's conventions, and how they map to mtrmap's (docs/design.md §2):
 
 - A layer is an Eigen matrix of size (n_x, n_y) stored **column-major** in a
   ``Float32MultiArray``: ``layout.dim[0]`` is ``column_index`` (size n_y), ``dim[1]`` is

@@ -23,9 +23,9 @@ import torch
 from scipy.ndimage import gaussian_filter
 
 from mtrmap import __version__
-from mtrmap.checkpoint import weights_sha256
 from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
 from mtrmap.hardware import machine, median_seconds, onnxruntime_version
+from mtrmap.models.checkpoint import weights_sha256
 
 ONNX_MAX_DP = 1e-3
 BF16_MAX_DP = 0.1

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mtrmap.checkpoint import weights_sha256
 from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import atomic_path
 from mtrmap.mapping.onnx_runtime import (  # sessions need no torch; re-exported for callers
@@ -30,6 +29,7 @@ from mtrmap.mapping.onnx_runtime import (  # sessions need no torch; re-exported
     onnx_session,
     session_from_file,
 )
+from mtrmap.models.checkpoint import weights_sha256
 from mtrmap.models.registry import load_model
 
 __all__ = [

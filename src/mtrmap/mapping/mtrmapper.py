@@ -7,13 +7,13 @@ The unknown policy depends on the student:
 
 - A student with the unknown-mask input (``mask_input``, the shipped v0.3 and v0.5) reads NaN
   heights as unknown. A cell and heading gets P(traversable) when at least ``observed_threshold``
-  (default 0.5) of the robot's footprint there was observed (:mod:`mtrmap.mapping.observed`),
+  (default 0.5) of the robot's footprint there was observed (:mod:`mtrmap.data.observed`),
   else NaN; the map is padded with unknown cells, so this covers the map edge too. The
   result carries the observed fraction (``observed``, (8, H, W)). Where part of the footprint
   is unseen, the output is made conservative: ``unseen_penalty`` logits are taken off per
   unseen share (P -> sigmoid(logit P - penalty * (1 - observed))), the value the checkpoint
   carries (fitted on validation lidar maps so that they are no more often falsely
-  traversable than the clean terrain, ``workflows/calibrate.py``); complete maps are
+  traversable than the clean terrain, ``evaluation/calibrate.py``); complete maps are
   unchanged away from their edge.
 - A clean-map student (the paper's input): a cell is NaN if any input cell of its 45 x 45
   receptive field is unknown, or if it is within 22 cells of the map edge.
@@ -35,15 +35,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
-from mtrmap.checkpoint import read_meta
+from mtrmap.data.observed import DEFAULT_OBSERVED_THRESHOLD, map_observed
 from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import save_npz
 from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
-from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, map_observed
 from mtrmap.mapping.onnx_runtime import onnx_session
 from mtrmap.memory import available_memory_bytes, format_bytes
-from mtrmap.outputs import RECEPTIVE_FIELD, traversable_probability
+from mtrmap.models.checkpoint import read_meta
+from mtrmap.models.outputs import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.pretrained import pretrained_student
 
 if TYPE_CHECKING:  # PyTorch is for the torch backend only: the runtime install maps without it
@@ -222,7 +222,7 @@ class MTrMapper:
                 must be observed for an output (module docstring).
             unseen_penalty: mask-input students: logits taken off per unseen share of the
                 footprint (module docstring); None: the checkpoint's (``unseen_penalty``,
-                fitted by ``workflows/calibrate.py``), else 0.
+                fitted by ``evaluation/calibrate.py``), else 0.
 
         Without PyTorch (the runtime install) "auto" is ONNX Runtime, and "torch" is an error
         that names the extra to install.
@@ -462,7 +462,7 @@ class MTrMapper:
 
     def observed(self, unobserved: np.ndarray) -> np.ndarray:
         """(8, H, W) observed share of the robot's footprint per cell and heading, from the
-        (H, W) cells without an observed height (:func:`~mtrmap.mapping.observed.map_observed`,
+        (H, W) cells without an observed height (:func:`~mtrmap.data.observed.map_observed`,
         in blocks of :data:`BLOCK_CELLS`)."""
         return map_observed(unobserved, self.resolution, *self.footprint_m, BLOCK_CELLS)
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from mtrmap.checkpoint import FILES_SHA256, read_checked, read_meta, weights_sha256
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import user_cache_dir
+from mtrmap.models.checkpoint import FILES_SHA256, read_checked, read_meta, weights_sha256
 
 ONNX_NAME = "student.onnx"
 WEIGHTS_KEY = "mtrmap.weights_sha256"  # ONNX metadata: the weights an export was made from

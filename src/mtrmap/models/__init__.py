@@ -1,6 +1,23 @@
-"""Networks: the gradient encoding both share, the UniTraT teacher, the MultiTCNN student."""
+"""Networks and their stored form: the gradient encoding both networks share, the UniTraT
+teacher, the MultiTCNN student, the student's output contract (:mod:`.outputs`) and reading
+checkpoints (:mod:`.checkpoint`).
 
-from mtrmap.models.encoding import GradientEncoding
-from mtrmap.models.unitrat import UniTraT, UniTraTConfig
+The networks need PyTorch (the ``train`` extra); ``outputs`` and ``checkpoint`` do not, so the
+runtime install (ONNX Runtime) imports them. The networks are therefore loaded on first use.
+"""
 
-__all__ = ["GradientEncoding", "UniTraT", "UniTraTConfig"]
+from importlib import import_module
+
+_LAZY = {
+    "GradientEncoding": "mtrmap.models.encoding",
+    "UniTraT": "mtrmap.models.unitrat",
+    "UniTraTConfig": "mtrmap.models.unitrat",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'mtrmap.models' has no attribute {name!r}")

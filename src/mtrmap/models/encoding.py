@@ -1,4 +1,4 @@
-"""Gradient encoding (DESIGN §6): 8 neighbour height differences per cell, normalised.
+"""Gradient encoding (docs/design.md §6): 8 neighbour height differences per cell, normalised.
 
 For a (B, H, W) height patch, channel k of the (B, 8, H-2, W-2) output is
 ``(h(cell + step_k) - h(cell) - mu) / sigma`` with step_k the neighbour in direction k

@@ -1,4 +1,4 @@
-"""MultiTCNN, the fully convolutional student (DESIGN §6).
+"""MultiTCNN, the fully convolutional student (docs/design.md §6).
 
     heights (B, H, W)
       -> gradient encoding (B, 8, H-2, W-2)                      receptive field 3
@@ -28,8 +28,8 @@ from torch import nn
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
 from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding, MaskedGradientEncoding
+from mtrmap.models.outputs import RECEPTIVE_FIELD
 from mtrmap.models.symmetry import SymmetricConv2d
-from mtrmap.outputs import RECEPTIVE_FIELD
 
 
 @dataclass(frozen=True)

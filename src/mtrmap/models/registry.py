@@ -6,9 +6,9 @@ from pathlib import Path
 
 import torch
 
-from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
+from mtrmap.models.checkpoint import load_weights, read_meta
 from mtrmap.models.multitcnn import MultiTCNN, MultiTCNNConfig
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig
 

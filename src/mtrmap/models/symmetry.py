@@ -2,7 +2,7 @@
 
 The physics of a left-right symmetric robot on a grid is unchanged by the square's 8
 symmetries: a quarter turn of the terrain moves direction k to k + 2, a mirror across the rows
-moves k to -k (DESIGN §2). A student whose every layer commutes with these symmetries gives
+moves k to -k (docs/design.md §2). A student whose every layer commutes with these symmetries gives
 exactly the same 8 maps for a turned or mirrored terrain, turned and mirrored; no amount of
 augmentation guarantees that.
 

@@ -1,4 +1,4 @@
-"""UniTraT, the transformer teacher (DESIGN §6).
+"""UniTraT, the transformer teacher (docs/design.md §6).
 
 heights (B, P, P), P = patch_cells (27)
   -> gradient encoding (B, 8, P - 2, P - 2) [+ relative height (B, 1, P - 2, P - 2)]

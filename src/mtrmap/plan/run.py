@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.plan.costmap import (
     CostConfig,
     DirectionalCostmap,

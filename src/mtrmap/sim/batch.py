@@ -1,4 +1,4 @@
-"""Batch simulation into a dataset: shards, resume, local processes or Ray (DESIGN §9).
+"""Batch simulation into a dataset: shards, resume, local processes or Ray (docs/design.md §9).
 
 The work is cut into shards of consecutive samples of one tile. A shard's samples depend only
 on (seed, tile index, config), and MuJoCo is deterministic (for one release, on any CPU;
@@ -45,8 +45,8 @@ from mtrmap.fsutil import (
 from mtrmap.hardware import machine_line
 from mtrmap.io import load_elevation
 from mtrmap.sim.mujoco_scene import import_mujoco
-from mtrmap.sim.plan import SPLITS, assign_splits, samples_per_tile
 from mtrmap.sim.ray_backend import run_on_ray
+from mtrmap.sim.sampling import SPLITS, assign_splits, samples_per_tile
 from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, plan_record, run_shard
 from mtrmap.terrain.tile import UNREADABLE_NPZ
 from mtrmap.workers import resolve_workers, worker_pool

@@ -56,7 +56,7 @@ class PhysicsConfig:
 
 @dataclass(frozen=True)
 class ProtocolConfig:
-    """The rollout protocol of DESIGN §5.
+    """The rollout protocol of docs/design.md §5.
 
     Attributes:
         speed_mps: constant forward command after settling (paper: 0.2 m/s).

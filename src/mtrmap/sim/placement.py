@@ -1,5 +1,5 @@
 """Where the robot starts: front-end centre at the near end of the target cell's circumcircle,
-oriented to follow the terrain, just above the ground (DESIGN §5, step 1).
+oriented to follow the terrain, just above the ground (docs/design.md §5, step 1).
 
 A robot dropped level onto a side slope tips over, so roll and pitch come from the terrain
 under the four wheels, and the height is the lowest at which no wheel and no part of the

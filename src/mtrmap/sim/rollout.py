@@ -1,4 +1,4 @@
-"""One sample: place, settle, drive, measure (DESIGN §5).
+"""One sample: place, settle, drive, measure (docs/design.md §5).
 
 A :class:`RawOutcome` keeps every measurement the label rules use, so labels can be re-derived
 under other thresholds without re-simulating (:mod:`mtrmap.labels`).

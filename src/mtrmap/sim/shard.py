@@ -15,8 +15,8 @@ from mtrmap.config import require, to_dict
 from mtrmap.data.dataset import cells_near_kinds, load_dataset_tile, write_table
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.sim.config import SimConfig
-from mtrmap.sim.plan import PlanConfig, tile_plan
 from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
+from mtrmap.sim.sampling import PlanConfig, tile_plan
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """Procedural terrain: one registered, typed, seeded generator per terrain type, and a tile
-composer that mixes them into 21 m x 21 m tiles (DESIGN §4).
+composer that mixes them into 21 m x 21 m tiles (docs/design.md §4).
 
 Every generator is a pure function ``(config, rng, shape, resolution) -> heights``; the same
 config and seed give the same heights, bit for bit.

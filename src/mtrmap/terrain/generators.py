@@ -1,4 +1,4 @@
-"""The terrain types of DESIGN §4, one config dataclass and one function each.
+"""The terrain types of docs/design.md §4, one config dataclass and one function each.
 
 Each config field is a (lo, hi) range the generator draws its parameters from, so one config
 describes a family of terrains; the units are in the field names. Features are laid along a

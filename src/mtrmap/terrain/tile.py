@@ -1,4 +1,4 @@
-"""The tile composer: a square tile filled with a mix of terrain types (DESIGN §4).
+"""The tile composer: a square tile filled with a mix of terrain types (docs/design.md §4).
 
 The tile is split into ``blocks x blocks`` square blocks; each block gets one terrain type,
 drawn from ``kinds``, and its own random base level. Neighbouring blocks are cross-faded over

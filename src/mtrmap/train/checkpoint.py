@@ -1,6 +1,6 @@
 """Writing self-describing checkpoints, and the training state for exact resume.
 
-Reading them (metadata, weights) lives in :mod:`mtrmap.checkpoint`, below models and mapping.
+Reading them (metadata, weights) lives in :mod:`mtrmap.models.checkpoint`, below models and mapping.
 
 CKPT/
   checkpoint.json     kind, model config, train config, epoch, step, metrics,
@@ -25,8 +25,8 @@ import torch
 from safetensors.torch import save as safetensors_bytes
 
 from mtrmap import __version__
-from mtrmap.checkpoint import FILES_SHA256, META, STATE, WEIGHTS, read_checked, sha256_hex
 from mtrmap.errors import MtrmapError
+from mtrmap.models.checkpoint import FILES_SHA256, META, STATE, WEIGHTS, read_checked, sha256_hex
 
 # What torch.load(weights_only=True) raises for a damaged or foreign state.pt: RuntimeError (the
 # zip reader: truncated, not a zip), EOFError (empty), pickle.UnpicklingError (garbage, or

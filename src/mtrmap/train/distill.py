@@ -1,4 +1,4 @@
-"""UMTraDistill: teacher soft labels -> MultiTCNN student (DESIGN §7, steps 2-3).
+"""UMTraDistill: teacher soft labels -> MultiTCNN student (docs/design.md §7, steps 2-3).
 
 1. Soft labels: the teacher classifies the 8 uni-directional patches (headings k * 45 deg) of
    every distillation cell, giving P(traversable) per direction. Soft labels exist for any
@@ -11,7 +11,7 @@
    trains on single 45 x 45 patches: S = 1). With S = 16 and stride 4, one crop carries 16
    supervised cells for ~1.6x the compute of one patch. Augmentation: quarter turns
    (direction k -> k + 2q) and mirroring (k -> -k), exact symmetries for a left-right symmetric
-   robot (DESIGN §2), applied to crops and label grids together.
+   robot (docs/design.md §2), applied to crops and label grids together.
 
 The distillation runner is the training loop plus one invariant: a trained teacher must exist.
 """
@@ -28,20 +28,20 @@ from scipy.ndimage import maximum_filter
 from torch import nn
 from tqdm import tqdm
 
-from mtrmap.checkpoint import WEIGHTS, read_meta
 from mtrmap.config import from_dict, require, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import near_kinds, uni_patch_reach_m, uni_patches
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.patch_predict import crops_for, student_probabilities
 from mtrmap.fsutil import atomic_path, keyed_cache
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
+from mtrmap.models.checkpoint import WEIGHTS, read_meta
 from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
     MultiTCNN,
     MultiTCNNConfig,
     direction_log_probs,
 )
-from mtrmap.models.patch_predict import crops_for, student_probabilities
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
@@ -77,7 +77,7 @@ class StudentConfig:
         soft_label_chunk: crops per cached soft-label chunk.
         sensor: privileged distillation on simulated lidar maps (``sensor.fraction`` of the
             crops; 0 = the paper's clean maps); needs ``model.mask_input``.
-        exclude_kinds: leave-kind-out (benchmarks/leave_kind_out.py): no crop shows a cell of
+        exclude_kinds: leave-kind-out (experiments/leave_kind_out.py): no crop shows a cell of
             these terrain kinds, nor do the teacher patches of its supervised cells
             (:func:`excluded_centres`), and validation leaves out the samples whose receptive
             field reaches them; empty = every kind.

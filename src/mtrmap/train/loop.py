@@ -26,10 +26,10 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
-from mtrmap.checkpoint import load_weights, read_meta
 from mtrmap.config import from_dict, require, to_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.hardware import native_bf16
+from mtrmap.models.checkpoint import load_weights, read_meta
 from mtrmap.train.checkpoint import load_state, save_checkpoint
 
 PRECISIONS = ("fp32", "bf16", "auto")

@@ -26,10 +26,10 @@ import numpy as np
 from tqdm import tqdm
 
 from mtrmap.config import require, to_dict
+from mtrmap.data.observed import observed_fraction
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import keyed_cache, save_npz
 from mtrmap.grid import ElevationMap
-from mtrmap.mapping.observed import observed_fraction
 from mtrmap.robot import RobotSpec
 from mtrmap.workers import resolve_workers, worker_pool
 

@@ -1,9 +1,9 @@
-"""Training UniTraT on the uni-directional dataset (DESIGN §7, step 1).
+"""Training UniTraT on the uni-directional dataset (docs/design.md §7, step 1).
 
 Patches are cut once from the tiles in memory (``patch_cells`` x ``patch_cells`` of the
 model config, 27 by default, rotated to each sample's heading).
 Augmentation: mirroring across the heading axis (patch rows flipped, v -> -v), which keeps the
-label for a left-right symmetric robot (DESIGN §2). Rotating terrain and heading together
+label for a left-right symmetric robot (docs/design.md §2). Rotating terrain and heading together
 leaves a uni-directional patch unchanged, so rotations add nothing here; continuous training
 headings already cover every orientation.
 """
@@ -46,7 +46,7 @@ class TeacherConfig:
     max_train_samples: int = 0  # 0 = all
     max_val_samples: int = 20_000
     # leave-kind-out: train and validate without the samples whose patch reaches these terrain
-    # kinds (benchmarks/leave_kind_out.py); empty = every kind
+    # kinds (experiments/leave_kind_out.py); empty = every kind
     exclude_kinds: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:

@@ -1,4 +1,4 @@
-"""Shared colours: red = hard, green = easy, brown = unknown (DESIGN §2, paper Fig. 6)."""
+"""Shared colours: red = hard, green = easy, brown = unknown (docs/design.md §2, paper Fig. 6)."""
 
 import matplotlib
 

@@ -1,2 +1,2 @@
-"""Workflows: commands that string the stages together (pipeline, demo, bench, evaluate, report,
-release). They sit above every stage; no stage imports them."""
+"""Workflows: the commands that string the stages together (pipeline, demo, ship). They sit
+above every stage and above :mod:`mtrmap.evaluation`; nothing imports them but the CLI."""

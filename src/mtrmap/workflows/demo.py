@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import COMPASS, NUM_DIRECTIONS, ElevationMap, MTrMap
 from mtrmap.io import save_elevation
 from mtrmap.labels import LabelThresholds
 from mtrmap.mapping.mtrmapper import MTrMapper, save_mtrmap
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.pretrained import pretrained_student
 from mtrmap.robot import RobotSpec
 from mtrmap.terrain.showcase import Feature, showcase_scene

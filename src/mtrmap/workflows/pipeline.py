@@ -21,10 +21,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict, load_config, merge_dicts, require, save_config, to_dict
 from mtrmap.data.dataset import MANIFEST, Dataset
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import attach_baseline
+from mtrmap.evaluation.bench import run_bench
+from mtrmap.evaluation.calibrate import attach_temperature, attach_unseen_penalty
+from mtrmap.evaluation.evaluate import evaluate
+from mtrmap.evaluation.report import write_report
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.presets import load_preset
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
@@ -32,11 +37,6 @@ from mtrmap.terrain.tile import TileConfig
 from mtrmap.train.distill import StudentConfig, distill
 from mtrmap.train.loop import same_recipe
 from mtrmap.train.teacher import TeacherConfig, train_teacher
-from mtrmap.workflows.baseline import attach_baseline
-from mtrmap.workflows.bench import run_bench
-from mtrmap.workflows.calibrate import attach_temperature, attach_unseen_penalty
-from mtrmap.workflows.evaluate import evaluate
-from mtrmap.workflows.report import write_report
 
 
 @dataclass(frozen=True)

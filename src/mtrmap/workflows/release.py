@@ -17,7 +17,11 @@ from pathlib import Path
 
 import yaml
 
-from mtrmap.checkpoint import (
+from mtrmap import __version__
+from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import attach_baseline
+from mtrmap.fsutil import atomic_write_bytes
+from mtrmap.models.checkpoint import (
     FILES_SHA256,
     WEIGHTS,
     parse_weights,
@@ -26,9 +30,6 @@ from mtrmap.checkpoint import (
     sha256_hex,
     write_meta,
 )
-from mtrmap.errors import MtrmapError
-from mtrmap.fsutil import atomic_write_bytes
-from mtrmap.workflows.baseline import attach_baseline
 
 
 def default_target() -> Path:
@@ -75,10 +76,17 @@ def copy_checkpoint(src: Path, dst: Path) -> None:
     data, sha = read_checked(src, WEIGHTS, meta)
     parse_weights(data, src)  # a truncated file of a run without checksums is caught here
     meta[FILES_SHA256] = {WEIGHTS: sha}  # the state.pt entry stays behind with state.pt
+    meta["release"] = release_name()
     shutil.rmtree(dst, ignore_errors=True)
     dst.mkdir(parents=True)
     (dst / WEIGHTS).write_bytes(data)
     write_meta(dst, meta)
+
+
+def release_name(version: str = __version__) -> str:
+    """The model release a package version ships: 'v0.5' for 0.5.x."""
+    major, minor = version.split(".")[:2]
+    return f"v{major}.{minor}"
 
 
 def add_onnx(student: Path) -> Path:

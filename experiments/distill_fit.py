@@ -2,7 +2,7 @@
 training crops: the cells where the teacher says "traversable lengthwise only" (exactly one
 opposite pair of headings traversable, the centre band of a path the robot just fits on).
 
-    python benchmarks/distill_fit.py RUN [--student CHECKPOINT] [--crops 400]
+    python experiments/distill_fit.py RUN [--student CHECKPOINT] [--crops 400]
 
 RUN is a pipeline run folder (it reads RUN/pipeline.yaml, RUN/data and the cached soft labels
 in RUN/student/soft_labels). Prints how many supervised cells carry the pattern, and on how
@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
-from machine import machine_summary
 
 from mtrmap.config import from_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.grid import NUM_DIRECTIONS
+from mtrmap.hardware import machine_summary
 from mtrmap.models.multitcnn import traversable_probability
 from mtrmap.models.registry import load_model
 from mtrmap.train.distill import (

@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 
 from mtrmap.data.dataset import Dataset, describe
+from mtrmap.evaluation.bench import format_bench
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.terrain.showcase import showcase_scene
 from mtrmap.viz import plot_mtrmap, save_figure
-from mtrmap.workflows.bench import format_bench
 
 PAPER = {"teacher": (89.24, 89.29), "student": (87.42, 87.53)}
 

@@ -1,6 +1,6 @@
 """Relabel one split of a dataset with other physics: the same samples at another step.
 
-    python benchmarks/relabel.py --data runs/release/data --split test --timestep 0.004 \\
+    python experiments/relabel.py --data runs/release/data --split test --timestep 0.004 \\
         --out runs/release_test_4ms [--workers 0]
 
 A shard's samples depend only on (seed, tile index, split, plan), not on the physics, so the
@@ -26,13 +26,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 from tqdm import tqdm
 
 from mtrmap.data import Dataset
 from mtrmap.data.dataset import sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import folder_lock
+from mtrmap.hardware import machine_summary
 from mtrmap.sim.batch import execute_shards, prepare, read_plan, write_manifest
 from mtrmap.sim.shard import SimulateConfig
 from mtrmap.workers import resolve_workers

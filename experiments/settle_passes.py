@@ -1,9 +1,9 @@
 """Traversable labels the robot earned while it was held: passes during the settle.
 
-    python benchmarks/settle_passes.py --data runs/v04rel/data --split test
+    python experiments/settle_passes.py --data runs/v04rel/data --split test
         [--teacher T] [--student S] [--within-s 0.1]
 
-The label rules (DESIGN §5) time the pass from the drive command. At 0.2 m/s the circle's
+The label rules (docs/design.md §5) time the pass from the drive command. At 0.2 m/s the circle's
 5.7 cm take at least 0.28 s, so a sample whose front-end centre is past the circle's far end
 within ``--within-s`` of the command was carried there during the hold: placed just above the
 highest ground under its tyres and chassis, it dropped and rolled or slid forward. The rules
@@ -19,17 +19,17 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.train.metrics import binary_metrics
-from mtrmap.workflows.evaluate import (
+from mtrmap.evaluation.evaluate import (
     geometric_outputs,
     load_split,
     resolve_baseline,
     student_outputs,
     teacher_outputs,
 )
+from mtrmap.hardware import machine_summary
+from mtrmap.train.metrics import binary_metrics
 
 
 def settle_passes(cols: dict, traversable: np.ndarray, within_s: float) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""``mtrmap bench``: how fast MTrMaps are made on this machine (DESIGN §8, paper Table I/II).
+"""``mtrmap bench``: how fast MTrMaps are made on this machine (docs/design.md §8, paper
+Table I/II).
 
 What is timed, and how it is counted (medians of ``repeats`` runs after a warm-up, never the
 best run):
@@ -32,7 +33,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
@@ -47,6 +47,7 @@ from mtrmap.hardware import (
 )
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.mapping.sliding_teacher import sliding_window_teacher
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.models.multitcnn import RECEPTIVE_FIELD, MultiTCNNConfig, macs_per_cell, macs_per_map
 from mtrmap.models.registry import load_model
 from mtrmap.robot import RobotSpec

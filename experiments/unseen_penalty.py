@@ -1,10 +1,10 @@
 """How should the unseen penalty be fitted? The safety b alone against the larger of the
 safety and the balanced b, fitted on the validation lidar maps and scored on the test tiles'.
 
-    python benchmarks/unseen_penalty.py --model src/mtrmap/pretrained/student
+    python experiments/unseen_penalty.py --model src/mtrmap/pretrained/student
         --clean-student V02 --data runs/v04/data [--test-scan-seeds 0 1] [--resamples 300]
 
-The penalty takes b (1 - observed) logits off a partly seen cell (``workflows/calibrate.py``).
+The penalty takes b (1 - observed) logits off a partly seen cell (``evaluation/calibrate.py``).
 Both rules are fitted on the ``val`` split's scans (VLP-16 and OS1-32, 3 trajectories per tile,
 the scans ``attach_unseen_penalty`` uses) and scored on the ``test`` split's: false-traversable
 rate and balanced accuracy of the observed samples, per lidar, beside the model's own rate on
@@ -24,13 +24,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.grid import ElevationMap
-from mtrmap.mapping.mtrmapper import MTrMapper
-from mtrmap.train.metrics import scores_at
-from mtrmap.workflows.calibrate import (
+from mtrmap.evaluation.calibrate import (
     UNSEEN_LIDARS,
     balanced_after,
     choose_unseen_penalty,
@@ -38,7 +34,11 @@ from mtrmap.workflows.calibrate import (
     split_decisions,
     unseen_target,
 )
-from mtrmap.workflows.evaluate import mapped_outputs
+from mtrmap.evaluation.evaluate import mapped_outputs
+from mtrmap.grid import ElevationMap
+from mtrmap.hardware import machine_summary
+from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.train.metrics import scores_at
 
 RULES = ("safety b", "max(safety, balanced) b")
 

@@ -1,4 +1,4 @@
-"""The geometric baseline's thresholds as part of a model (DESIGN §8).
+"""The geometric baseline's thresholds as part of a model (docs/design.md §8).
 
 They are fitted on the training split of the model's own dataset and carried in its
 checkpoint's metadata, so ``mtrmap evaluate`` scores the baseline the model shipped with on
@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.checkpoint import read_meta, write_meta
 from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
 from mtrmap.mapping.geometric import GeometricThresholds, features, fit_thresholds
+from mtrmap.models.checkpoint import read_meta, write_meta
 from mtrmap.models.unitrat import UniTraTConfig
 from mtrmap.train.teacher import manifest_sha256
 

@@ -1,6 +1,6 @@
 """Models from different datasets, scored on the test tiles that none of them trained on.
 
-    python benchmarks/held_out_tiles.py --data runs/v04rel/data --not-trained-on runs/v03/data
+    python experiments/held_out_tiles.py --data runs/v04rel/data --not-trained-on runs/v03/data
         --model V03 --model src/mtrmap/pretrained/student
 
 Datasets made with the same terrain config and seed share their first tiles (tile i depends
@@ -19,16 +19,16 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.train.metrics import binary_metrics
-from mtrmap.workflows.evaluate import (
+from mtrmap.evaluation.evaluate import (
     geometric_outputs,
     load_split,
     resolve_baseline,
     student_outputs,
 )
+from mtrmap.hardware import machine_summary
+from mtrmap.train.metrics import binary_metrics
 
 
 def training_tile_hashes(data: Path) -> set[str]:

@@ -1,8 +1,9 @@
 """The footprint unknown policy: how much of the terrain that decides a cell and heading was seen.
 
 Direction k of a cell is decided by the area the robot's body sweeps while its front centre
-crosses the cell's circumcircle (DESIGN §3): in the heading frame (u forward, v left, origin at
-the cell centre) u in [-r - L, r], v in [-W/2, W/2], with L and W the robot's length and width.
+crosses the cell's circumcircle (docs/design.md §3): in the heading frame (u forward, v left,
+origin at the cell centre) u in [-r - L, r], v in [-W/2, W/2], with L and W the robot's length
+and width.
 Its *footprint* here is the set of map cells whose centres lie in that rectangle (22 x 17 cells
 for the Hunter SE at 4 cm), and the *observed fraction* of a cell and heading is the share of
 those cells with a known height (cells off the map count as unknown). An output is given where

@@ -1,7 +1,7 @@
 """At which P should "traversable" start, for balanced accuracy? Fitted on validation, scored
 on test, beside the geometric baseline.
 
-    python benchmarks/decision_threshold.py --data runs/v04rel/data
+    python experiments/decision_threshold.py --data runs/v04rel/data
         --model src/mtrmap/pretrained/student [--teacher RUN/teacher/best]
 
 The learned models are trained for calibrated probabilities and scored at P >= 0.5, which
@@ -20,11 +20,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 
 from mtrmap.data import Dataset
-from mtrmap.train.metrics import balanced_threshold, scores_at
-from mtrmap.workflows.evaluate import (
+from mtrmap.evaluation.evaluate import (
     geometric_outputs,
     load_split,
     model_roles,
@@ -32,6 +30,8 @@ from mtrmap.workflows.evaluate import (
     student_outputs,
     teacher_outputs,
 )
+from mtrmap.hardware import machine_summary
+from mtrmap.train.metrics import balanced_threshold, scores_at
 
 
 def outputs(models: dict, ds: Dataset, split: str) -> tuple[np.ndarray, dict]:

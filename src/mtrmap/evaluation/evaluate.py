@@ -1,4 +1,4 @@
-"""Scoring models on held-out samples (DESIGN §8): ``mtrmap evaluate``.
+"""Scoring models on held-out samples (docs/design.md §8): ``mtrmap evaluate``.
 
 Each sample of one split is scored by every model on the same terrain:
 
@@ -25,14 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import sample_uni_patches
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import (
+    checkpoint_baseline,
+    describe_splits,
+    fit_baseline,
+    split_sizes,
+    thresholds_of,
+)
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.geometric import features
 from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
@@ -40,13 +47,6 @@ from mtrmap.train.distill import teacher_sha256
 from mtrmap.train.metrics import binary_metrics, calibration, grouped_accuracy
 from mtrmap.viz import save_figure
 from mtrmap.viz.calibration import plot_reliability
-from mtrmap.workflows.baseline import (
-    checkpoint_baseline,
-    describe_splits,
-    fit_baseline,
-    split_sizes,
-    thresholds_of,
-)
 
 MODELS = ("teacher", "student", "geometric")
 

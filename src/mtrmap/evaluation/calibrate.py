@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from mtrmap.checkpoint import read_meta, write_meta
 from mtrmap.data.dataset import Dataset
+from mtrmap.models.checkpoint import read_meta, write_meta
 from mtrmap.train.metrics import calibration, scores_at
 
 TEMPERATURE_KEY = "temperature"
@@ -47,8 +47,8 @@ def attach_temperature(student: Path, data: Path, split: str = "val") -> dict:
     """Fit T on ``split`` of the student's dataset and store it in its ``checkpoint.json``
     (unless it carries one already); returns the entry with the ECE before and after (empty
     when the dataset has no such split)."""
-    from mtrmap.workflows.baseline import split_sizes
-    from mtrmap.workflows.evaluate import load_split, student_outputs
+    from mtrmap.evaluation.baseline import split_sizes
+    from mtrmap.evaluation.evaluate import load_split, student_outputs
 
     student = Path(student)
     meta = read_meta(student)
@@ -88,7 +88,7 @@ def apply_temperature(prob: np.ndarray, t: float) -> np.ndarray:
 # stop the robot); its probabilities stay calibrated on average, so temperature scaling does
 # not move the decision. A robot should not be exposed to more false "go" because its map has
 # gaps. The penalty b takes b * (1 - observed) logits off a partly seen cell (observed: the
-# share of its footprint that was seen, mapping/observed.py). It is the larger of two values
+# share of its footprint that was seen, data/observed.py). It is the larger of two values
 # fitted on the validation lidar maps:
 #
 # - the safety b: the smallest b with which they are falsely traversable no more often than the
@@ -200,12 +200,12 @@ def attach_unseen_penalty(
     note: str | None = None,
 ) -> dict:
     """Fit the unseen penalty of a mask-input student on lidar maps of ``split``'s tiles
-    (:mod:`mtrmap.workflows.sensor_eval`'s scans, every lidar of ``lidars``) and store it in
+    (:mod:`mtrmap.evaluation.sensor_eval`'s scans, every lidar of ``lidars``) and store it in
     its ``checkpoint.json`` (unless it carries one and not ``refit``; ``note``, e.g. why it was
     refitted, is stored with it and printed on the model card); empty for clean-map students
     and datasets without that split."""
+    from mtrmap.evaluation.baseline import split_sizes
     from mtrmap.mapping.mtrmapper import MTrMapper
-    from mtrmap.workflows.baseline import split_sizes
 
     student = Path(student)
     meta = read_meta(student)
@@ -244,9 +244,9 @@ def split_decisions(
     mapper, ds: Dataset, split: str, lidars: tuple[str, ...] = UNSEEN_LIDARS, scan_seed: int = 0
 ) -> tuple[dict[str, np.ndarray], object, np.ndarray]:
     """(:func:`lidar_decisions` of ``split``'s scans, the split's samples
-    (:func:`~mtrmap.workflows.evaluate.load_split`) and ``mapper``'s P (N,) on their clean
+    (:func:`~mtrmap.evaluation.evaluate.load_split`) and ``mapper``'s P (N,) on their clean
     tiles)."""
-    from mtrmap.workflows.evaluate import load_split, mapped_outputs
+    from mtrmap.evaluation.evaluate import load_split, mapped_outputs
 
     samples = load_split(ds, split)
     clean = mapped_outputs(mapper, samples)
@@ -257,13 +257,13 @@ def split_decisions(
 def lidar_decisions(
     mapper, samples, clean: np.ndarray, lidars: tuple[str, ...], robot, scan_seed: int = 0
 ) -> dict[str, np.ndarray]:
-    """Every observed sample of :mod:`mtrmap.workflows.sensor_eval`'s scans of ``samples``'
+    """Every observed sample of :mod:`mtrmap.evaluation.sensor_eval`'s scans of ``samples``'
     tiles (each lidar of ``lidars``, scans seeded by ``scan_seed``) where both maps give a value:
     (n,) arrays ``truth``, ``prob`` (``mapper``'s P on the lidar map, as it maps it),
     ``clean`` (its P on the clean tile, from ``clean`` (N,)), ``observed`` (footprint share
     seen), ``tile`` and ``lidar`` (index into ``lidars``)."""
+    from mtrmap.evaluation.sensor_eval import SensorEvalConfig, lidar_samples
     from mtrmap.sensing.lidar import lidar_preset
-    from mtrmap.workflows.sensor_eval import SensorEvalConfig, lidar_samples
 
     cfg = SensorEvalConfig(seed=scan_seed)
     parts = {k: [] for k in ("truth", "prob", "clean", "observed", "tile", "lidar")}

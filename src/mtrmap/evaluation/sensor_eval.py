@@ -4,7 +4,7 @@ Each test tile is scanned from ``trajectories`` random trajectories (:mod:`mtrma
 the sensor of the command line); every scan is a lidar map with rings, shadows, noise and
 drift. The labels stay the physics labels of the clean tile. A sample (cell, heading) counts
 as *observed* in a scan when at least ``observed_threshold`` of the robot's footprint there got
-a return (:mod:`mtrmap.mapping.observed`, the policy the mask student maps with). On the
+a return (:mod:`mtrmap.data.observed`, the policy the mask student maps with). On the
 observed samples of every scan:
 
 - coverage: the share that gets a value from the model;
@@ -26,17 +26,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mtrmap.checkpoint import read_meta
 from mtrmap.data.dataset import Dataset
+from mtrmap.data.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
 from mtrmap.data.patches import sample_uni_patches
 from mtrmap.errors import MtrmapError
+from mtrmap.evaluation.baseline import checkpoint_baseline, thresholds_of
+from mtrmap.evaluation.evaluate import load_split, mapped_outputs
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.mapping.geometric import features
 from mtrmap.mapping.mtrmapper import MTrMapper, fill_small_holes
-from mtrmap.mapping.observed import DEFAULT_OBSERVED_THRESHOLD, observed_fraction
+from mtrmap.models.checkpoint import read_meta
 from mtrmap.train.metrics import balanced_threshold, scores_at
-from mtrmap.workflows.baseline import checkpoint_baseline, thresholds_of
-from mtrmap.workflows.evaluate import load_split, mapped_outputs
 
 _SCAN_STREAM = 0x5CA7
 

@@ -1,7 +1,7 @@
 """Is the teacher short of data? Its test balanced accuracy, and its margin over the geometric
 baseline fitted on the same training tiles, against the number of training tiles.
 
-    python benchmarks/data_scaling.py --data runs/v04rel/data --out runs/scale
+    python experiments/data_scaling.py --data runs/v04rel/data --out runs/scale
         [--fractions 0.25,0.5,1] [--compute 1,2] [--full RUN/teacher] [--json FILE]
 
 For each fraction f, a view of the dataset keeps a share f of its training tiles (drawn once
@@ -27,23 +27,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
-from machine import machine_summary  # noqa: E402
-
 from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
+from mtrmap.evaluation.baseline import fit_baseline  # noqa: E402
+from mtrmap.evaluation.evaluate import geometric_outputs, load_split, teacher_outputs  # noqa: E402
 from mtrmap.fsutil import atomic_write_bytes  # noqa: E402
+from mtrmap.hardware import machine_summary  # noqa: E402
 from mtrmap.presets import stage  # noqa: E402
 from mtrmap.train.metrics import calibration, scores_at  # noqa: E402
 from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
-from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
-from mtrmap.workflows.evaluate import geometric_outputs, load_split, teacher_outputs  # noqa: E402
 
 MARGIN_AIM = 0.05  # issue 15: the student beats the fitted baseline by >= 5 points
 

@@ -1,4 +1,4 @@
-"""Which samples to simulate: tile splits and per-tile sample plans (DESIGN §8).
+"""Which samples to simulate: tile splits and per-tile sample plans (docs/design.md §8).
 
 Splits are by tile, never by sample. Train tiles get random target cells with continuous
 random headings; val and test tiles get random cells at the 8 bin headings exactly, so teacher

@@ -23,7 +23,7 @@ def traversable_probability(
     d = np.empty((logits.shape[0] // 2, *logits.shape[1:]), np.float32)
     # one strided read of the logits: cheaper than making them channel-major first
     np.subtract(logits[0::2], logits[1::2], out=d, dtype=np.float32)
-    if temperature != 1.0:  # the calibration the checkpoint carries (workflows/calibrate.py)
+    if temperature != 1.0:  # the calibration the checkpoint carries (evaluation/calibrate.py)
         d /= np.float32(temperature)
     if shift is not None:  # the unseen penalty (mapping/mtrmapper.py)
         d -= shift

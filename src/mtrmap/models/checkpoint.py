@@ -28,7 +28,7 @@ if TYPE_CHECKING:  # the runtime install reads checkpoint.json and checksums wit
 
 META, WEIGHTS, STATE = "checkpoint.json", "model.safetensors", "state.pt"
 FILES_SHA256 = "files_sha256"  # checkpoint.json key: {file name: SHA-256 hex}
-_SHIPPED = Path(__file__).resolve().parent / "pretrained"
+_SHIPPED = Path(__file__).resolve().parents[1] / "pretrained"
 
 
 def sha256_hex(data: bytes) -> str:

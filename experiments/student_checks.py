@@ -1,14 +1,14 @@
 """Students side by side on what the release recipe selects them by and what they must get right:
 validation scores, the narrow raised paths, and how far they are from exact symmetry.
 
-    python benchmarks/student_checks.py --data runs/v03/data CKPT [CKPT ...]
+    python experiments/student_checks.py --data runs/v03/data CKPT [CKPT ...]
 
 For each student checkpoint:
 
 - validation (the 20,000 samples the distillation validates on): log-likelihood of the physics
   labels (logged beside ``best/``'s selection score), accuracy and balanced accuracy at P = 0.5;
 - the raised 0.3 m paths 0.68-1.0 m wide along x and along the diagonal
-  (``mtrmap.sim.probe_terrains.narrow_path``; the simulation says traversable lengthwise only):
+  (``mtrmap.terrain.probes.narrow_path``; the simulation says traversable lengthwise only):
   P at the centre cell for the two lengthwise headings, and whether all 8 are on the right side
   of 0.5;
 - symmetry: the largest |P| difference between the map of a turned or mirrored showcase scene
@@ -19,20 +19,17 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
-from machine import machine_summary  # noqa: E402
-
 from mtrmap.data.dataset import Dataset  # noqa: E402
+from mtrmap.evaluation.patch_predict import student_probabilities  # noqa: E402
 from mtrmap.grid import ElevationMap  # noqa: E402
+from mtrmap.hardware import machine_summary  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
-from mtrmap.models.patch_predict import student_probabilities  # noqa: E402
 from mtrmap.models.registry import load_model  # noqa: E402
-from mtrmap.sim import probe_terrains  # noqa: E402
+from mtrmap.terrain import probes as probe_terrains  # noqa: E402
 from mtrmap.terrain.showcase import showcase_scene  # noqa: E402
 from mtrmap.train.distill import _val_set, validation_scores  # noqa: E402
 

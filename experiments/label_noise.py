@@ -1,6 +1,6 @@
 """How repeatable is a label? The same samples driven again from a pose moved by less than a cell.
 
-    python benchmarks/label_noise.py --data runs/v04rel/data --split test [--samples 4000]
+    python experiments/label_noise.py --data runs/v04rel/data --split test [--samples 4000]
         [--shift-cm 1] [--turn-deg 1] [--workers 0]
 
 Each of ``--samples`` valid samples of the split (drawn with seed 0) is simulated again with
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from machine import machine_summary
 from tqdm import tqdm
 
 from mtrmap.data import Dataset
+from mtrmap.hardware import machine_summary
 from mtrmap.labels import label_arrays
 from mtrmap.sim.batch import read_plan
 from mtrmap.sim.rollout import OUTCOME_FIELDS

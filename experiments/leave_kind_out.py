@@ -1,7 +1,7 @@
 """Leave-kind-out generalisation: the teacher and the geometric baseline on terrain kinds they
 never saw, beside the same recipe trained on every kind.
 
-    python benchmarks/leave_kind_out.py --data runs/v03/data --out runs/lko [--epochs 4]
+    python experiments/leave_kind_out.py --data runs/v03/data --out runs/lko [--epochs 4]
         [--folds stairs,blocks] [--student src/mtrmap/pretrained/student] [--json FILE]
         [--token-patch 3 --patch-cells 29] [--distil-epochs 30 --distil-crops 200 [--views DIR]]
 
@@ -35,32 +35,29 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
-from machine import machine_summary  # noqa: E402
-
 from mtrmap.config import from_dict  # noqa: E402
 from mtrmap.data.dataset import Dataset  # noqa: E402
 from mtrmap.data.patches import near_kinds  # noqa: E402
-from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
-from mtrmap.presets import stage  # noqa: E402
-from mtrmap.train.distill import StudentConfig, distill, receptive_reach_m  # noqa: E402
-from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
-from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
-from mtrmap.workflows.baseline import fit_baseline  # noqa: E402
-from mtrmap.workflows.calibrate import apply_temperature, fit_temperature  # noqa: E402
-from mtrmap.workflows.evaluate import (  # noqa: E402
+from mtrmap.evaluation.baseline import fit_baseline  # noqa: E402
+from mtrmap.evaluation.calibrate import apply_temperature, fit_temperature  # noqa: E402
+from mtrmap.evaluation.evaluate import (  # noqa: E402
     SplitSamples,
     geometric_outputs,
     load_split,
     mapped_outputs,
     teacher_outputs,
 )
+from mtrmap.hardware import machine_summary  # noqa: E402
+from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.presets import stage  # noqa: E402
+from mtrmap.train.distill import StudentConfig, distill, receptive_reach_m  # noqa: E402
+from mtrmap.train.metrics import binary_metrics, calibration  # noqa: E402
+from mtrmap.train.teacher import TeacherConfig, train_teacher  # noqa: E402
 
 # Families of kinds that share what decides traversability; each is held out as a whole.
 FAMILIES = {
