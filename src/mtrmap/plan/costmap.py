@@ -3,7 +3,8 @@
 A :class:`DirectionalCostmap` wraps the MTrMap's (8, H, W) probabilities. A pose's probability
 is read where the label of docs/design.md §5 is about: the robot's front centre, half its
 length ahead of its centre, which is the point that crosses the target cell in the rollout that
-made the label. Between heading bins it is interpolated linearly (P at 10° = 7/9 of bin 0 + 2/9 of bin 1).
+made the label. Between heading bins it is interpolated linearly (P at 10° = 7/9 of bin 0 +
+2/9 of bin 1).
 
 Isotropic variants, for comparison with the same search (:func:`isotropic`):
 ``min`` (every heading gets the worst one), ``max`` (the best one) and ``geometric`` (the
