@@ -217,12 +217,34 @@ def test_mapper_threads_apply_only_while_it_maps(student):
     mapper = MTrMapper.from_checkpoint(student, threads=wanted, precision="fp32")
     assert torch.get_num_threads() == before  # constructing a mapper changes nothing
     seen = []
-    model = mapper.model
+    engine = mapper._engine  # the torch engine's model, counted
+    model = engine.model
 
     def forward(x):
         seen.append(torch.get_num_threads())
         return model(x)
 
-    mapper.model = forward
+    engine.model = forward
     mapper(flat_map())
     assert seen == [wanted] and torch.get_num_threads() == before
+
+
+def test_a_mapper_runs_any_engine_that_gives_logits():
+    """MTrMapper's policy is the same for every engine (docs/api.md): an engine that says
+    'logit 1 for traversable, 0 against' everywhere gives sigmoid(1) wherever the clean-map
+    policy gives a value, and nothing within 22 cells of the edge."""
+
+    class Constant:
+        name, precision = "constant", "fp32"
+
+        def logits(self, heights):
+            out = np.zeros((16, heights.shape[1] - 44, heights.shape[2] - 44), np.float32)
+            out[0::2] = 1.0
+            return out
+
+    mapper = MTrMapper(Constant(), 0.04)
+    assert (mapper.backend, mapper.precision, mapper.mask_input) == ("constant", "fp32", False)
+    trav = mapper(flat_map()).trav
+    inner = trav[:, 22:-22, 22:-22]
+    assert np.allclose(inner, 1 / (1 + np.exp(-1.0)))
+    assert np.isnan(trav[:, :22]).all() and np.isnan(trav[:, :, -22:]).all()

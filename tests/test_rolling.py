@@ -16,7 +16,7 @@ RES = 0.04
 def mapper():
     torch.manual_seed(0)
     model = MultiTCNN(MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10))).eval()
-    return MTrMapper(model, RES, precision="fp32")
+    return MTrMapper.from_model(model, RES)
 
 
 @pytest.fixture(scope="module")

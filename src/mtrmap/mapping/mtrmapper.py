@@ -25,9 +25,6 @@ their nearest known heights before inference, and the result's ``filled`` layer 
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,13 +37,20 @@ from mtrmap.errors import MtrmapError, missing_extra
 from mtrmap.fsutil import save_npz
 from mtrmap.grid import DIRECTION_NAMES, HEADINGS_RAD, ElevationMap, MTrMap
 from mtrmap.hardware import native_bf16
+from mtrmap.mapping.inference import (
+    InferenceEngine,
+    OnnxEngine,
+    TorchEngine,
+    bf16_is_fast,
+    torch_installed,
+)
 from mtrmap.mapping.onnx_runtime import onnx_session
 from mtrmap.memory import available_memory_bytes, format_bytes
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.models.outputs import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.pretrained import pretrained_student
 
-if TYPE_CHECKING:  # PyTorch is for the torch backend only: the runtime install maps without it
+if TYPE_CHECKING:  # PyTorch is for the torch engine only: the runtime install maps without it
     import torch
 
 HALF = RECEPTIVE_FIELD // 2
@@ -117,57 +121,25 @@ def check_memory(shape: tuple[int, int]) -> None:
         )
 
 
-def torch_installed() -> bool:
-    """Whether PyTorch is importable (the ``train`` extra); the runtime install has only ONNX
-    Runtime."""
-    return importlib.util.find_spec("torch") is not None
-
-
-def bf16_is_fast(device: str) -> bool:
-    """Whether bf16 convolutions run natively on ``device`` (not emulated, which is slower)."""
-    import torch
-
-    device = torch.device(device)
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    return native_bf16()
-
-
-@contextlib.contextmanager
-def torch_threads(threads: int) -> Iterator[None]:
-    """Run the block with ``threads`` torch intra-op threads and restore the process's count
-    afterwards; 0 leaves torch's setting alone."""
-    import torch
-
-    before = torch.get_num_threads()
-    if not threads or threads == before:
-        yield
-        return
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 class MTrMapper:
-    """Load a student once, generate MTrMaps many times (PyTorch or ONNX Runtime backend).
+    """Load a student once, generate MTrMaps many times.
 
-    ``threads``: CPU threads for inference, 0 (the default) = whatever the process uses. A
-    mapper never changes the process's thread count: with the torch backend the count is set
-    only while a map is computed and restored afterwards (:func:`torch_threads`); with ONNX
-    Runtime it is the session's own setting.
+    A mapper is an inference engine (:class:`~mtrmap.mapping.inference.InferenceEngine`:
+    PyTorch or ONNX Runtime) plus the policy around it: the unknown handling, calibration,
+    blocks and memory checks, the same for every engine. Build one with :meth:`from_pretrained`
+    or :meth:`from_checkpoint`, then call it on maps.
+
+    Thread count (``threads`` of the constructors; 0 = whatever the process uses): a mapper
+    never changes the process's count. The torch engine sets it only while a map is computed
+    and restores it afterwards; with ONNX Runtime it is the session's own setting.
     """
 
     def __init__(
         self,
-        model: torch.nn.Module | None,
+        engine: InferenceEngine,
         resolution: float,
         model_id: str = "",
-        device: str = "cpu",
-        onnx_session=None,
-        threads: int = 0,
-        precision: str = "auto",
+        *,
         mask_input: bool = False,
         temperature: float = 1.0,
         footprint_m: tuple[float, float] = (0.82, 0.69),
@@ -178,18 +150,42 @@ class MTrMapper:
             raise MtrmapError(f"observed_threshold must be in [0, 1], got {observed_threshold}")
         if not (np.isfinite(unseen_penalty) and unseen_penalty >= 0):
             raise MtrmapError(f"unseen_penalty must be a finite logit >= 0, got {unseen_penalty}")
-        if precision not in ("auto", "fp32", "bf16"):
-            raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
-        if precision == "auto":
-            precision = "bf16" if onnx_session is None and bf16_is_fast(device) else "fp32"
-        self.backend = "onnx" if onnx_session is not None else "torch"
-        self.model, self.resolution, self.model_id = model, float(resolution), model_id
-        self.device, self.session, self.precision = str(device), onnx_session, precision
-        self.threads = threads
-        self.mask_input, self.footprint_m = bool(mask_input), tuple(footprint_m)
-        self.observed_threshold = float(observed_threshold)
-        self.temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
-        self.unseen_penalty = float(unseen_penalty)  # logits per unseen share of the footprint
+        self._engine = engine
+        self._resolution, self._model_id = float(resolution), model_id
+        self._mask_input, self._footprint_m = bool(mask_input), tuple(footprint_m)
+        self._observed_threshold = float(observed_threshold)
+        self._temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
+        self._unseen_penalty = float(unseen_penalty)  # logits per unseen share of the footprint
+
+    # --- what a mapper is (read-only) ----------------------------------------------------
+
+    @property
+    def backend(self) -> str:
+        """The engine: "torch" or "onnx"."""
+        return self._engine.name
+
+    @property
+    def precision(self) -> str:
+        """The engine's arithmetic: "fp32" or "bf16"."""
+        return self._engine.precision
+
+    @property
+    def resolution(self) -> float:
+        """Cell size the student was trained at (metres); maps must have it."""
+        return self._resolution
+
+    @property
+    def model_id(self) -> str:
+        return self._model_id
+
+    @property
+    def mask_input(self) -> bool:
+        """Whether the student reads the unknown mask (the footprint policy) or clean maps."""
+        return self._mask_input
+
+    @property
+    def unseen_penalty(self) -> float:
+        return self._unseen_penalty
 
     @classmethod
     def from_checkpoint(
@@ -227,6 +223,8 @@ class MTrMapper:
         Without PyTorch (the runtime install) "auto" is ONNX Runtime, and "torch" is an error
         that names the extra to install.
         """
+        if precision not in ("auto", "fp32", "bf16"):
+            raise MtrmapError(f"precision must be auto, fp32 or bf16, got {precision!r}")
         path = Path(path)
         meta = read_meta(path)
         if meta.get("kind") != "student":
@@ -250,14 +248,28 @@ class MTrMapper:
             ),
         }
         if backend == "onnx":
-            session = onnx_session(path, threads=threads, providers=providers)
-            return cls(
-                None, meta["resolution"], model_id, device, session, threads, precision, **policy
-            )
-        from mtrmap.models.registry import load_model
+            engine = OnnxEngine(onnx_session(path, threads=threads, providers=providers))
+        else:
+            from mtrmap.models.registry import load_model
 
-        model = load_model(path, device)
-        return cls(model, meta["resolution"], model_id, device, None, threads, precision, **policy)
+            if precision == "auto":
+                precision = "bf16" if bf16_is_fast(device) else "fp32"
+            engine = TorchEngine(load_model(path, device), str(device), precision, threads)
+        return cls(engine, meta["resolution"], model_id, **policy)
+
+    @classmethod
+    def from_model(
+        cls,
+        model: torch.nn.Module,
+        resolution: float,
+        device: str = "cpu",
+        precision: str = "fp32",
+        threads: int = 0,
+        **policy,
+    ) -> MTrMapper:
+        """A mapper for a student network in memory (one being trained, or built in a test),
+        on the torch engine; ``policy``: the constructor's keywords (``mask_input``, ...)."""
+        return cls(TorchEngine(model, str(device), precision, threads), resolution, **policy)
 
     @classmethod
     def _resolve_backend(
@@ -320,33 +332,20 @@ class MTrMapper:
 
     def logits(self, heights: np.ndarray) -> np.ndarray:
         """(16, H - 44, W - 44) logits of an (H, W) height array (NaN-free unless the student
-        reads the unknown mask); the torch backend's are a channels-last view (strides of an
-        (H - 44, W - 44, 16) array)."""
-        x = np.ascontiguousarray(heights[None], np.float32)
-        if self.session is not None:
-            return self.session.run(None, {"heights": x})[0][0]
-        import torch
-
-        device = torch.device(self.device)
-        bf16 = self.precision == "bf16"
-        autocast = torch.autocast(device.type, torch.bfloat16, enabled=bf16)
-        with torch_threads(self.threads), torch.no_grad(), autocast:
-            out = self.model(torch.from_numpy(x).to(device)).float().cpu()
-            # the network computes channels-last; a channel-major copy (torch's is slow for 16
-            # channels: ~10 ms at 20 m) is left to the probabilities' one strided pass
-            return out.permute(0, 2, 3, 1).numpy()[0].transpose(2, 0, 1)
+        reads the unknown mask), from the engine; may be a strided view."""
+        return self._engine.logits(np.ascontiguousarray(heights[None], np.float32))
 
     def probabilities(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H - 44, W - 44) P(traversable) of an (H, W) height array (as :meth:`logits`),
         ``shift`` (8, H - 44, W - 44) logits taken off first (or None)."""
-        return traversable_probability(self.logits(heights), self.temperature, shift)
+        return traversable_probability(self.logits(heights), self._temperature, shift)
 
     def check(self, emap: ElevationMap) -> None:
-        if abs(emap.resolution - self.resolution) > 1e-6 * self.resolution:
+        if abs(emap.resolution - self._resolution) > 1e-6 * self._resolution:
             raise MtrmapError(
                 f"the map has {emap.resolution:g} m cells but the model was trained at "
-                f"{self.resolution:g} m: resample it first (ElevationMap.resample, --resample "
-                f"{self.resolution:g})"
+                f"{self._resolution:g} m: resample it first (ElevationMap.resample, --resample "
+                f"{self._resolution:g})"
             )
         if min(emap.shape) < RECEPTIVE_FIELD:
             raise MtrmapError(
@@ -368,29 +367,29 @@ class MTrMapper:
         try:
             heights, filled = fill_small_holes(emap.heights, fill_holes_cells)
             unknown = np.isnan(heights)
-            if not self.mask_input:
-                return self.result(emap, self.raw(heights), unknown, filled)
+            if not self._mask_input:
+                return self._result(emap, self._raw(heights), unknown, filled)
             # the unseen penalty is applied to the logits, before the sigmoid: one pass
-            observed = self.observed(unknown | filled)
+            observed = self._observed(unknown | filled)
             shift = None
-            if self.unseen_penalty:
-                shift = np.float32(self.unseen_penalty) * (np.float32(1) - observed)
-            raw = self.raw(heights, shift)
-            return self.result(emap, raw, unknown, filled, observed=observed, penalised=True)
+            if self._unseen_penalty:
+                shift = np.float32(self._unseen_penalty) * (np.float32(1) - observed)
+            raw = self._raw(heights, shift)
+            return self._result(emap, raw, unknown, filled, observed=observed, penalised=True)
         except MemoryError as err:  # another process took the memory the estimate counted on
             raise MtrmapError(
                 f"ran out of memory mapping a {emap.shape[1]} x {emap.shape[0]}-cell map; crop "
                 "it or free memory"
             ) from err
 
-    def raw(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+    def _raw(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H, W) network output of (H, W) heights in blocks of :data:`BLOCK_CELLS`.
 
         A mask-input student reads unknown cells as such and the map is padded with unknown
         cells, so every cell has an output (``shift``: (8, H, W) logits taken off, or None); a
         clean-map student gets unknown heights filled (:func:`fill_unknown`) and leaves the
         22-cell edge NaN."""
-        if self.mask_input:
+        if self._mask_input:
             padded = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
             return self._blocks(padded, shift)
         out = np.full((8, *heights.shape), np.nan, np.float32)
@@ -425,7 +424,7 @@ class MTrMapper:
                 raise MemoryError(text) from err
             raise
 
-    def result(
+    def _result(
         self,
         emap: ElevationMap,
         raw: np.ndarray,
@@ -442,12 +441,12 @@ class MTrMapper:
         has the unseen penalty already (:meth:`map` applies it to the logits).
         """
         trav = raw if penalised else raw.copy()
-        if self.mask_input:
+        if self._mask_input:
             if observed is None:
-                observed = self.observed(unknown | filled)
-            if self.unseen_penalty and not penalised:
-                penalise_unseen(trav, observed, self.unseen_penalty)
-            trav[observed < self.observed_threshold] = np.nan
+                observed = self._observed(unknown | filled)
+            if self._unseen_penalty and not penalised:
+                penalise_unseen(trav, observed, self._unseen_penalty)
+            trav[observed < self._observed_threshold] = np.nan
         elif unknown.any():
             trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
         mtr = MTrMap(
@@ -455,18 +454,23 @@ class MTrMapper:
             origin=emap.origin,
             frame_id=emap.frame_id,
             trav=trav,
-            model_id=self.model_id,
+            model_id=self._model_id,
             observed=observed,
         )
         return MapResult(mtr, filled)
 
-    def observed(self, unobserved: np.ndarray) -> np.ndarray:
+    def _observed(self, unobserved: np.ndarray) -> np.ndarray:
         """(8, H, W) observed share of the robot's footprint per cell and heading, from the
         (H, W) cells without an observed height (:func:`~mtrmap.data.observed.map_observed`,
         in blocks of :data:`BLOCK_CELLS`)."""
-        return map_observed(unobserved, self.resolution, *self.footprint_m, BLOCK_CELLS)
+        return map_observed(unobserved, self._resolution, *self._footprint_m, BLOCK_CELLS)
 
     def __call__(self, emap: ElevationMap, fill_holes_cells: int = 0) -> MTrMap:
+        """The MTrMap of ``emap``: ``self.map(emap, fill_holes_cells).mtrmap``.
+
+        :meth:`map` returns a :class:`MapResult` because hole filling adds a layer the MTrMap
+        does not hold (which cells were filled rather than observed; ``mtrmap map`` saves it);
+        a caller who needs only the directional maps calls the mapper."""
         return self.map(emap, fill_holes_cells).mtrmap
 
 

@@ -101,7 +101,7 @@ class RollingMTrMapper:
             np.zeros_like(unknown) if self.mapper.mask_input else receptive_field_unknown(unknown)
         )
         if shifted is None:
-            raw = self.mapper.raw(heights)
+            raw = self.mapper._raw(heights)
             self.stats = UpdateStats(1.0, 1, True)
             heights_ref = heights.copy()  # never the caller's buffer, which it may reuse
         else:
@@ -114,7 +114,7 @@ class RollingMTrMapper:
             dirty = (reach | np.isnan(raw[0])) & ~hidden
             self.stats = self._recompute(raw, heights, unknown, dirty)
         self._last = (emap, heights_ref, raw)
-        return self.mapper.result(emap, raw, unknown, filled, hidden)
+        return self.mapper._result(emap, raw, unknown, filled, hidden)
 
     def _shifted_last(self, emap: ElevationMap):
         """The last frame's input heights and raw output in ``emap``'s grid (NaN where the
@@ -151,7 +151,7 @@ class RollingMTrMapper:
             for r, c in _boxes(tiles)
         ]
         if sum(_cost(r, c) for r, c in cells) > FULL_COST * _cost(slice(0, out_r), slice(0, out_c)):
-            raw[:] = self.mapper.raw(heights)
+            raw[:] = self.mapper._raw(heights)
             return UpdateStats(1.0, 1, True)
         if not cells:
             return UpdateStats(0.0, 0, False)
