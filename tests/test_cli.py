@@ -137,7 +137,42 @@ def test_bad_input_one_line_error_nonzero_exit_nothing_written(tmp_path, args, m
     assert set(tmp_path.rglob("*")) == before
 
 
+# What each command reads and writes, in the words its --help must use for them.
+COMMAND_IO = {
+    "demo": ("shipped model", "--out"),
+    "map": ("elevation", "--out"),
+    "export": ("--model", "--out"),
+    "plot": ("file", "--output"),
+    "plan": ("elevation", "--out"),
+    "drive": ("elevation", "--out"),
+    "scan": ("terrain", "--out"),
+    "terrain": ("--count", "--out"),
+    "simulate": ("--terrains", "--out"),
+    "info": ("dataset", "prints"),
+    "train-teacher": ("--data", "--out"),
+    "distill": ("--data", "--out"),
+    "evaluate": ("--data", "--json"),
+    "encoding-stats": ("--data", "prints"),
+    "bench": ("--model", "--json"),
+    "pipeline": ("--preset", "--out"),
+    "ship": ("--run", "--to"),
+}
+
+
 def test_help_explains_every_command():
-    for command in ("demo", "terrain", "plot"):
-        result = run_cli(command, "--help")
-        assert result.returncode == 0 and "usage" in result.stdout
+    """Every command's --help says what it does (a description), names what it reads and what
+    it writes, and explains every option."""
+    import argparse
+
+    from mtrmap.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == set(COMMAND_IO)  # a new command gets its line here
+    for name, command in sub.choices.items():
+        assert command.description and len(command.description) > 60, name
+        bare = [a.dest for a in command._actions if not a.help and a.dest != "help"]
+        assert not bare, (name, bare)
+        text = run_cli(name, "--help").stdout.lower()
+        for word in COMMAND_IO[name]:
+            assert word.lower() in text, (name, word)

@@ -88,11 +88,28 @@ def test_large_step_is_not_traversable_going_up(mapper):
     assert p[0] < 0.5
 
 
-def test_the_model_card_is_shipped_with_the_weights():
+def test_the_model_card_is_shipped_with_the_weights_and_quotes_their_report():
+    """The card beside the weights gives each model's test accuracy and balanced accuracy as
+    the shipped report.json has them, and the calibration the checkpoint carries."""
+    import json
+    import re
+
+    from mtrmap.models.checkpoint import read_meta
     from mtrmap.pretrained import pretrained_student
 
-    card = pretrained_student().parent / "MODEL_CARD.md"
-    assert card.is_file() and "test accuracy" in card.read_text().lower()
+    folder = pretrained_student().parent
+    card = (folder / "MODEL_CARD.md").read_text()
+    report = json.loads((folder / "report.json").read_text())["test"]
+    rows = {"teacher": "teacher (UniTraT)", "student": "student (MultiTCNN, shipped)"}
+    rows["geometric"] = "geometric baseline"
+    for name, label in rows.items():
+        row = next(line for line in card.splitlines() if line.startswith(f"| {label} |"))
+        shown = [float(x) for x in re.findall(r"(\d+\.\d+) %", row)]
+        want = [100 * report[name]["accuracy"], 100 * report[name]["balanced_accuracy"]]
+        assert shown == pytest.approx(want, abs=0.005), (name, shown, want)
+    student = read_meta(folder / "student")
+    assert f"b = {student['unseen_penalty']['value']:.2f}" in card
+    assert f"T = {student['temperature']['value']:.3f}" in card
 
 
 def test_the_package_version_is_the_shipped_models_release():

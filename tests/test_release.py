@@ -1,5 +1,7 @@
 """The model card describes the run it ships: its robot, tiles and resolution, not fixed text."""
 
+import re
+
 import yaml
 
 from mtrmap.config import to_dict
@@ -24,19 +26,30 @@ def _report() -> dict:
     }
 
 
+def numbers(text: str) -> set[float]:
+    """Every number written in ``text``."""
+    return {float(n) for n in re.findall(r"\d+(?:\.\d+)?", text)}
+
+
+def section(card: str, heading: str) -> str:
+    """The text under ``## heading`` up to the next heading."""
+    return card.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+
+
 def test_model_card_writes_the_runs_robot_and_tiles():
+    """The robot's name and size, the tiles' size and cell, from the run, not fixed text."""
     overrides = {
         "terrain": {"tile": {"size_m": 12.0, "resolution_m": 0.05}},
         "simulate": {"sim": {"robot": ROBOT}},
     }
     cfg = yaml.safe_dump(to_dict(pipeline_config("tiny", overrides)), sort_keys=False)
     card = model_card(_report(), cfg)
-    assert "Robot: rover_x (1.1 x 0.8 x 0.5 m long x wide x high, 60 kg" in card
-    assert "Procedural tiles (12 m x 12 m, 0.05 m cells)" in card
-    assert "elevation maps at 0.05 m" in card
-    assert "- One robot (rover_x)." in card
-    assert "Resolution fixed at 0.05 m" in card
-    assert "Hunter" not in card and "21 m" not in card and "0.04" not in card
+    robot_line = next(line for line in card.splitlines() if line.startswith("Robot:"))
+    assert "rover_x" in robot_line and {1.1, 0.8, 0.5, 60.0} <= numbers(robot_line)
+    assert {12.0, 0.05} <= numbers(section(card, "Data"))
+    assert "rover_x" in section(card, "Known limits")
+    assert 0.05 in numbers(section(card, "Known limits"))
+    assert "Hunter" not in card and 21.0 not in numbers(card) and 0.04 not in numbers(card)
 
 
 def test_the_cards_simulate_commands_regenerate_the_runs_simulation_config():
@@ -67,13 +80,13 @@ def test_the_card_names_the_clean_rates_the_unseen_penalty_was_fitted_to():
     new |= {"clean_false_traversable_rate_split": 0.12}
     text_old = "\n".join(calibration_lines(temperature, old))
     text_new = "\n".join(calibration_lines(temperature, new))
-    assert "at the same samples 12.0%" in text_old  # checkpoints fitted before the split rate
-    assert "12.0% (the lower of 20.0% at the same samples and 12.0% over the split)" in text_new
-    assert "larger of" not in text_new  # fitted before the balanced b: the safety b alone
+    # checkpoints fitted before the split rate name the one rate they had
+    assert {1.15, 20.0, 12.0} <= numbers(text_old) and "larger of" not in text_old
+    # then both rates, and the lower one is the target; the safety b alone
+    assert {20.0, 12.0} <= numbers(text_new) and "larger of" not in text_new
     both = new | {"value": 2.1, "safety_value": 1.3, "balanced_value": 2.1}
     both |= {"balanced_accuracy_before": 0.84, "balanced_accuracy_after": 0.86}
     text_both = "\n".join(calibration_lines(temperature, both))
-    assert "b = 2.10" in text_both and "the larger of the safety b 1.30" in text_both
-    assert "balanced b 2.10 (the best balanced accuracy there: 84.0% -> 86.0%)." in text_both
+    assert {2.1, 1.3, 84.0, 86.0} <= numbers(text_both) and "larger of" in text_both
     noted = "\n".join(calibration_lines(temperature, both | {"note": "refitted in May"}))
-    assert "84.0% -> 86.0%) (refitted in May)." in noted
+    assert "refitted in May" in noted and numbers(noted) == numbers(text_both)

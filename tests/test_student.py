@@ -82,8 +82,17 @@ def test_multiply_adds_are_what_the_convolutions_compute(name):
 
 
 def test_the_cheaper_students_need_at_most_60_percent_of_v01s_multiply_adds():
+    """Per output cell, v0.1 costs what its layers say: each convolution's input channels per
+    group x output channels x kernel cells, plus the encoding's fixed 3 x 3 differences (8
+    directions); the cheaper students at most 60 % of that."""
+    model = MultiTCNN(CONFIGS["v0.1"])
+    layers = [m for m in model.modules() if isinstance(m, nn.Conv2d)]
+    from_layers = sum(
+        m.in_channels // m.groups * m.out_channels * m.kernel_size[0] * m.kernel_size[1]
+        for m in layers
+    )
     v01 = macs_per_cell(CONFIGS["v0.1"])
-    assert v01 == 24_520
+    assert v01 == from_layers + 8 * 9
     assert macs_per_cell(CONFIGS["b1-h3510"]) <= 0.6 * v01
     assert macs_per_cell(CONFIGS["d6"]) <= 0.6 * v01
 

@@ -137,10 +137,12 @@ def add_training_args(p: argparse.ArgumentParser, config_name: str) -> None:
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--preset", default="release", help="tiny, release (default) or paper")
     p.add_argument("--config", help=f"YAML/JSON overriding {config_name} fields")
-    p.add_argument("--epochs", type=COUNT)
-    p.add_argument("--batch-size", dest="batch_size", type=COUNT)
-    p.add_argument("--lr", type=POSITIVE)
-    p.add_argument("--seed", type=NATURAL)
+    p.add_argument("--epochs", type=COUNT, help="epochs (default: the preset's)")
+    p.add_argument(
+        "--batch-size", dest="batch_size", type=COUNT, help="samples per step (preset's)"
+    )
+    p.add_argument("--lr", type=POSITIVE, help="peak learning rate of the cosine schedule")
+    p.add_argument("--seed", type=NATURAL, help="training seed (default: the preset's)")
     p.add_argument(
         "--precision",
         choices=("fp32", "bf16", "auto"),

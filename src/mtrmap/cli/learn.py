@@ -207,7 +207,9 @@ def add_parsers(sub) -> None:
         "--model", required=True, help="student or teacher checkpoint (RUN/best), or default"
     )
     p.add_argument("--data", required=True, help="dataset folder")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument(
+        "--split", default="test", choices=("train", "val", "test"), help="split to score"
+    )
     p.add_argument(
         "--teacher", help="the student's teacher (default: the one beside it, if it is its own)"
     )
@@ -226,7 +228,7 @@ def add_parsers(sub) -> None:
         default="fp32",
         help="student: score with bf16 convolutions (the fast mapping path)",
     )
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, ...")
     sensing = p.add_argument_group(
         "lidar maps",
         "--sensor scores on the maps a robot's lidar makes of the split's tiles instead: each "
@@ -258,7 +260,8 @@ def add_parsers(sub) -> None:
         "encoding-stats",
         help="re-estimate the gradient-encoding normalisation",
         description="Estimates mu and sigma of the 8 neighbour differences over "
-        "the training patches of a dataset (the paper uses mu = 0, sigma = 6.41 cm).",
+        "the training patches of a dataset and prints them (the paper uses mu = 0, sigma = "
+        "6.41 cm), for a --config of the networks' encoding.",
     )
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--samples", type=COUNT, default=20000, help="patches to use")

@@ -247,11 +247,17 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--threads", type=NATURAL, default=0, help="CPU threads (0 = the process's default)"
     )
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="torch backend: cpu (default), cuda, ...")
     add_map_reading_args(p)
     p.set_defaults(func=cmd_map)
 
-    p = sub.add_parser("export", help="export the student to ONNX (dynamic height and width)")
+    p = sub.add_parser(
+        "export",
+        help="export the student to ONNX (dynamic height and width)",
+        description="Reads a student checkpoint (--model) and writes an ONNX model of it "
+        "with dynamic height and width, checked against PyTorch on a test map and stamped "
+        "with the weights' hash (--out). The shipped model already carries one.",
+    )
     p.add_argument("--model", default="default", help="student checkpoint, or default")
     p.add_argument(
         "--out",
