@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -137,6 +138,7 @@ def test_the_docs_site_builds_with_warnings_as_errors(tmp_path):
         capture_output=True,
         text=True,
         timeout=300,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
     )
     assert run.returncode == 0, run.stderr[-4000:]
     assert (tmp_path / "api" / "index.html").is_file()

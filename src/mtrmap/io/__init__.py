@@ -75,7 +75,8 @@ def load_elevation(
             .npy), and checked against the file's where it does.
         height_range: (lo, hi) metres a PNG's pixel range maps to.
         layer: grid_map layer (default ``elevation``), npz key or R object name.
-        topic, index: which GridMap message of a bag.
+        topic: the GridMap topic of a bag with several.
+        index: which GridMap message of the topic (default 0).
         png_layout: ``image`` (north up) or ``grid_map`` (grid_map_cv index order).
         origin: map-frame corner of cell (0, 0) for formats that do not store one.
         format: force a reader instead of guessing from the path.

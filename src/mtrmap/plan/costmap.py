@@ -60,7 +60,8 @@ class DirectionalCostmap:
 
     Args:
         trav: (8, H, W) P(traversable) per heading bin k * 45 deg, NaN = unknown.
-        resolution, origin: the grid (metres; origin = outer corner of cell (0, 0)).
+        resolution: cell size, metres.
+        origin: map-frame (x, y) of the outer corner of cell (0, 0), metres.
         front_offset_m: the robot's front centre is this far ahead of its centre (L / 2).
     """
 
