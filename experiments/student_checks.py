@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from mtrmap.data.dataset import Dataset  # noqa: E402
-from mtrmap.evaluation.patch_predict import student_probabilities  # noqa: E402
+from mtrmap.train.patch_predict import student_probabilities  # noqa: E402
 from mtrmap.grid import ElevationMap  # noqa: E402
 from mtrmap.hardware import machine_summary  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402

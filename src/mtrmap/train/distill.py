@@ -32,7 +32,7 @@ from mtrmap.config import from_dict, require, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import near_kinds, uni_patch_reach_m, uni_patches
 from mtrmap.errors import MtrmapError
-from mtrmap.evaluation.patch_predict import crops_for, student_probabilities
+from mtrmap.train.patch_predict import crops_for, student_probabilities
 from mtrmap.fsutil import atomic_path, keyed_cache
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
 from mtrmap.models.checkpoint import WEIGHTS, read_meta
