@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from mtrmap.data.dataset import Dataset  # noqa: E402
-from mtrmap.train.patch_predict import student_probabilities  # noqa: E402
 from mtrmap.grid import ElevationMap  # noqa: E402
 from mtrmap.hardware import machine_summary  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
@@ -32,6 +31,7 @@ from mtrmap.models.registry import load_model  # noqa: E402
 from mtrmap.terrain import probes as probe_terrains  # noqa: E402
 from mtrmap.terrain.showcase import showcase_scene  # noqa: E402
 from mtrmap.train.distill import _val_set, validation_scores  # noqa: E402
+from mtrmap.train.patch_predict import student_probabilities  # noqa: E402
 
 PATHS = [(axis, along, w) for axis, along in ((0.0, 0), (math.pi / 4, 1)) for w in (17, 19, 21, 25)]
 

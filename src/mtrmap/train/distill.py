@@ -32,7 +32,6 @@ from mtrmap.config import from_dict, require, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import near_kinds, uni_patch_reach_m, uni_patches
 from mtrmap.errors import MtrmapError
-from mtrmap.train.patch_predict import crops_for, student_probabilities
 from mtrmap.fsutil import atomic_path, keyed_cache
 from mtrmap.grid import HEADINGS_RAD, NUM_DIRECTIONS
 from mtrmap.models.checkpoint import WEIGHTS, read_meta
@@ -49,6 +48,7 @@ from mtrmap.terrain.registry import check_kind_names
 from mtrmap.terrain.tile import kind_weight_table
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
+from mtrmap.train.patch_predict import crops_for, student_probabilities
 from mtrmap.train.sensor_views import SensorTrainingConfig, SensorViews
 from mtrmap.train.teacher import manifest_sha256
 
