@@ -145,6 +145,7 @@ COMMAND_IO = {
     "plot": ("file", "--output"),
     "plan": ("elevation", "--out"),
     "drive": ("elevation", "--out"),
+    "navigate": ("terrain", "--out"),
     "scan": ("terrain", "--out"),
     "terrain": ("--count", "--out"),
     "simulate": ("--terrains", "--out"),

@@ -34,6 +34,7 @@ COMMAND_LAYERS = {
     "simulate": "sim",
     "info": "sim",
     "drive": "sim",
+    "navigate": "sim",
     "scan": "sim",
     "train-teacher": "train",
     "distill": "train",

@@ -1,5 +1,6 @@
-"""``mtrmap plan`` (a direction-aware Hybrid A* path over an elevation map's MTrMap) and
-``mtrmap drive`` (follow a path in the MuJoCo simulation and judge the drive)."""
+"""``mtrmap plan`` (a direction-aware Hybrid A* path over an elevation map's MTrMap),
+``mtrmap drive`` (follow a path in the MuJoCo simulation and judge the drive) and
+``mtrmap navigate`` (the closed loop: sense, map, plan and drive on its own)."""
 
 from __future__ import annotations
 
@@ -112,6 +113,72 @@ def cmd_drive(args: argparse.Namespace) -> None:
         print(f"figure -> {args.plot}")
 
 
+def cmd_navigate(args: argparse.Namespace) -> None:
+    from mtrmap.cli.sensing import load_lidar
+    from mtrmap.config import to_dict
+    from mtrmap.fsutil import atomic_write_bytes
+    from mtrmap.hardware import machine_summary
+    from mtrmap.navigation.loop import NavigateConfig, Navigator
+
+    start = parse_pose(args.start, "--start", yaw_required=True)
+    goal = parse_pose(args.goal, "--goal", yaw_required=False)
+    for path, option in ((args.out, "--out"), (args.plot, "--plot")):
+        check_output_file(path, option)
+    lidar = load_lidar(args.sensor)
+    given = {"seed": args.seed, "time_limit_s": args.time_limit, "isotropic": args.isotropic}
+    given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed}
+    cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
+    terrain = load_map_from_args(args.terrain, args)
+    navigator = Navigator(terrain, resolve_model(args.model), lidar, cfg)
+    frames = _frame_writer(Path(args.frames), goal) if args.frames else None
+    result = navigator.run(start, goal, frames)
+    record = {
+        **result.summary(),
+        "terrain": str(args.terrain),
+        "start": list(args.start.split(",")),
+        "goal": list(args.goal.split(",")),
+        "sensor": args.sensor or "vlp16",
+        "config": to_dict(cfg),
+        "machine": machine_summary(),
+        "track": [[round(float(v), 4) for v in row] for row in result.track],
+    }
+    atomic_write_bytes(args.out, (json.dumps(record, indent=1) + "\n").encode())
+    verdict = "success" if result.success else "failure"
+    ms = result.compute_ms["total"]
+    print(
+        f"{verdict} ({result.reason}): {result.detail}; {result.distance_m:.1f} m in "
+        f"{result.time_s:.1f} s, {result.cycles} cycles, {result.replans} plans; compute "
+        f"{ms['median']:.0f} ms median, {ms['p95']:.0f} ms p95 a cycle "
+        f"({'keeps up' if result.keeps_up else 'does not keep up'} at {cfg.cycle_hz:g} Hz) "
+        f"-> {args.out}"
+    )
+    if args.plot:
+        from mtrmap.viz import save_figure
+        from mtrmap.viz.navigation import plot_navigation
+
+        save_figure(
+            plot_navigation(terrain, result, start, goal, Path(args.terrain).name), args.plot
+        )
+        print(f"figure -> {args.plot}")
+
+
+def _frame_writer(folder: Path, goal):
+    """A callback that draws each cycle into FOLDER/cycle_NNNN.png."""
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def write(cycle) -> None:
+        import matplotlib.pyplot as plt
+
+        from mtrmap.viz import save_figure
+        from mtrmap.viz.navigation import plot_cycle
+
+        fig = plot_cycle(cycle, goal)
+        save_figure(fig, folder / f"cycle_{cycle.index:04d}.png")
+        plt.close(fig)
+
+    return write
+
+
 def add_parsers(sub) -> None:
     p = sub.add_parser(
         "plan",
@@ -194,3 +261,40 @@ def add_parsers(sub) -> None:
     )
     add_map_reading_args(p)
     p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser(
+        "navigate",
+        help="the closed loop: the robot senses, maps, plans and drives on its own to a goal",
+        description="Places the Hunter SE at --start with an empty map and repeats, at "
+        "--cycle-hz: one lidar turn from its simulated pose (rolling and pitching with the "
+        "ground), fused into its own elevation map (heights with variance, outliers "
+        "rejected); the robot-centred 20 m MTrMap window updated with the student; a "
+        "Hybrid A* replan from its pose, unknown cells allowed at a cost, kept unless a new "
+        "plan is clearly cheaper; one cycle of pure pursuit in MuJoCo. RESULT.json holds "
+        "mtrmap drive's keys (success, reason, final pose, time, distance, tilt) and reason "
+        "(reached, no path, stall, tilt, time out), replans, cycles, the observed share of "
+        "the terrain, compute per cycle (scan, fuse, map, plan: median and p95 ms) and "
+        "keeps_up (whether that compute fits a cycle on this machine). Exit 0 whether or "
+        "not the robot arrived; 2 for bad input (a start or goal off the map, on unknown "
+        "cells or under the robot, an unreadable sensor file).",
+    )
+    p.add_argument("terrain", metavar="TERRAIN", help="the world's elevation map (any format)")
+    p.add_argument("--start", required=True, help="X,Y,YAW_DEG of the robot's centre (map frame)")
+    p.add_argument("--goal", required=True, help="X,Y[,YAW_DEG] to reach (within 0.5 m)")
+    p.add_argument("--out", required=True, help="RESULT.json to write")
+    p.add_argument("--sensor", help="vlp16 (default), os1-32, or a YAML/JSON lidar file")
+    p.add_argument(
+        "--isotropic",
+        choices=("min", "max", "geometric"),
+        help="plan with an isotropic cost instead (min / max of the 8 directions, or the "
+        "geometric baseline), for comparison",
+    )
+    p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
+    p.add_argument("--plot", help="draw the terrain, the plans, the track and the map here")
+    p.add_argument("--frames", metavar="DIR", help="write one PNG per cycle into DIR")
+    p.add_argument("--seed", type=NATURAL, help="lidar noise seed (default 0)")
+    p.add_argument("--time-limit", type=POSITIVE, metavar="S", help="simulated seconds")
+    p.add_argument("--cycle-hz", type=POSITIVE, help="cycles per second (default 2)")
+    p.add_argument("--speed", type=POSITIVE, metavar="V", help="cruise speed, m/s (default 0.5)")
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_navigate)

@@ -127,6 +127,16 @@ class DirectionalCostmap:
             cost = np.where(np.isnan(p), 1 + cfg.unknown_cost, cost)
         return cost
 
+    def path_cost(self, poses: np.ndarray) -> float:
+        """Cost of driving the (N, 3) poses (x, y, yaw) in order: each segment's length times
+        the cost per metre at its end pose; inf if any pose is forbidden."""
+        poses = np.asarray(poses, np.float64)
+        if len(poses) < 2:
+            return 0.0
+        step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+        p = self.probability(poses[1:, 0], poses[1:, 1], poses[1:, 2])
+        return float((step * self.cost_per_metre(p)).sum())
+
     def heading_probabilities(self) -> np.ndarray:
         """(8, H, W) P per bin, NaN unknown (the heuristic's graph uses it)."""
         return self.trav

@@ -351,7 +351,7 @@ class _Drive:
         self.nstep = max(1, int(round(1.0 / (cfg.control_hz * dt))))
         self.dt = self.nstep * dt
         self.record_every = max(1, int(round(1.0 / (cfg.record_hz * self.dt))))
-        self.limit_s = cfg.time_limit_for(track.length_m)
+        self.limit_s = cfg.time_limit_for(track.length_m) if track is not None else math.inf
         robot = scene.robot
         self.reach = math.hypot(robot.length_m, robot.width_m) / 2
         self.rows: list[tuple] = []
@@ -551,3 +551,129 @@ class _Drive:
 
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+# --- the closed loop's plant ----------------------------------------------------------------
+
+
+class Vehicle:
+    """The simulated robot of a closed loop, stepped one control cycle at a time.
+
+    :func:`drive_path` follows one path to its end; a navigating robot gets a new path every
+    cycle, so a vehicle keeps its MuJoCo state between calls: :meth:`start` places and settles
+    it, :meth:`follow` drives a path with pure pursuit for a given time, :meth:`hold` brakes.
+    Each returns "" or why the robot cannot go on (tipped over, physics diverged, left the
+    map), in the words of :class:`DriveResult`. The vehicle does not judge goals or stalls:
+    the loop that drives it does.
+    """
+
+    def __init__(
+        self,
+        emap: ElevationMap,
+        cfg: DriveConfig,
+        robot: RobotSpec,
+        steering: SteeringSpec,
+        physics: PhysicsConfig | None = None,
+    ):
+        steering.check(robot)
+        scene = TerrainScene(_filled(emap), robot, physics or PhysicsConfig(), steering)
+        self._drive = _Drive(emap, scene, None, cfg, None)
+        self.emap, self.robot = emap, robot
+        self._ticks = 0
+
+    def start(self, pose: tuple[float, float, float]) -> str:
+        """Place the robot's centre at ``pose`` (x, y, yaw) and hold it until at rest.
+
+        Raises:
+            MtrmapError: a start off the map, too close to its edge, or on unknown terrain.
+        """
+        d = self._drive
+        placement = _start_placement(self.emap, d.scene, self.robot, pose, d.cfg.drop_gap_m)
+        m, data = d.scene.model, d.scene.data
+        d.mujoco.mj_resetData(m, data)
+        data.qpos[:7] = placement.qpos
+        d.mujoco.mj_forward(m, data)
+        reason = d._settle()
+        d.scene.steer_ref_rad = 0.0
+        d.t = 0.0
+        return reason
+
+    def follow(self, path: np.ndarray, duration_s: float) -> str:
+        """Drive ``path`` ((N, 3) centre poses) for ``duration_s`` of simulated time, or
+        until abreast of its end; "" or why the robot cannot go on."""
+        d = self._drive
+        track = PathTrack(_checked_path(path)[:, :2], extend_m=2 * d.cfg.lookahead_m)
+        t_end = d.t + duration_s - 1e-9
+        while d.t < t_end:
+            xy, yaw = d._centre()
+            s, offset = track.project(xy)
+            d.offsets.append(abs(offset))
+            if self._ticks % d.record_every == 0:
+                d._record(xy, yaw, s, offset)
+            self._ticks += 1
+            failure = self._failure(xy)
+            if failure:
+                return failure
+            remaining = track.length_m - s
+            if remaining <= 1e-6:
+                break
+            target = track.point_at(s + d.cfg.lookahead_m)
+            steer = pure_pursuit_steer(xy, yaw, target, self.robot.wheelbase_m)
+            d._step(d._speed(remaining), steer)
+        return ""
+
+    def hold(self, duration_s: float) -> str:
+        """Brake with the wheels straight for ``duration_s``; "" or why it failed."""
+        d = self._drive
+        t_end = d.t + duration_s - 1e-9
+        while d.t < t_end:
+            d._step(0.0, 0.0)
+            failure = self._failure(d._centre()[0])
+            if failure:
+                return failure
+        return ""
+
+    def _failure(self, xy: np.ndarray) -> str:
+        d = self._drive
+        if not d._physics_ok():
+            return f"physics diverged at t={d.t:.1f} s"
+        tilt = d._tilt_failure()
+        if tilt:
+            return tilt
+        x0, x1, y0, y1 = self.emap.extent
+        r = d.reach
+        if not (x0 + r <= xy[0] <= x1 - r and y0 + r <= xy[1] <= y1 - r):
+            return f"left the map at ({xy[0]:.2f}, {xy[1]:.2f})"
+        return ""
+
+    # -- what the robot's own sensors would tell it --
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the end of the settle (s)."""
+        return self._drive.t
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad) of the robot's centre (the base body) in the map frame."""
+        xy, yaw = self._drive._centre()
+        return float(xy[0]), float(xy[1]), yaw
+
+    def body_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) position and (3, 3) body-to-map rotation of the base: it rolls and pitches
+        with the ground, and a sensor mounted on it with it."""
+        data, body = self._drive.scene.data, self._drive.scene.base_body
+        return data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
+
+    def stats(self) -> dict:
+        """Distance driven (m) and the largest |roll|, |pitch| (deg) so far."""
+        d = self._drive
+        return {
+            "distance_m": d.distance,
+            "max_roll_deg": math.degrees(d.max_roll),
+            "max_pitch_deg": math.degrees(d.max_pitch),
+        }
+
+    def track(self) -> np.ndarray:
+        """(T, 8) rows of :data:`TRACK_COLUMNS` recorded so far (at ``record_hz``; s and
+        offset are along the path being followed then)."""
+        return np.asarray(self._drive.rows, np.float64).reshape(-1, len(TRACK_COLUMNS))

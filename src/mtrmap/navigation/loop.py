@@ -1,0 +1,463 @@
+"""The closed loop: the robot senses, maps, plans and drives on its own (``mtrmap navigate``).
+
+The robot starts with an empty map at its start pose and repeats one cycle, at ``cycle_hz``,
+until it reaches the goal, fails or gives up. Each cycle runs the nodes a robot would run,
+each a small object with a typed input and output (docs/design.md §11):
+
+1. **sense**: one turn of the lidar from the robot's simulated pose (the MuJoCo base body,
+   so the sensor rolls and pitches with the ground): map-frame points;
+2. **fuse**: :class:`~mtrmap.sensing.fusion.ElevationFusion` adds them to the world-frame
+   elevation map (heights with variance, outliers rejected; never the terrain's heights);
+3. **map**: :class:`~mtrmap.mapping.rolling.RollingMTrMapper` turns the robot-centred window
+   (20 m) into its MTrMap, recomputing only what changed, and the window's directions are
+   pasted into the robot's MTrMap of everything it has seen;
+4. **plan**: the Hybrid A* from the current pose on that MTrMap, unknown cells allowed at a
+   cost (the goal usually lies beyond what the robot has seen), kept or replaced with
+   hysteresis (:class:`~mtrmap.navigation.replanner.Replanner`);
+5. **drive**: pure pursuit along the plan for one cycle of simulated time
+   (:class:`~mtrmap.sim.drive.Vehicle`).
+
+Lockstep, honest about time: the simulation waits while a cycle computes. The compute of
+each part is timed, and ``keeps_up`` says whether the cycle's compute (its 95th percentile)
+fits the cycle's simulated time on this machine.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mtrmap.config import from_dict, require
+from mtrmap.errors import MtrmapError
+from mtrmap.grid import ElevationMap, MTrMap
+from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.mapping.rolling import RollingMTrMapper
+from mtrmap.models.checkpoint import read_meta
+from mtrmap.navigation.replanner import Replanner
+from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotropic
+from mtrmap.plan.hybrid_astar import PlannerConfig
+from mtrmap.plan.run import planning_radius
+from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec, SteeringSpec
+from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
+from mtrmap.sensing.lidar import SpinningLidar
+from mtrmap.sensing.raycast import TerrainRaycaster
+from mtrmap.sensing.scan import register, scan_points
+from mtrmap.sim.drive import DriveConfig, Vehicle
+
+REASONS = ("reached", "no path", "stall", "tilt", "time out", "left the map", "physics")
+PARTS = ("scan", "fuse", "map", "plan")
+
+
+@dataclass(frozen=True)
+class NavigateConfig:
+    """How the robot navigates.
+
+    Attributes:
+        cycle_hz: sense-map-plan cycles per second of simulated time. 2 Hz: at 0.5 m/s the
+            robot moves 0.25 m a cycle, less than the planner's 0.3 m step and a small part
+            of the 10 m the window sees ahead, and a cycle's compute fits it on a 2-core CPU
+            (``keeps_up``; docs/bench/navigate.json measures it).
+        speed_mps: cruise speed.
+        window_m: side of the robot-centred MTrMap window recomputed each cycle.
+        isotropic: None (the 8 directions), or the planner's isotropic variant "min", "max"
+            (of the 8 directions) or "geometric" (the slope / step / roughness baseline).
+        unknown_cost: extra cost per metre of an unknown cell (they are allowed).
+        min_probability: poses below this P(traversable) are forbidden.
+        replan_gain: a new plan replaces the current one only below (1 - gain) of its cost.
+        goal_tolerance_m: the robot's centre this close to the goal is success.
+        time_limit_s: None: 3 x the start-goal distance / speed + 30 s.
+        stall_time_s, stall_distance_m: moving less than this in that long is a stall.
+        give_up_cycles: this many cycles in a row without any plan is "no path".
+        seed: the lidar's noise and dropout.
+    """
+
+    cycle_hz: float = 2.0
+    speed_mps: float = 0.5
+    window_m: float = 20.0
+    isotropic: str | None = None
+    unknown_cost: float = 1.0
+    min_probability: float = CostConfig.min_probability
+    replan_gain: float = 0.15
+    goal_tolerance_m: float = 0.5
+    time_limit_s: float | None = None
+    stall_time_s: float = 8.0
+    stall_distance_m: float = 0.15
+    give_up_cycles: int = 3
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        require(
+            self,
+            cycle_hz="(0, 50]",
+            speed_mps="(0, 2]",
+            window_m="[2, 200]",
+            unknown_cost="[0, inf)",
+            min_probability="[0, 1]",
+            replan_gain="[0, 1)",
+            goal_tolerance_m="(0, inf)",
+            stall_time_s="(0, inf)",
+            stall_distance_m="[0, inf)",
+            give_up_cycles="[1, 1000]",
+        )
+        if self.isotropic is not None and self.isotropic not in ISOTROPIC:
+            raise MtrmapError(
+                f"isotropic must be one of {', '.join(ISOTROPIC)}, got {self.isotropic!r}"
+            )
+        if self.time_limit_s is not None:
+            require(self, time_limit_s="(0, inf)")
+
+    def time_limit_for(self, distance_m: float) -> float:
+        if self.time_limit_s is not None:
+            return self.time_limit_s
+        return 3.0 * distance_m / self.speed_mps + 30.0
+
+
+@dataclass
+class Cycle:
+    """What one cycle saw and decided (for frames and the record)."""
+
+    index: int
+    time_s: float
+    pose: tuple[float, float, float]
+    fused: ElevationMap
+    window: MTrMap
+    path: np.ndarray | None
+    replanned: bool
+    compute_s: dict[str, float]
+
+
+@dataclass
+class NavigationResult:
+    """The outcome of one navigation (map frame, SI units; degrees where named so).
+
+    The first nine fields are ``mtrmap drive``'s. ``reason`` is one of :data:`REASONS`;
+    ``detail`` says it in words. ``observed_fraction``: share of the terrain's cells the
+    robot measured. ``compute_ms``: {part: {median, p95}} per cycle, parts scan, fuse, map,
+    plan and their total. ``recomputed_fraction``: the median share of the window the rolling
+    mapper recomputed per cycle.
+    """
+
+    success: bool
+    reason: str
+    final_x: float
+    final_y: float
+    final_yaw_deg: float
+    time_s: float
+    distance_m: float
+    max_roll_deg: float
+    max_pitch_deg: float
+    detail: str
+    replans: int
+    cycles: int
+    observed_fraction: float
+    compute_ms: dict
+    keeps_up: bool
+    cycle_hz: float
+    recomputed_fraction: float
+    plans: list = field(repr=False, default_factory=list)
+    track: np.ndarray = field(repr=False, default=None)
+    observed: ElevationMap = field(repr=False, default=None)
+
+    def summary(self) -> dict:
+        """RESULT.json's scalar fields."""
+        skip = {"plans", "track", "observed"}
+        out = {}
+        for name in self.__dataclass_fields__:
+            if name in skip:
+                continue
+            value = getattr(self, name)
+            out[name] = round(value, 4) if isinstance(value, float) else value
+        return out
+
+
+@dataclass
+class _Log:
+    """What a run accumulates: per-cycle compute (s) and recomputed share, the plans adopted,
+    the (t, x, y) history for the stall check, cycles in a row without a plan."""
+
+    timings: list = field(default_factory=list)
+    recomputed: list = field(default_factory=list)
+    plans: list = field(default_factory=list)
+    history: list = field(default_factory=list)
+    without_plan: int = 0
+    last_reason: str = ""
+
+
+class Navigator:
+    """The driver of the loop: it owns the nodes and steps them (module docstring)."""
+
+    def __init__(
+        self,
+        terrain: ElevationMap,
+        model: Path,
+        lidar: SpinningLidar,
+        cfg: NavigateConfig = NavigateConfig(),
+        fusion: FusionConfig | None = None,
+    ):
+        meta = read_meta(model)
+        self.robot = from_dict(RobotSpec, meta.get("robot", {}), where=f"{model} robot")
+        self.steering: SteeringSpec = HUNTER_SE_STEERING
+        self.terrain, self.lidar, self.cfg = terrain, lidar, cfg
+        self.fusion = ElevationFusion(
+            terrain, fusion or FusionConfig(range_noise_std_m=lidar.range_noise_std_m)
+        )
+        self.caster = TerrainRaycaster(terrain)
+        self.rolling = RollingMTrMapper(MTrMapper.from_checkpoint(model))
+        self.trav = np.full((8, *terrain.shape), np.nan, np.float32)
+        self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
+        self.replanner = Replanner(PlannerConfig(planning_radius(self.robot)), cfg.replan_gain)
+        self.geometric = (
+            _geometric_thresholds(meta, model) if cfg.isotropic == "geometric" else None
+        )
+        self.rng = np.random.default_rng(cfg.seed)
+        drive = DriveConfig(speed_mps=cfg.speed_mps)
+        self.vehicle = Vehicle(terrain, drive, self.robot, self.steering)
+        self._mount_height = 0.0
+
+    # -- the nodes --
+
+    def sense(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) map-frame lidar returns and the sensor's (3,) origin."""
+        position, body = self.vehicle.body_frame()
+        lidar = self.lidar
+        mount = np.array([lidar.mount_x_m, lidar.mount_y_m, lidar.mount_z_m - self._mount_height])
+        origin, rotation = position + body @ mount, body @ lidar.mount_rotation()
+        ranges = scan_points(self.caster, lidar, origin, rotation, self.rng)
+        pose = np.array(self.vehicle.pose())
+        return register(ranges, lidar, self.caster, (origin, rotation), pose, pose), origin
+
+    def map(self, x: float, y: float) -> tuple[ElevationMap, MTrMap]:
+        """The fused window around (x, y) and its MTrMap, which is pasted into the robot's
+        MTrMap of everything it has seen."""
+        window = self.fusion.window(x, y, self.cfg.window_m)
+        mtr = self.rolling.update(window).mtrmap
+        r0, c0 = (int(round(v)) for v in self.terrain.world_to_cell(*_corner_centre(window)))
+        rows, cols = window.shape
+        self.trav[:, r0 : r0 + rows, c0 : c0 + cols] = mtr.trav
+        return window, mtr
+
+    def costmap(self) -> DirectionalCostmap:
+        front = self.robot.length_m / 2
+        if self.geometric is not None:
+            from mtrmap.plan.costmap import geometric_costmap
+
+            thresholds, window = self.geometric
+            return geometric_costmap(self.fusion.elevation(), thresholds, window, front, self.cost)
+        whole = MTrMap(
+            resolution=self.terrain.resolution, origin=self.terrain.origin, trav=self.trav
+        )
+        if self.cfg.isotropic in ("min", "max"):
+            return isotropic(whole, self.cfg.isotropic, front, self.cost)
+        return DirectionalCostmap.from_mtrmap(whole, front, self.cost)
+
+    # -- the driver --
+
+    def run(
+        self,
+        start: tuple[float, float, float],
+        goal: tuple[float, float, float | None],
+        on_cycle: Callable[[Cycle], None] | None = None,
+    ) -> NavigationResult:
+        """Navigate from ``start`` (x, y, yaw rad) to ``goal`` (x, y, yaw rad or None).
+
+        Raises:
+            MtrmapError: a start or goal off the map, on unknown terrain, or the goal under
+                the robot at the start; everything after the start is a result, never an
+                exception.
+        """
+        check_task(self.terrain, self.robot, start, goal, self.cfg.goal_tolerance_m)
+        failure = self._start(start)
+        limit = self.cfg.time_limit_for(math.hypot(goal[0] - start[0], goal[1] - start[1]))
+        log = _Log()
+        reason, detail = (_reason_of(failure), failure) if failure else ("", "")
+        while not reason:
+            reason, detail = self._verdict(goal, limit, log)
+            if reason:
+                break
+            cycle = self._cycle(len(log.timings), goal, log)
+            if on_cycle is not None:
+                on_cycle(cycle)
+            reason, detail = self._drive(cycle, log)
+        return self._result(reason, detail, log)
+
+    def _start(self, start) -> str:
+        """Place and settle the robot; measure its sensor mount's height above the ground."""
+        failure = self.vehicle.start(start)
+        x, y, _ = self.vehicle.pose()
+        position, _ = self.vehicle.body_frame()
+        ground = float(self.terrain.sample_bilinear(np.array([x]), np.array([y]))[0])
+        self._mount_height = float(position[2] - ground)
+        return failure
+
+    def _verdict(self, goal, limit: float, log: _Log) -> tuple[str, str]:
+        """("", "") to go on, or the reason and detail to stop before this cycle."""
+        x, y, _ = self.vehicle.pose()
+        t = self.vehicle.time_s
+        if math.hypot(goal[0] - x, goal[1] - y) <= self.cfg.goal_tolerance_m:
+            return "reached", "reached the goal"
+        if t >= limit:
+            return "time out", f"time limit {limit:.0f} s passed"
+        stall = _stalled(log.history, t, (x, y), self.cfg)
+        return ("stall", stall) if stall else ("", "")
+
+    def _cycle(self, index: int, goal, log: _Log) -> Cycle:
+        """Sense, fuse, map and plan from the robot's pose now, timing each."""
+        x, y, yaw = self.vehicle.pose()
+        t0 = time.perf_counter()
+        points, origin = self.sense()
+        t1 = time.perf_counter()
+        self.fusion.add(points, origin)
+        t2 = time.perf_counter()
+        fused, window = self.map(x, y)
+        t3 = time.perf_counter()
+        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal)
+        t4 = time.perf_counter()
+        compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
+        log.timings.append(compute)
+        log.recomputed.append(self.rolling.stats.recomputed_fraction)
+        if decision.replanned:
+            log.plans.append(decision.path)
+        log.last_reason = decision.reason
+        cycle = Cycle(
+            index,
+            self.vehicle.time_s,
+            (x, y, yaw),
+            fused,
+            window,
+            decision.path,
+            decision.replanned,
+            compute,
+        )
+        return cycle
+
+    def _drive(self, cycle: Cycle, log: _Log) -> tuple[str, str]:
+        """Follow the cycle's plan (or brake without one) for one period; the reason and
+        detail to stop, or ("", "")."""
+        period = 1.0 / self.cfg.cycle_hz
+        if cycle.path is None:
+            log.without_plan += 1
+            if log.without_plan >= self.cfg.give_up_cycles:
+                return "no path", f"no path to the goal: {log.last_reason}"
+            failure = self.vehicle.hold(period)
+        else:
+            log.without_plan = 0
+            failure = self.vehicle.follow(cycle.path, period)
+        return (_reason_of(failure), failure) if failure else ("", "")
+
+    def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
+        x, y, yaw = self.vehicle.pose()
+        timings, recomputed = log.timings, log.recomputed
+        parts = {p: [t[p] for t in timings] for p in PARTS}
+        parts["total"] = [sum(t.values()) for t in timings]
+        compute_ms = {
+            p: {
+                "median": round(1000 * float(np.median(v)), 1) if v else math.nan,
+                "p95": round(1000 * float(np.percentile(v, 95)), 1) if v else math.nan,
+            }
+            for p, v in parts.items()
+        }
+        p95 = compute_ms["total"]["p95"]
+        keeps_up = bool(timings) and p95 <= 1000.0 / self.cfg.cycle_hz
+        stats = self.vehicle.stats()
+        return NavigationResult(
+            success=reason == "reached",
+            reason=reason,
+            final_x=x,
+            final_y=y,
+            final_yaw_deg=math.degrees(yaw),
+            time_s=self.vehicle.time_s,
+            distance_m=stats["distance_m"],
+            max_roll_deg=stats["max_roll_deg"],
+            max_pitch_deg=stats["max_pitch_deg"],
+            detail=detail,
+            replans=self.replanner.replans,
+            cycles=len(timings),
+            observed_fraction=float(self.fusion.known.mean()),
+            compute_ms=compute_ms,
+            keeps_up=keeps_up,
+            cycle_hz=self.cfg.cycle_hz,
+            recomputed_fraction=float(np.median(recomputed)) if recomputed else math.nan,
+            plans=log.plans,
+            track=self.vehicle.track(),
+            observed=self.fusion.elevation(),
+        )
+
+
+def navigate(
+    terrain: ElevationMap,
+    start: tuple[float, float, float],
+    goal: tuple[float, float, float | None],
+    model: Path,
+    lidar: SpinningLidar,
+    cfg: NavigateConfig = NavigateConfig(),
+    on_cycle: Callable[[Cycle], None] | None = None,
+) -> NavigationResult:
+    """Navigate ``terrain`` from ``start`` to ``goal`` with the student at ``model`` and
+    ``lidar`` (module docstring)."""
+    return Navigator(terrain, Path(model), lidar, cfg).run(start, goal, on_cycle)
+
+
+def check_task(terrain: ElevationMap, robot: RobotSpec, start, goal, tolerance_m: float) -> None:
+    """Refuse a start or goal off the map (with half the robot's diagonal to spare), on
+    unknown terrain, or a goal the robot already stands on."""
+    reach = math.hypot(robot.length_m, robot.width_m) / 2
+    x0, x1, y0, y1 = terrain.extent
+    for name, (x, y, *_) in (("start", start), ("goal", goal)):
+        if not all(math.isfinite(v) for v in (x, y)):
+            raise MtrmapError(f"the {name} must be finite numbers, got ({x}, {y})")
+        if not (x0 + reach <= x <= x1 - reach and y0 + reach <= y <= y1 - reach):
+            raise MtrmapError(
+                f"the {name} ({x:g}, {y:g}) is off the map or within {reach:.2f} m of its edge "
+                f"(the map spans x {x0:.2f}..{x1:.2f}, y {y0:.2f}..{y1:.2f} m)"
+            )
+        z = float(terrain.sample_bilinear(np.array([x]), np.array([y]))[0])
+        if not math.isfinite(z):
+            raise MtrmapError(f"the {name} ({x:g}, {y:g}) is on unknown terrain (NaN heights)")
+    if math.hypot(goal[0] - start[0], goal[1] - start[1]) <= max(tolerance_m, reach):
+        raise MtrmapError(
+            f"the goal ({goal[0]:g}, {goal[1]:g}) is under the robot at the start: give a goal "
+            f"farther than {max(tolerance_m, reach):.2f} m"
+        )
+
+
+def _reason_of(failure: str) -> str:
+    """The :data:`REASONS` word of a vehicle's failure text."""
+    if failure.startswith("tipped over"):
+        return "tilt"
+    if failure.startswith("left the map"):
+        return "left the map"
+    return "physics"
+
+
+def _stalled(history, t: float, xy, cfg: NavigateConfig) -> str:
+    """Why the robot counts as stalled, or "": it moved less than ``stall_distance_m`` in the
+    last ``stall_time_s``. ``history`` (t, x, y) is appended to and trimmed here."""
+    history.append((t, *xy))
+    while len(history) > 1 and history[1][0] <= t - cfg.stall_time_s:
+        history.pop(0)
+    t0, x0, y0 = history[0]
+    if t - t0 >= cfg.stall_time_s and math.hypot(xy[0] - x0, xy[1] - y0) < cfg.stall_distance_m:
+        moved = f"under {100 * cfg.stall_distance_m:.0f} cm in {cfg.stall_time_s:g} s"
+        return f"stalled at ({xy[0]:.2f}, {xy[1]:.2f}): {moved}"
+    return ""
+
+
+def _corner_centre(emap: ElevationMap) -> tuple[float, float]:
+    """The map-frame centre of ``emap``'s cell (0, 0)."""
+    return emap.origin[0] + emap.resolution / 2, emap.origin[1] + emap.resolution / 2
+
+
+def _geometric_thresholds(meta: dict, model: Path):
+    from mtrmap.mapping.geometric import GeometricThresholds
+
+    entry = meta.get("geometric_baseline")
+    if entry is None:
+        raise MtrmapError(
+            f"{model} carries no geometric baseline thresholds (--isotropic geometric)"
+        )
+    return GeometricThresholds(**entry["thresholds"]), entry["patch_cells"] * meta["resolution"]
