@@ -1,0 +1,235 @@
+"""The closed loop measured: does the robot get there on its own, against isotropic planners?
+
+    python benchmarks/navigate.py [--tiles 3] [--pairs-per-tile 3] [--workers 2]
+        [--runs docs/bench/navigate_runs.jsonl] [--json docs/bench/navigate.json]
+        [--plot docs/navigate.png]
+
+Tasks:
+
+- the direction-matters scenes of :mod:`mtrmap.terrain.planning_scenes`, every task;
+- start / goal pairs 8-18 m apart on procedural tiles no training run used (seed 2027, four
+  blocks a side, every registered kind).
+
+A task is *feasible* when the directional planner on the complete clean MTrMap finds a path
+and ``mtrmap drive`` drives it to the goal (that drive is the upper bound's run: the map known
+beforehand, not closed loop). The others are *infeasible*: the right answer there is to give
+up (no path, or a time-out) without tipping over.
+
+Variants, each ``mtrmap navigate`` from an empty map: the 8 directions with a VLP-16 and with
+an OS1-32; the isotropic min and max of the directions and the geometric baseline (VLP-16).
+
+Every run is appended to ``--runs`` (JSON lines) as it finishes, and a rerun skips the runs
+already there, so an interrupted benchmark resumes. ``--json`` gets, per variant, success on
+feasible tasks, tip-overs, stalls and false give-ups with 95 % Wilson intervals, time and
+distance against the upper bound, compute per cycle, and the same on the scenes alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mtrmap.errors import MtrmapError
+from mtrmap.hardware import machine_summary
+from mtrmap.mapping.mtrmapper import MTrMapper
+from mtrmap.navigation.loop import NavigateConfig, Navigator
+from mtrmap.plan.costmap import CostConfig, DirectionalCostmap
+from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
+from mtrmap.plan.run import planning_radius
+from mtrmap.pretrained import pretrained_student
+from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+from mtrmap.sensing.lidar import lidar_preset
+from mtrmap.sim.drive import DriveConfig, drive_path
+from mtrmap.terrain.batch import write_tiles
+from mtrmap.terrain.planning_scenes import SCENES
+from mtrmap.terrain.tile import TileConfig, load_tile
+
+VARIANTS = {  # name: (isotropic variant, lidar)
+    "directional": (None, "vlp16"),
+    "directional os1-32": (None, "os1-32"),
+    "isotropic min": ("min", "vlp16"),
+    "isotropic max": ("max", "vlp16"),
+    "geometric": ("geometric", "vlp16"),
+}
+TILE_SEED = 2027
+TILE = TileConfig(blocks=4)  # every registered kind; 5.25 m blocks (training tiles: 3 a side)
+
+
+def tasks(tiles: int, pairs_per_tile: int, folder: Path) -> list[dict]:
+    """Every task: scene tasks, then random pairs on the tiles (written into ``folder``)."""
+    out = []
+    for scene, make in SCENES.items():
+        _, scene_tasks = make()
+        for t in scene_tasks:
+            start = (t.start[0], t.start[1], math.radians(t.start[2]))
+            out.append({"key": f"{scene}/{t.name}", "source": "scene", "scene": scene,
+                        "start": start, "goal": (*t.goal, None)})  # fmt: skip
+    paths = write_tiles(folder, TILE, tiles, seed=TILE_SEED, workers=1)
+    rng = np.random.default_rng(TILE_SEED)
+    for i, path in enumerate(paths):
+        emap = load_tile(path).elevation
+        for j, (start, goal) in enumerate(random_pairs(emap, pairs_per_tile, rng)):
+            out.append({"key": f"tile{i}/{j}", "source": "tile", "tile": str(path),
+                        "start": start, "goal": goal})  # fmt: skip
+    return out
+
+
+def random_pairs(emap, n: int, rng: np.random.Generator) -> list:
+    """``n`` (start, goal) pairs 8..18 m apart, 1.5 m or more inside the map; feasibility is
+    decided later, by planning and driving."""
+    x0, x1, y0, y1 = emap.extent
+    pairs = []
+    while len(pairs) < n:
+        s = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
+        g = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
+        if 8 <= math.hypot(*(g - s)) <= 18:
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            pairs.append(((float(s[0]), float(s[1]), yaw), (float(g[0]), float(g[1]), None)))
+    return pairs
+
+
+def terrain_of(task: dict):
+    if task["source"] == "scene":
+        return SCENES[task["scene"]]()[0]
+    return load_tile(Path(task["tile"])).elevation
+
+
+def upper_bound(task: dict) -> dict:
+    """The directional planner on the complete clean MTrMap, driven: feasibility, and the
+    time and distance the closed loop is compared with."""
+    emap = terrain_of(task)
+    robot = RobotSpec()
+    mtr = MTrMapper.from_pretrained(backend="torch", precision="fp32")(emap)
+    costmap = DirectionalCostmap.from_mtrmap(mtr, robot.length_m / 2, CostConfig())
+    try:
+        plan = plan_path(
+            costmap, task["start"], task["goal"], PlannerConfig(planning_radius(robot))
+        )
+    except (NoPathError, MtrmapError) as err:
+        return {"key": task["key"], "variant": "upper bound", "feasible": False, "why": str(err)}
+    drive = drive_path(emap, plan.poses, DriveConfig(), robot, HUNTER_SE_STEERING)
+    return {"key": task["key"], "variant": "upper bound", "feasible": drive.success,
+            "why": drive.reason, **drive.summary()}  # fmt: skip
+
+
+def closed_loop(task: dict, variant: str) -> dict:
+    isotropic, sensor = VARIANTS[variant]
+    emap = terrain_of(task)
+    cfg = NavigateConfig(isotropic=isotropic)
+    try:
+        nav = Navigator(emap, pretrained_student(), lidar_preset(sensor), cfg)
+        result = nav.run(task["start"], task["goal"])
+    except MtrmapError as err:  # a start the robot cannot stand on (tile pairs are unchecked)
+        return {"key": task["key"], "variant": variant, "refused": str(err)}
+    return {"key": task["key"], "variant": variant, **result.summary()}
+
+
+def run_one(job: tuple[dict, str]) -> dict:
+    task, variant = job
+    row = upper_bound(task) if variant == "upper bound" else closed_loop(task, variant)
+    return {**row, "source": task["source"]}
+
+
+def done_keys(runs: Path) -> set[tuple[str, str]]:
+    if not runs.is_file():
+        return set()
+    return {(r["key"], r["variant"]) for r in map(json.loads, runs.read_text().splitlines())}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
+    """The 95 % Wilson interval of k successes in n trials, as fractions."""
+    if n == 0:
+        return [math.nan, math.nan]
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [round(centre - half, 4), round(centre + half, 4)]
+
+
+def share(rows: list[dict], test) -> dict:
+    k = sum(1 for r in rows if test(r))
+    return {"k": k, "n": len(rows), "rate": round(k / len(rows), 4) if rows else math.nan,
+            "wilson95": wilson(k, len(rows))}  # fmt: skip
+
+
+def summarise(rows: list[dict]) -> dict:
+    bound = {r["key"]: r for r in rows if r["variant"] == "upper bound"}
+    feasible = {k for k, r in bound.items() if r["feasible"]}
+    out = {"tasks": len(bound), "feasible": len(feasible), "variants": {}}
+    for variant in VARIANTS:
+        mine = [r for r in rows if r["variant"] == variant and r["key"] in bound]
+        out["variants"][variant] = summarise_variant(mine, feasible, bound)
+        scenes = [r for r in mine if r["source"] == "scene"]
+        out["variants"][variant]["scenes"] = share(
+            [r for r in scenes if r["key"] in feasible], lambda r: r.get("success", False)
+        )
+    return out
+
+
+def summarise_variant(rows: list[dict], feasible: set, bound: dict) -> dict:
+    on = [r for r in rows if r["key"] in feasible]
+    off = [r for r in rows if r["key"] not in feasible]
+    ratios = [
+        (r["time_s"] / bound[r["key"]]["time_s"], r["distance_m"] / bound[r["key"]]["distance_m"])
+        for r in on
+        if r.get("success")
+    ]
+    compute = [r["compute_ms"]["total"] for r in rows if "compute_ms" in r]
+    return {
+        "success": share(on, lambda r: r.get("success", False)),
+        "tip_overs": share(rows, lambda r: r.get("reason") == "tilt"),
+        "stalls": share(rows, lambda r: r.get("reason") == "stall"),
+        "false_give_ups": share(on, lambda r: r.get("reason") == "no path"),
+        "infeasible_given_up_safely": share(
+            off, lambda r: r.get("reason") in ("no path", "time out", "stall") or "refused" in r
+        ),
+        "time_vs_upper_bound_median": _median([t for t, _ in ratios]),
+        "distance_vs_upper_bound_median": _median([d for _, d in ratios]),
+        "compute_ms_median": _median([c["median"] for c in compute]),
+        "compute_ms_p95_max": max((c["p95"] for c in compute), default=math.nan),
+        "keeps_up": share([r for r in rows if "keeps_up" in r], lambda r: r["keeps_up"]),
+    }
+
+
+def _median(values: list[float]) -> float:
+    return round(float(np.median(values)), 3) if values else math.nan
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--tiles", type=int, default=3)
+    parser.add_argument("--pairs-per-tile", type=int, default=3)
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--runs", default="docs/bench/navigate_runs.jsonl")
+    parser.add_argument("--json", default="docs/bench/navigate.json")
+    parser.add_argument("--tile-dir", default="", help="keep the tiles here (default: a temp)")
+    args = parser.parse_args()
+    runs = Path(args.runs)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(args.tile_dir or tmp)
+        all_tasks = tasks(args.tiles, args.pairs_per_tile, folder)
+        done = done_keys(runs)
+        jobs = [(t, v) for t in all_tasks for v in ["upper bound", *args.variants]]
+        jobs = [j for j in jobs if (j[0]["key"], j[1]) not in done]
+        with ProcessPoolExecutor(args.workers) as pool, runs.open("a") as log:
+            for row in tqdm(pool.map(run_one, jobs), total=len(jobs), desc="runs", unit="run"):
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+    rows = [json.loads(line) for line in runs.read_text().splitlines()]
+    record = {"machine": machine_summary(), "tile_seed": TILE_SEED, **summarise(rows)}
+    Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
+    print(json.dumps(record, indent=1))
+
+
+if __name__ == "__main__":
+    main()
