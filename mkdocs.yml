@@ -45,7 +45,33 @@ nav:
       - Evaluating on your data: guide/evaluating.md
       - When things go wrong: guide/troubleshooting.md
   - Model card: model_card.md
-  - Experiments: experiments/index.md
+  - Experiments:
+      - experiments/index.md
+      - v0.3: experiments/v03.md
+      - v0.4: experiments/v04.md
+      - Simulation timestep: experiments/sim_fidelity.md
+      - Relabelled at 4 ms: experiments/relabel.md
+      - Label repeatability: experiments/label_noise.md
+      - Passes during the hold: experiments/settle_passes.md
+      - Climbing and downhill: experiments/downhill.md
+      - Clipping tall jumps: experiments/clip_jumps.md
+      - Tokenisation: experiments/tokenisation.md
+      - A deeper teacher: experiments/teacher_depth.md
+      - The height channel: experiments/height_channel.md
+      - Data or training: experiments/data_scaling.md
+      - Leave-kind-out: experiments/leave_kind_out.md
+      - Pattern-balanced distillation: experiments/distill_fit.md
+      - The cost frontier: experiments/student_frontier.md
+      - Exact symmetry: experiments/student_checks.md
+      - Student width and epoch: experiments/student_width.md
+      - A better teacher: experiments/teacher_x2_students.md
+      - Training without bf16: experiments/student_train_speed.md
+      - Where "go" starts: experiments/decision_threshold.md
+      - The unseen penalty: experiments/unseen_penalty.md
+      - Sensor maps: experiments/sensor_maps.md
+      - Held-out tiles: experiments/held_out_tiles.md
+      - Speed of earlier students: experiments/speed_history.md
+      - Planning: experiments/planning.md
   - Design: design.md
   - API reference: api.md
   - Changelog: changelog.md
