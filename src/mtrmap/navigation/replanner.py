@@ -40,10 +40,10 @@ class Decision:
 class Replanner:
     """Holds the plan being followed and decides when a new one replaces it."""
 
-    def __init__(self, cfg: PlannerConfig, gain: float = 0.15):
+    def __init__(self, cfg: PlannerConfig, gain: float = 0.15, stand_radius_m: float = 0.55):
         if not 0 <= gain < 1:
             raise MtrmapError(f"the replanning gain must be in [0, 1), got {gain}")
-        self.cfg, self.gain = cfg, gain
+        self.cfg, self.gain, self.stand_radius_m = cfg, gain, stand_radius_m
         self.path: np.ndarray | None = None
         self.replans = 0
 
@@ -53,7 +53,11 @@ class Replanner:
         pose: tuple[float, float, float],
         goal: tuple[float, float, float | None],
     ) -> Decision:
-        """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan."""
+        """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan.
+
+        The cells within ``stand_radius_m`` of the robot count as unknown (at their cost):
+        the robot stands there, and a start that the map forbids would leave it no plan."""
+        costmap = costmap.without_disc(pose[0], pose[1], self.stand_radius_m)
         remaining = self._remaining(pose)
         current = math.inf if remaining is None else costmap.path_cost(remaining)
         try:

@@ -14,6 +14,7 @@ largest step and the roughness over a robot-sized window, as a scalar costmap wo
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,6 +127,20 @@ class DirectionalCostmap:
         if cfg.unknown_cost is not None:
             cost = np.where(np.isnan(p), 1 + cfg.unknown_cost, cost)
         return cost
+
+    def without_disc(self, x: float, y: float, radius_m: float) -> DirectionalCostmap:
+        """A copy in which the cells within ``radius_m`` of (x, y) are unknown. A robot that
+        replans from where it stands uses it: the map cannot judge the ground under the
+        robot (its lidar's blind zone, its own footprint), and the robot is on it anyway."""
+        out = copy.copy(self)
+        rows, cols = np.ogrid[: self.shape[0], : self.shape[1]]
+        cx = self.origin[0] + (cols + 0.5) * self.resolution
+        cy = self.origin[1] + (rows + 0.5) * self.resolution
+        disc = (cx - x) ** 2 + (cy - y) ** 2 <= radius_m**2
+        out.trav = self.trav.copy()
+        out.trav[:, disc] = np.nan
+        out.known = self.known & ~disc
+        return out
 
     def path_cost(self, poses: np.ndarray) -> float:
         """Cost of driving the (N, 3) poses (x, y, yaw) in order: each segment's length times

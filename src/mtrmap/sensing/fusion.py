@@ -36,14 +36,16 @@ class FusionConfig:
         range_noise_std_m: a return's range noise (the lidar's, m).
         angle_noise_std_rad: the beam's angular spread (rad).
         gate_sigma: Mahalanobis gate of the Kalman update (standard deviations).
-        outlier_variance_m2: variance added to a cell per rejected lower return.
+        outlier_variance_m2: variance added to a cell per scan whose returns there are below
+            the gate: (5 cm)^2, so a top that was wrong by dh (a mixed pixel, a removed
+            object) is forgotten after about (dh / gate_sigma)^2 / 0.0025 scans, 10 for 40 cm.
         min_variance_m2: floor of a cell's variance (keeps it open to new surfaces).
     """
 
     range_noise_std_m: float = 0.03
     angle_noise_std_rad: float = 0.003
     gate_sigma: float = 2.5
-    outlier_variance_m2: float = 0.0004
+    outlier_variance_m2: float = 0.0025
     min_variance_m2: float = 1e-5
 
     def __post_init__(self) -> None:
