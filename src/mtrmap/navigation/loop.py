@@ -51,6 +51,12 @@ from mtrmap.sim.drive import DriveConfig, Vehicle
 
 REASONS = ("reached", "no path", "stall", "tilt", "time out", "left the map", "physics")
 PARTS = ("scan", "fuse", "map", "plan")
+# Following a plan for a cycle and moving less than this means the robot is stuck against
+# something: the next cycle plans afresh (1 cm: a 0.5 s cycle at 0.2 m/s moves 10 cm).
+STUCK_M = 0.01
+# Cycles without a plan because the search spent its budget, per give_up_cycles, before the
+# robot gives up although nothing was proved (4: 6 s at 2 Hz).
+BUDGET_CYCLES = 4
 
 
 @dataclass(frozen=True)
@@ -72,7 +78,12 @@ class NavigateConfig:
         goal_tolerance_m: the robot's centre this close to the goal is success.
         time_limit_s: None: 3 x the start-goal distance / speed + 30 s.
         stall_time_s, stall_distance_m: moving less than this in that long is a stall.
-        give_up_cycles: this many cycles in a row without any plan is "no path".
+        give_up_cycles: this many cycles in a row in which the planner proves the goal out
+            of reach (on what is known, unknown cells at their cost) is "no path".
+        plan_expansions: the search's budget per cycle; a cycle that spends it without a
+            plan keeps the current one (or brakes) and tries again next cycle.
+        reverse: plans may back up (penalised, at the reverse speed): a dead end the robot
+            could not see from afar is left backward.
         seed: the lidar's noise and dropout.
     """
 
@@ -88,6 +99,8 @@ class NavigateConfig:
     stall_time_s: float = 8.0
     stall_distance_m: float = 0.15
     give_up_cycles: int = 3
+    plan_expansions: int = 6000
+    reverse: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -103,6 +116,7 @@ class NavigateConfig:
             stall_time_s="(0, inf)",
             stall_distance_m="[0, inf)",
             give_up_cycles="[1, 1000]",
+            plan_expansions="[100, 10000000]",
         )
         if self.isotropic is not None and self.isotropic not in ISOTROPIC:
             raise MtrmapError(
@@ -127,6 +141,7 @@ class Cycle:
     fused: ElevationMap
     window: MTrMap
     path: np.ndarray | None
+    directions: np.ndarray | None
     replanned: bool
     compute_s: dict[str, float]
 
@@ -185,7 +200,9 @@ class _Log:
     plans: list = field(default_factory=list)
     history: list = field(default_factory=list)
     without_plan: int = 0
+    over_budget: int = 0
     last_reason: str = ""
+    moved_m: float | None = None  # how far the robot moved following last cycle's plan
 
 
 class Navigator:
@@ -210,7 +227,10 @@ class Navigator:
         self.rolling = RollingMTrMapper(MTrMapper.from_checkpoint(model))
         self.trav = np.full((8, *terrain.shape), np.nan, np.float32)
         self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
-        self.replanner = Replanner(PlannerConfig(planning_radius(self.robot)), cfg.replan_gain)
+        planner = PlannerConfig(
+            planning_radius(self.robot), reverse=cfg.reverse, max_expansions=cfg.plan_expansions
+        )
+        self.replanner = Replanner(planner, cfg.replan_gain)
         self.geometric = (
             _geometric_thresholds(meta, model) if cfg.isotropic == "geometric" else None
         )
@@ -315,7 +335,8 @@ class Navigator:
         t2 = time.perf_counter()
         fused, window = self.map(x, y)
         t3 = time.perf_counter()
-        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal)
+        stuck = log.moved_m is not None and log.moved_m < STUCK_M
+        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck)
         t4 = time.perf_counter()
         compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
         log.timings.append(compute)
@@ -324,29 +345,34 @@ class Navigator:
             log.plans.append(decision.path)
         log.last_reason = decision.reason
         cycle = Cycle(
-            index,
-            self.vehicle.time_s,
-            (x, y, yaw),
-            fused,
-            window,
-            decision.path,
-            decision.replanned,
-            compute,
-        )
+            index, self.vehicle.time_s, (x, y, yaw), fused, window, decision.path,
+            decision.directions, decision.replanned, compute,
+        )  # fmt: skip
         return cycle
 
     def _drive(self, cycle: Cycle, log: _Log) -> tuple[str, str]:
         """Follow the cycle's plan (or brake without one) for one period; the reason and
         detail to stop, or ("", "")."""
         period = 1.0 / self.cfg.cycle_hz
+        log.moved_m = None
         if cycle.path is None:
-            log.without_plan += 1
+            budget = log.last_reason == "search budget"
+            log.without_plan = 0 if budget else log.without_plan + 1
+            log.over_budget = log.over_budget + 1 if budget else 0
             if log.without_plan >= self.cfg.give_up_cycles:
                 return "no path", f"no path to the goal: {log.last_reason}"
+            if log.over_budget >= BUDGET_CYCLES * self.cfg.give_up_cycles:
+                return "no path", (
+                    f"no plan within the search budget in {log.over_budget} cycles in a row "
+                    "(not a proof: the goal may be reachable by a way the budget did not reach)"
+                )
             failure = self.vehicle.hold(period)
         else:
-            log.without_plan = 0
-            failure = self.vehicle.follow(cycle.path, period)
+            log.without_plan = log.over_budget = 0
+            before = self.vehicle.pose()
+            failure = self.vehicle.follow(cycle.path, period, cycle.directions)
+            after = self.vehicle.pose()
+            log.moved_m = math.hypot(after[0] - before[0], after[1] - before[1])
         return (_reason_of(failure), failure) if failure else ("", "")
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:

@@ -18,6 +18,8 @@ from mtrmap.errors import MtrmapError
 from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 
+LOOKAHEAD_POSES = 60  # 3 m of a plan sampled every 0.05 m
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -25,9 +27,12 @@ class Decision:
 
     Attributes:
         path: (N, 3) the poses to follow from now on, or None (no plan).
+        directions: (N,) int8 +1 forward, -1 backward into each pose (None with no plan).
         replanned: the path is a new plan.
-        reason: "" or why there is no plan ("no path": the planner exhausted the map;
-            or the planner's word on an invalid start).
+        reason: "" or why there is no plan: "no path" (the planner proved the goal out of
+            reach on what is known, unknown cells counted at their cost), "search budget" (it
+            stopped at its expansion limit: no proof, try again next cycle), or the planner's
+            word on a forbidden goal.
         planned_cost: the new plan's cost (nan if the planner found none).
     """
 
@@ -35,6 +40,7 @@ class Decision:
     replanned: bool
     reason: str
     planned_cost: float
+    directions: np.ndarray | None = None
 
 
 class Replanner:
@@ -45,6 +51,7 @@ class Replanner:
             raise MtrmapError(f"the replanning gain must be in [0, 1), got {gain}")
         self.cfg, self.gain, self.stand_radius_m = cfg, gain, stand_radius_m
         self.path: np.ndarray | None = None
+        self.directions: np.ndarray | None = None
         self.replans = 0
 
     def update(
@@ -52,38 +59,46 @@ class Replanner:
         costmap: DirectionalCostmap,
         pose: tuple[float, float, float],
         goal: tuple[float, float, float | None],
+        stuck: bool = False,
     ) -> Decision:
-        """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan.
+        """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan;
+        ``stuck``: the robot did not move along the current plan last cycle (pressed against
+        something the map let it near), so the current plan is dropped.
 
         The cells within ``stand_radius_m`` of the robot count as unknown (at their cost):
         the robot stands there, and a start that the map forbids would leave it no plan."""
         costmap = costmap.without_disc(pose[0], pose[1], self.stand_radius_m)
-        remaining = self._remaining(pose)
-        current = math.inf if remaining is None else costmap.path_cost(remaining)
+        remaining = None if stuck else self._remaining(pose)
+        current = math.inf if remaining is None else costmap.path_cost(*remaining)
         try:
             plan = plan_path(costmap, pose, goal, self.cfg)
-        except NoPathError:
-            plan, why = None, "no path"
-        except MtrmapError as err:  # the robot stands where the map now forbids it
+        except NoPathError as err:  # a proof, or only this cycle's search budget spent
+            plan, why = None, "search budget" if err.exhausted else "no path"
+        except MtrmapError as err:  # the goal is forbidden on what the robot knows
             plan, why = None, str(err)
         if plan is None:
             if math.isfinite(current):
-                self.path = remaining
-                return Decision(remaining, False, "", math.nan)
-            self.path = None
+                return self._keep(remaining, math.nan)
+            self.path = self.directions = None
             return Decision(None, False, why, math.nan)
         if plan.cost < (1 - self.gain) * current:
-            self.path = plan.poses
+            self.path, self.directions = plan.poses, plan.directions
             self.replans += 1
-            return Decision(plan.poses, True, "", plan.cost)
-        self.path = remaining
-        return Decision(remaining, False, "", plan.cost)
+            return Decision(plan.poses, True, "", plan.cost, plan.directions)
+        return self._keep(remaining, plan.cost)
 
-    def _remaining(self, pose) -> np.ndarray | None:
-        """The current plan from the pose nearest the robot on, or None."""
+    def _keep(self, remaining, planned_cost: float) -> Decision:
+        self.path, self.directions = remaining
+        return Decision(remaining[0], False, "", planned_cost, remaining[1])
+
+    def _remaining(self, pose):
+        """(poses, directions) of the current plan from the pose nearest the robot on, or
+        None. The nearest is sought among the next 3 m of the plan only, so a plan that
+        reverses and comes back past the same spot is not cut short."""
         if self.path is None or len(self.path) < 2:
             return None
-        d = np.hypot(self.path[:, 0] - pose[0], self.path[:, 1] - pose[1])
-        i = int(np.argmin(d))
-        rest = self.path[i:]
-        return rest if len(rest) >= 2 else None
+        window = self.path[:LOOKAHEAD_POSES]
+        i = int(np.argmin(np.hypot(window[:, 0] - pose[0], window[:, 1] - pose[1])))
+        if len(self.path) - i < 2:
+            return None
+        return self.path[i:], self.directions[i:]

@@ -106,8 +106,10 @@ class DirectionalCostmap:
 
     def probability(self, x, y, yaw) -> np.ndarray:
         """P(traversable) of robot poses (centre x, y in metres, yaw in rad); NaN where the
-        front centre is off the map or on an unknown cell, or the centre is where the map has
-        no value at any heading (within 22 cells of the edge, or of unknown input)."""
+        front centre is on an unknown cell, or the centre is where the map has no value at any
+        heading (within 22 cells of the edge, or of unknown input); 0 where the centre or the
+        front centre is off the map: the robot cannot drive off it, even where unknown cells
+        are allowed."""
         x, y, yaw = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (x, y, yaw)))
         fx = x + self.front_offset_m * np.cos(yaw)
         fy = y + self.front_offset_m * np.sin(yaw)
@@ -117,8 +119,8 @@ class DirectionalCostmap:
         w = (k - np.floor(k)).astype(np.float32)
         p = (1 - w) * self.trav[k0, row, col] + w * self.trav[(k0 + 1) % NUM_DIRECTIONS, row, col]
         crow, ccol, centre_inside = self.cells(x, y)
-        on_map = inside & centre_inside & self.known[crow, ccol]
-        return np.where(on_map, p, np.nan)
+        on_map = inside & centre_inside
+        return np.where(on_map, np.where(self.known[crow, ccol], p, np.nan), 0.0)
 
     def cost_per_metre(self, p: np.ndarray) -> np.ndarray:
         """Cost of a metre driven at probability ``p``; inf where forbidden."""
@@ -142,14 +144,18 @@ class DirectionalCostmap:
         out.known = self.known & ~disc
         return out
 
-    def path_cost(self, poses: np.ndarray) -> float:
+    def path_cost(self, poses: np.ndarray, directions: np.ndarray | None = None) -> float:
         """Cost of driving the (N, 3) poses (x, y, yaw) in order: each segment's length times
-        the cost per metre at its end pose; inf if any pose is forbidden."""
+        the cost per metre at its end pose, read at the heading of travel (yaw + pi where
+        ``directions`` (N,) is -1: backward); inf if any pose is forbidden."""
         poses = np.asarray(poses, np.float64)
         if len(poses) < 2:
             return 0.0
         step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
-        p = self.probability(poses[1:, 0], poses[1:, 1], poses[1:, 2])
+        heading = poses[1:, 2]
+        if directions is not None:
+            heading = np.where(np.asarray(directions)[1:] < 0, heading + np.pi, heading)
+        p = self.probability(poses[1:, 0], poses[1:, 1], heading)
         return float((step * self.cost_per_metre(p)).sum())
 
     def heading_probabilities(self) -> np.ndarray:

@@ -6,6 +6,14 @@ sampled every map cell: every sample pose must be allowed by the costmap, and th
 its length times the mean cost per metre of its samples (1 + lambda (1 - P)). Near the goal a
 Dubins curve to the goal is tried and kept when it is allowed (the analytic expansion).
 
+With ``reverse`` the search also expands backward arcs, each metre ``reverse_cost`` times
+dearer and each change of direction ``switch_cost_m`` extra: a robot that meets a dead end
+backs out. A pose driven backward reads the MTrMap at the heading it *moves* in (its yaw + pi)
+and at its rear, which leads when reversing: the labels are forward drives, so this assumes
+the robot climbs, descends and crosses the same terrain as well backward as forward (a
+front-back symmetric body; the Hunter SE's rear-wheel drive and rear-heavy mass make it an
+approximation, which docs/guide/planning.md states).
+
 The heuristic uses that the map is fixed: a 2-D Dijkstra from the goal over an 8-connected
 grid of the costmap at twice its cell size, where moving one cell in direction k costs its
 length times the cost per metre of the best P of heading k in the cell it enters. It knows the
@@ -33,9 +41,16 @@ from mtrmap.plan.costmap import DirectionalCostmap
 
 
 class NoPathError(MtrmapError):
-    """The goal cannot be reached from the start on this map (exit 3 in ``mtrmap plan``)."""
+    """The goal cannot be reached from the start on this map (exit 3 in ``mtrmap plan``).
+
+    ``exhausted``: the search stopped at ``max_expansions``, so this is a budget, not a
+    proof; otherwise every allowed pose was expanded, or the goal is cut off outright."""
 
     exit_code = 3
+
+    def __init__(self, message: str, exhausted: bool = False):
+        super().__init__(message)
+        self.exhausted = exhausted
 
 
 @dataclass(frozen=True)
@@ -52,6 +67,9 @@ class PlannerConfig:
         heuristic_weight: w in f = g + w h (1: optimal for the discretisation; more: faster).
         max_expansions: give up (no path) after this many.
         sample_m: output path spacing.
+        reverse: also drive backward (off by default: ``mtrmap plan`` plans forward).
+        reverse_cost: a metre driven backward costs this times a metre forward.
+        switch_cost_m: extra cost of each change between forward and backward.
     """
 
     turning_radius_m: float = 1.75
@@ -64,6 +82,9 @@ class PlannerConfig:
     heuristic_weight: float = 1.3
     max_expansions: int = 50_000
     sample_m: float = 0.05
+    reverse: bool = False
+    reverse_cost: float = 2.0
+    switch_cost_m: float = 3.0
 
     def __post_init__(self) -> None:
         require(
@@ -78,18 +99,26 @@ class PlannerConfig:
             heuristic_weight="[1, inf)",
             max_expansions="[1, inf)",
             sample_m="(0, 0.1]",
+            reverse_cost="[1, inf)",
+            switch_cost_m="[0, inf)",
         )
 
 
 @dataclass(frozen=True)
 class Plan:
-    """A planned path: (N, 3) poses x, y (m), yaw (rad) every ~``sample_m``, and its stats."""
+    """A planned path: (N, 3) poses x, y (m), yaw (rad) every ~``sample_m``, and its stats;
+    ``directions`` (N,) int8: +1 where the robot drives forward into the pose, -1 backward."""
 
     poses: np.ndarray
     cost: float
     length_m: float
     expansions: int
     seconds: float
+    directions: np.ndarray | None = None
+
+    @property
+    def reverses(self) -> bool:
+        return self.directions is not None and bool((self.directions < 0).any())
 
 
 def plan_path(
@@ -110,10 +139,10 @@ def plan_path(
     search = _Search(costmap, cfg, start, goal)
     if not math.isfinite(search._h(start)):  # the goal is cut off even ignoring kinematics
         raise NoPathError("no path from the start to the goal on this map")
-    poses, cost, expansions = search.run()
-    poses = resample(poses, cfg.sample_m)
+    samples, cost, expansions = search.run()
+    poses, directions = resample_directed(samples, cfg.sample_m)
     length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
-    return Plan(poses, cost, length, expansions, time.perf_counter() - t0)
+    return Plan(poses, cost, length, expansions, time.perf_counter() - t0, directions)
 
 
 def check_endpoints(costmap: DirectionalCostmap, start, goal) -> None:
@@ -150,6 +179,24 @@ def resample(poses: np.ndarray, spacing: float) -> np.ndarray:
     return out
 
 
+def resample_directed(samples: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (N, 3), directions (N,) int8) every ``spacing`` metres or less along (M, 4)
+    samples x, y, yaw, direction; each run of one direction is resampled on its own and a cusp
+    pose ends one run and starts the next."""
+    d = samples[:, 3].astype(np.int8)
+    cuts = np.flatnonzero(d[1:] != d[:-1]) + 1
+    poses, dirs = [], []
+    start = 0
+    for stop in [*cuts, len(samples)]:
+        run = samples[max(start - 1, 0) : stop, :3]
+        if len(run) >= 2:
+            part = resample(run, spacing)
+            poses.append(part)
+            dirs.append(np.full(len(part), d[start], np.int8))
+        start = stop
+    return np.concatenate(poses), np.concatenate(dirs)
+
+
 class _Search:
     """One Hybrid A* search (the state of a call to :func:`plan_path`)."""
 
@@ -159,16 +206,18 @@ class _Search:
         n = max(int(math.ceil(cfg.step_m / (costmap.resolution * 0.9))), 2)
         self.s = np.linspace(0, cfg.step_m, n + 1)[1:]  # arc-length samples of a primitive
         self.heuristic = _heuristic_grid(costmap, goal, cfg)
+        self.gears = (1, -1) if cfg.reverse else (1,)
 
     def run(self) -> tuple[np.ndarray, float, int]:
+        """((M, 4) samples x, y, yaw, direction from the start to the goal, cost, expansions)."""
         cfg, start = self.cfg, self.start
-        open_heap = [(0.0, 0.0, 0, start)]
+        open_heap = [(0.0, 0.0, 0, start, 0)]  # f, g, node, pose, gear of the last move
         parents: dict[int, tuple[int, np.ndarray]] = {}
         closed: set[tuple[int, int, int]] = set()
         count, expansions = 1, 0
         while open_heap and expansions < cfg.max_expansions:
-            _, g, node, pose = heapq.heappop(open_heap)
-            key = self._bin(pose)
+            _, g, node, pose, gear = heapq.heappop(open_heap)
+            key = (*self._bin(pose), gear)
             if key in closed:
                 continue
             closed.add(key)
@@ -177,42 +226,55 @@ class _Search:
             if final is not None:
                 tail, tail_cost = final
                 return self._trace(parents, node, tail), g + tail_cost, expansions
-            for end, samples, cost in self._expand(pose):
-                if self._bin(end) in closed:
+            for end, samples, cost, move in self._expand(pose, gear):
+                if (*self._bin(end), move) in closed:
                     continue
                 h = self._h(end)
                 if not math.isfinite(h):
                     continue
                 parents[count] = (node, samples)
                 heapq.heappush(
-                    open_heap, (g + cost + cfg.heuristic_weight * h, g + cost, count, end)
+                    open_heap, (g + cost + cfg.heuristic_weight * h, g + cost, count, end, move)
                 )
                 count += 1
-        limit = "" if expansions < cfg.max_expansions else f" within {expansions} expansions"
-        raise NoPathError(f"no path from the start to the goal on this map{limit}")
+        exhausted = expansions >= cfg.max_expansions
+        limit = f" within {expansions} expansions" if exhausted else ""
+        raise NoPathError(f"no path from the start to the goal on this map{limit}", exhausted)
 
     def _bin(self, pose) -> tuple[int, int, int]:
         b = self.cfg.xy_bin_m
         k = int(np.floor(np.mod(pose[2], 2 * np.pi) / (2 * np.pi) * self.cfg.yaw_bins))
         return int(pose[0] // b), int(pose[1] // b), k % self.cfg.yaw_bins
 
-    def _expand(self, pose):
-        """(end pose, (n, 3) samples, cost) of each allowed primitive from ``pose``."""
+    def _expand(self, pose, gear: int):
+        """(end pose, (n, 4) samples, cost, gear) of each allowed primitive from ``pose``,
+        reached by a move in ``gear`` (0 at the start, +1 forward, -1 backward)."""
+        out = []
+        for move in self.gears:
+            out += self._arcs(pose, move, gear)
+        return out
+
+    def _arcs(self, pose, move: int, gear: int):
         x, y, yaw = pose
         kappa = self.curvatures[:, None]
-        s = self.s[None, :]
+        s = move * self.s[None, :]
         yaws = yaw + kappa * s
         straight = np.abs(kappa) < 1e-12
         safe = np.where(straight, 1.0, kappa)
         dx = np.where(straight, s * np.cos(yaw), (np.sin(yaws) - np.sin(yaw)) / safe)
         dy = np.where(straight, s * np.sin(yaw), (np.cos(yaw) - np.cos(yaws)) / safe)
         xs, ys = x + dx, y + dy
-        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, yaws))
+        moving = yaws if move > 0 else yaws + np.pi  # the heading the robot travels in
+        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving))
+        cfg = self.cfg
+        scale = 1.0 if move > 0 else cfg.reverse_cost
+        switch = cfg.switch_cost_m if gear and gear != move else 0.0
         out = []
         for i in range(len(self.curvatures)):
             if np.isfinite(per_metre[i]).all():
-                samples = np.stack([xs[i], ys[i], yaws[i]], axis=1)
-                out.append((tuple(samples[-1]), samples, self.cfg.step_m * per_metre[i].mean()))
+                samples = np.stack([xs[i], ys[i], yaws[i], np.full(len(xs[i]), move)], axis=1)
+                cost = cfg.step_m * scale * per_metre[i].mean() + switch
+                out.append((tuple(samples[-1, :3]), samples, cost, move))
         return out
 
     def _h(self, pose) -> float:
@@ -235,7 +297,7 @@ class _Search:
             cfg.goal_yaw_tolerance_deg
         )
         if distance <= cfg.goal_tolerance_m and yaw_ok:
-            return np.empty((0, 3)), 0.0
+            return np.empty((0, 4)), 0.0
         if distance > cfg.dubins_within_m:
             return None
         end_yaw = gyaw if gyaw is not None else math.atan2(gy - pose[1], gx - pose[0])
@@ -251,6 +313,7 @@ class _Search:
         )
         if not np.isfinite(per_metre).all():
             return None
+        tail = np.column_stack([tail, np.ones(len(tail))])  # the analytic tail drives forward
         return tail, length * float(per_metre.mean())
 
     def _trace(self, parents, node: int, tail: np.ndarray) -> np.ndarray:
@@ -258,8 +321,10 @@ class _Search:
         while node in parents:
             node, samples = parents[node]
             chunks.append(samples)
-        chunks.append(np.asarray([self.start], np.float64))
-        return np.concatenate(chunks[::-1], axis=0)
+        chunks = [c for c in chunks[::-1] if len(c)]
+        first = chunks[0][0, 3] if chunks else 1.0
+        start = np.asarray([[*self.start, first]], np.float64)  # its gear: the first move's
+        return np.concatenate([start, *chunks], axis=0)
 
 
 def _wrap(a: float) -> float:

@@ -65,6 +65,8 @@ class DriveConfig:
             the robot is at rest).
         control_hz, record_hz: follower update rate and track recording rate.
         drop_gap_m: the robot is placed this far above the ground.
+        reverse_speed_mps: the speed backward (a path's reversing parts; the labelling
+            protocol's 0.2 m/s, at which the labels were driven).
     """
 
     speed_mps: float = 0.5
@@ -83,6 +85,7 @@ class DriveConfig:
     control_hz: float = 50.0
     record_hz: float = 20.0
     drop_gap_m: float = 0.01
+    reverse_speed_mps: float = 0.2
 
     def __post_init__(self) -> None:
         require(
@@ -102,6 +105,7 @@ class DriveConfig:
             control_hz="(0, 1000]",
             record_hz="(0, 1000]",
             drop_gap_m="[0, inf)",
+            reverse_speed_mps="(0, 5]",
         )
         if self.time_limit_s is not None:
             require(self, time_limit_s="(0, inf)")
@@ -549,6 +553,18 @@ class _Drive:
         )
 
 
+def _segments(path: np.ndarray, gears: np.ndarray):
+    """(poses, gear) of each run of one direction along ``path``; a cusp pose ends one run
+    and starts the next, and runs under 5 cm are skipped."""
+    cuts = [*(np.flatnonzero(gears[1:] != gears[:-1]) + 1), len(path)]
+    start = 0
+    for stop in cuts:
+        run = path[max(start - 1, 0) : stop]
+        if len(run) >= 2 and np.hypot(*np.diff(run[:, :2], axis=0).T).sum() >= 0.05:
+            yield run, float(gears[start])
+        start = stop
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
@@ -598,12 +614,30 @@ class Vehicle:
         d.t = 0.0
         return reason
 
-    def follow(self, path: np.ndarray, duration_s: float) -> str:
+    def follow(
+        self, path: np.ndarray, duration_s: float, directions: np.ndarray | None = None
+    ) -> str:
         """Drive ``path`` ((N, 3) centre poses) for ``duration_s`` of simulated time, or
-        until abreast of its end; "" or why the robot cannot go on."""
+        until abreast of its end; "" or why the robot cannot go on. ``directions`` (N,): +1
+        forward, -1 backward into each pose (default: all forward); the parts of one
+        direction are driven in turn, backward at ``reverse_speed_mps``."""
+        path = _checked_path(path)
+        gears = np.ones(len(path)) if directions is None else np.asarray(directions, float)
+        t_end = self._drive.t + duration_s - 1e-9
+        for segment, gear in _segments(path, gears):
+            if self._drive.t >= t_end:
+                break
+            failure = self._follow_segment(segment, gear, t_end)
+            if failure:
+                return failure
+        return ""
+
+    def _follow_segment(self, segment: np.ndarray, gear: float, t_end: float) -> str:
+        """Pure pursuit along one direction's part until its end or ``t_end``. Backward, the
+        robot pursues with its heading turned round and steers the other way."""
         d = self._drive
-        track = PathTrack(_checked_path(path)[:, :2], extend_m=2 * d.cfg.lookahead_m)
-        t_end = d.t + duration_s - 1e-9
+        lookahead = d.cfg.lookahead_m if gear > 0 else d.cfg.lookahead_min_m
+        track = PathTrack(segment[:, :2], extend_m=2 * lookahead)
         while d.t < t_end:
             xy, yaw = d._centre()
             s, offset = track.project(xy)
@@ -617,9 +651,14 @@ class Vehicle:
             remaining = track.length_m - s
             if remaining <= 1e-6:
                 break
-            target = track.point_at(s + d.cfg.lookahead_m)
-            steer = pure_pursuit_steer(xy, yaw, target, self.robot.wheelbase_m)
-            d._step(d._speed(remaining), steer)
+            target = track.point_at(s + lookahead)
+            if gear > 0:
+                steer = pure_pursuit_steer(xy, yaw, target, self.robot.wheelbase_m)
+                d._step(d._speed(remaining), steer)
+            else:
+                steer = -pure_pursuit_steer(xy, yaw + math.pi, target, self.robot.wheelbase_m)
+                speed = min(d.cfg.reverse_speed_mps, d._speed(remaining))
+                d._step(-speed, steer)
         return ""
 
     def hold(self, duration_s: float) -> str:
