@@ -163,9 +163,11 @@ def test_the_robot_finds_its_way_round_a_wall_it_could_not_see_from_the_start(wa
     assert isinstance(result["keeps_up"], bool) and plot.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_a_goal_that_cannot_be_reached_ends_in_no_path_or_a_time_out_never_success(tmp_path):
     """The goal stands inside a closed 0.6 m wall: the robot must give up (or run out of
-    time) without tipping over, and must not hang."""
+    time) without tipping over, and must not hang. Slow (2-3 min on 2 cores): the far sides
+    of the walls stay unknown until the robot has driven round, so every cycle searches."""
     emap = flat(8.0)
     for x0, x1, y0, y1 in ((1.5, 3.8, 1.0, 1.3), (1.5, 3.8, -1.3, -1.0), (1.5, 1.8, -1.3, 1.3),
                            (3.5, 3.8, -1.3, 1.3)):  # fmt: skip

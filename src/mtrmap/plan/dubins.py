@@ -100,18 +100,18 @@ def sample(
 ) -> np.ndarray:
     """(N, 3) poses (x, y, yaw) every ~``step_m`` along a Dubins path, the goal included."""
     x, y, yaw = start
-    out = [(x, y, yaw)]
+    out = [np.array([[x, y, yaw]])]
     for turn, length in zip(WORDS[word], segments, strict=True):
         metres = length * radius
         n = max(int(math.ceil(metres / step_m)), 1)
-        ds = metres / n
-        for _ in range(n):
-            if turn == 0:
-                x, y = x + ds * math.cos(yaw), y + ds * math.sin(yaw)
-            else:
-                dyaw = turn * ds / radius
-                x += radius * turn * (math.sin(yaw + dyaw) - math.sin(yaw))
-                y += radius * turn * (math.cos(yaw) - math.cos(yaw + dyaw))
-                yaw += dyaw
-            out.append((x, y, yaw))
-    return np.asarray(out)
+        s = metres * np.arange(1, n + 1) / n
+        if turn == 0:
+            part = np.column_stack([x + s * math.cos(yaw), y + s * math.sin(yaw), np.full(n, yaw)])
+        else:
+            yaws = yaw + turn * s / radius
+            xs = x + radius * turn * (np.sin(yaws) - math.sin(yaw))
+            ys = y + radius * turn * (math.cos(yaw) - np.cos(yaws))
+            part = np.column_stack([xs, ys, yaws])
+        out.append(part)
+        x, y, yaw = part[-1]
+    return np.concatenate(out)
