@@ -42,6 +42,7 @@ nav:
       - Maps as robots see them: guide/sensor_maps.md
       - On the robot: guide/robot.md
       - Planning and driving: guide/planning.md
+      - Closed-loop navigation: guide/navigation.md
       - Evaluating on your data: guide/evaluating.md
       - When things go wrong: guide/troubleshooting.md
   - Model card: model_card.md
@@ -72,6 +73,7 @@ nav:
       - Held-out tiles: experiments/held_out_tiles.md
       - Speed of earlier students: experiments/speed_history.md
       - Planning: experiments/planning.md
+      - Closed-loop navigation: experiments/navigate.md
   - Design: design.md
   - API reference: api.md
   - Changelog: changelog.md

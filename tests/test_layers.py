@@ -25,6 +25,7 @@ RANKS = {
     "mapping": 4,
     "plan": 5,
     "evaluation": 6,
+    "navigation": 6,
     "workflows": 7,
     "cli": 8,
 }
