@@ -38,10 +38,10 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from behaviour import behaviour_scenes
 
 from mtrmap.config import from_dict
 from mtrmap.data import Dataset
+from mtrmap.evaluation.behaviour import behaviour_scenes
 from mtrmap.grid import HEADINGS_RAD
 from mtrmap.hardware import isa_features, machine_summary
 from mtrmap.labels import LabelThresholds

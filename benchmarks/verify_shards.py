@@ -1,24 +1,17 @@
-"""Re-simulate some shards of a finished dataset from scratch and compare their checksums.
+"""Re-simulate some shards of a finished dataset from scratch and compare their checksums:
+``mtrmap info DATASET --resimulate N`` (:mod:`mtrmap.sim.verify`), kept here for the
+benchmark record.
 
     python benchmarks/verify_shards.py DATASET [--shards 6]
-
-Proves on a real dataset (e.g. one that was killed and resumed) that every shard is exactly
-what an uninterrupted, independent run produces.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import shutil
-import tempfile
 from pathlib import Path
 
-import numpy as np
-
-from mtrmap.data.dataset import Dataset, sha256_file
-from mtrmap.sim.batch import prepare
-from mtrmap.sim.shard import run_shard
+from mtrmap.hardware import machine_summary
+from mtrmap.sim.verify import resimulate_shards
 
 
 def main() -> None:
@@ -26,28 +19,12 @@ def main() -> None:
     parser.add_argument("dataset")
     parser.add_argument("--shards", type=int, default=6)
     args = parser.parse_args()
-    ds = Dataset(args.dataset)
-    root = Path(args.dataset)
-    expected = {s["file"]: s["sha256"] for s in ds.manifest["shards"]}
-    with tempfile.TemporaryDirectory() as tmp:
-        fresh = Path(tmp) / "fresh"
-        fresh.mkdir()
-        shutil.copy(root / "plan.json", fresh / "plan.json")
-        from mtrmap.sim.batch import read_plan
-
-        cfg = read_plan(root)
-        jobs = prepare(fresh, root / "tiles", cfg)
-        pick = np.random.default_rng(1).choice(
-            len(jobs), min(args.shards, len(jobs)), replace=False
-        )
-        same = 0
-        for i in sorted(pick):
-            job = dataclasses.replace(jobs[i], root=fresh)
-            run_shard(job)
-            ok = sha256_file(job.path) == expected[job.file]
-            same += ok
-            print(f"{job.file}: {'identical' if ok else 'DIFFERENT'}")
-    print(f"{same} / {len(pick)} re-simulated shards identical to {args.dataset}")
+    checks = resimulate_shards(Path(args.dataset), args.shards)
+    for c in checks:
+        print(f"{c.file}: {'identical' if c.identical else 'DIFFERENT'} ({c.labels_differ} labels)")
+    same = sum(c.identical for c in checks)
+    print(f"{same} / {len(checks)} re-simulated shards identical to {args.dataset}")
+    print(f"machine: {machine_summary()}")
 
 
 if __name__ == "__main__":

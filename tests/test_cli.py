@@ -146,6 +146,7 @@ COMMAND_IO = {
     "plan": ("elevation", "--out"),
     "drive": ("elevation", "--out"),
     "navigate": ("terrain", "--out"),
+    "behaviour": ("--model", "--json"),
     "scan": ("terrain", "--out"),
     "terrain": ("--count", "--out"),
     "simulate": ("--terrains", "--out"),

@@ -212,3 +212,21 @@ def test_beyond_the_edge_of_a_drop_seen_from_above_nothing_is_confidently_traver
         assert len(set(got)) == 1, (x[col], got)  # the same all along the edge
         if got[0] == 0:
             assert not (trav[rows, col] >= 0.5).any(), (x[col], trav[rows, col])
+
+
+@pytest.mark.slow
+def test_the_behaviour_command_reproduces_the_committed_behaviour_table(tmp_path):
+    """``mtrmap behaviour`` on the shipped student gives the committed table's simulated labels
+    and the student's count (docs/bench/behaviour_v05.json, MuJoCo 4.1.0)."""
+    import json
+    from pathlib import Path
+
+    from mtrmap.cli import main
+
+    out = tmp_path / "behaviour.json"
+    assert main(["behaviour", "--json", str(out)]) == 0
+    got = json.loads(out.read_text())
+    bench = Path(__file__).resolve().parents[1] / "docs" / "bench" / "behaviour_v05.json"
+    want = json.loads(bench.read_text())
+    assert [r["sim"] for r in got["rows"]] == [r["sim"] for r in want["rows"]]
+    assert got["right"]["student"] == want["right"]["student"]

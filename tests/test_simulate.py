@@ -380,3 +380,23 @@ def test_label_noise_drives_the_moved_poses(tiles, tmp_path, monkeypatch):
         assert 0 < near <= 0.02 + 1e-9  # moved, within the shift, from some sample's cell
         turn = abs((h + np.pi / 8) % (np.pi / 4) - np.pi / 8)  # from the nearest bin heading
         assert 0 < turn <= np.radians(3) + 1e-9
+
+
+def test_info_resimulates_shards_and_finds_them_byte_identical(tiles, tmp_path, capsys):
+    """``mtrmap info --resimulate``: a shard made again from scratch on this machine, with
+    the dataset's MuJoCo, is the same file; one whose labels were altered is caught."""
+    from mtrmap.cli import main
+    from mtrmap.data.dataset import read_table, write_table
+    from mtrmap.sim.verify import resimulate_shards
+
+    out = simulate_dataset(tiles, tmp_path / "d", config(samples=48), workers=1)
+    assert main(["info", str(out), "--resimulate", "2"]) == 0
+    assert "2 / 2 re-simulated shards byte-identical" in capsys.readouterr().out
+    shard = next((out / "shards").iterdir())
+    table = read_table(shard)
+    table["label"] = 1 - table["label"].clip(0, 1)  # every label flipped
+    write_table(shard, table)
+    checks = {c.file: c for c in resimulate_shards(out, 99)}
+    altered = checks[shard.name]
+    assert not altered.identical and altered.labels_differ == altered.samples
+    assert all(c.identical for name, c in checks.items() if name != shard.name)

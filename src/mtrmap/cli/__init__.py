@@ -35,6 +35,7 @@ COMMAND_LAYERS = {
     "info": "sim",
     "drive": "sim",
     "navigate": "sim",
+    "behaviour": "train",
     "scan": "sim",
     "train-teacher": "train",
     "distill": "train",

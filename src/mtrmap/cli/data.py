@@ -160,6 +160,17 @@ def cmd_info(args: argparse.Namespace) -> None:
     print(describe(ds))
     if args.verify:
         print("  every file matches its checksum in the manifest")
+    if args.resimulate:
+        from mtrmap.sim.verify import resimulate_shards
+
+        checks = resimulate_shards(Path(args.dataset), args.resimulate)
+        for c in checks:
+            verdict = (
+                "identical" if c.identical else f"{c.labels_differ} of {c.samples} labels differ"
+            )
+            print(f"  {c.file}: re-simulated, {verdict}")
+        same = sum(c.identical for c in checks)
+        print(f"  {same} / {len(checks)} re-simulated shards byte-identical")
 
 
 def add_parsers(sub) -> None:
@@ -235,4 +246,12 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("dataset", help="dataset folder")
     p.add_argument("--verify", action="store_true", help="also check every file's checksum")
+    p.add_argument(
+        "--resimulate",
+        type=NATURAL,
+        default=0,
+        metavar="N",
+        help="also re-simulate N shards from scratch and compare them with the dataset's "
+        "(byte-identical under the dataset's MuJoCo release; otherwise the differing labels)",
+    )
     p.set_defaults(func=cmd_info)

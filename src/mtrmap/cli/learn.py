@@ -165,6 +165,25 @@ def cmd_ship(args: argparse.Namespace) -> None:
     print(f"models and MODEL_CARD.md -> {target}")
 
 
+def cmd_behaviour(args: argparse.Namespace) -> None:
+    import json
+
+    from mtrmap.evaluation.behaviour import print_table, run_behaviour
+    from mtrmap.fsutil import atomic_write_bytes
+    from mtrmap.pretrained import pretrained_teacher
+
+    check_output_file(args.json, "--json")
+    student = resolve_model(args.model)
+    teacher = None
+    if args.teacher != "none":
+        teacher = pretrained_teacher() if args.teacher == "default" else Path(args.teacher)
+    result = run_behaviour(student, teacher, args.raised_paths)
+    print_table(result)
+    if args.json:
+        atomic_write_bytes(args.json, (json.dumps(result, indent=1) + "\n").encode())
+        print(f"-> {args.json}")
+
+
 def add_parsers(sub) -> None:
     """Register this module's commands."""
     p = sub.add_parser(
@@ -328,3 +347,21 @@ def add_parsers(sub) -> None:
     p.add_argument("--run", required=True, help="pipeline run folder")
     p.add_argument("--to", help="target folder (default: the package's pretrained/)")
     p.set_defaults(func=cmd_ship)
+
+    p = sub.add_parser(
+        "behaviour",
+        help="the model against the simulation on purpose-built scenes, heading by heading",
+        description="Drives the centre cell of each purpose-built scene (flat ground, walls, "
+        "slopes around the climbing limit, steps, raised paths 0.68-1.0 m wide) in MuJoCo at "
+        "the 8 headings with the student's robot, classifies it with the student (and the "
+        "teacher), and prints the simulated labels, each model's P(traversable) and how many "
+        "scene-headings each gets right: the check to run on a model retrained for another "
+        "robot. --json writes the table.",
+    )
+    p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
+    p.add_argument(
+        "--teacher", default="none", help="teacher checkpoint, default (shipped) or none"
+    )
+    p.add_argument("--raised-paths", action="store_true", help="raised paths 0.3-1 m high instead")
+    p.add_argument("--json", help="write the table here")
+    p.set_defaults(func=cmd_behaviour)
