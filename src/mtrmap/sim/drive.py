@@ -456,8 +456,8 @@ class _Drive:
 
     # -- the checks --
 
-    def _failure(self, xy, s, history) -> str:
-        """Why the drive must end now, or ""."""
+    def _hard_failure(self, xy) -> str:
+        """Why the robot cannot go on, whatever it is doing (physics, tilt, off the map), or ""."""
         if not self._physics_ok():
             return f"physics diverged at t={self.t:.1f} s"
         tilt = self._tilt_failure()
@@ -467,6 +467,13 @@ class _Drive:
         r = self.reach
         if not (x0 + r <= xy[0] <= x1 - r and y0 + r <= xy[1] <= y1 - r):
             return f"left the map at ({xy[0]:.2f}, {xy[1]:.2f})"
+        return ""
+
+    def _failure(self, xy, s, history) -> str:
+        """Why the drive must end now, or ""."""
+        hard = self._hard_failure(xy)
+        if hard:
+            return hard
         history.append((self.t, s))
         while history and history[0][0] < self.t - self.cfg.stall_time_s - 1e-9:
             history.popleft()
@@ -645,7 +652,7 @@ class Vehicle:
             if self._ticks % d.record_every == 0:
                 d._record(xy, yaw, s, offset)
             self._ticks += 1
-            failure = self._failure(xy)
+            failure = d._hard_failure(xy)
             if failure:
                 return failure
             remaining = track.length_m - s
@@ -667,22 +674,9 @@ class Vehicle:
         t_end = d.t + duration_s - 1e-9
         while d.t < t_end:
             d._step(0.0, 0.0)
-            failure = self._failure(d._centre()[0])
+            failure = d._hard_failure(d._centre()[0])
             if failure:
                 return failure
-        return ""
-
-    def _failure(self, xy: np.ndarray) -> str:
-        d = self._drive
-        if not d._physics_ok():
-            return f"physics diverged at t={d.t:.1f} s"
-        tilt = d._tilt_failure()
-        if tilt:
-            return tilt
-        x0, x1, y0, y1 = self.emap.extent
-        r = d.reach
-        if not (x0 + r <= xy[0] <= x1 - r and y0 + r <= xy[1] <= y1 - r):
-            return f"left the map at ({xy[0]:.2f}, {xy[1]:.2f})"
         return ""
 
     # -- what the robot's own sensors would tell it --
