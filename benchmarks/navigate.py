@@ -82,15 +82,27 @@ def tasks(tiles: int, pairs_per_tile: int, folder: Path) -> list[dict]:
 
 
 def random_pairs(emap, n: int, rng: np.random.Generator) -> list:
-    """``n`` (start, goal) pairs 8..18 m apart, 1.5 m or more inside the map; feasibility is
-    decided later, by planning and driving."""
+    """``n`` (start, goal) pairs 8..18 m apart, 1.5 m or more inside the map, the start
+    allowed at its heading and the goal at some heading by the directional map of the clean
+    terrain (a robot cannot start where it cannot stand); feasibility is decided later, by
+    planning and driving."""
+    robot = RobotSpec()
+    mtr = MTrMapper.from_pretrained(backend="torch", precision="fp32")(emap)
+    costmap = DirectionalCostmap.from_mtrmap(mtr, robot.length_m / 2, CostConfig())
     x0, x1, y0, y1 = emap.extent
     pairs = []
-    while len(pairs) < n:
+    for _ in range(2000 * n):
+        if len(pairs) == n:
+            break
         s = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
         g = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
-        if 8 <= math.hypot(*(g - s)) <= 18:
-            yaw = float(rng.uniform(-math.pi, math.pi))
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        if not 8 <= math.hypot(*(g - s)) <= 18:
+            continue
+        start_ok = np.isfinite(costmap.cost_per_metre(costmap.probability(s[0], s[1], yaw)))
+        headings = np.arange(8) * math.pi / 4
+        goal_p = costmap.probability(np.full(8, g[0]), np.full(8, g[1]), headings)
+        if start_ok and np.isfinite(costmap.cost_per_metre(goal_p)).any():
             pairs.append(((float(s[0]), float(s[1]), yaw), (float(g[0]), float(g[1]), None)))
     return pairs
 

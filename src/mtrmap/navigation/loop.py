@@ -81,7 +81,8 @@ class NavigateConfig:
         give_up_cycles: this many cycles in a row in which the planner proves the goal out
             of reach (on what is known, unknown cells at their cost) is "no path".
         plan_expansions: the search's budget per cycle; a cycle that spends it without a
-            plan keeps the current one (or brakes) and tries again next cycle.
+            plan keeps the current one (or brakes) and tries again next cycle with twice the
+            budget, up to mtrmap plan's 50,000.
         reverse: plans may back up (penalised, at the reverse speed): a dead end the robot
             could not see from afar is left backward.
         seed: the lidar's noise and dropout.
@@ -336,7 +337,8 @@ class Navigator:
         fused, window = self.map(x, y)
         t3 = time.perf_counter()
         stuck = log.moved_m is not None and log.moved_m < STUCK_M
-        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck)
+        scale = 2**log.over_budget  # each cycle without a plan doubles the next one's budget
+        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck, scale)
         t4 = time.perf_counter()
         compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
         log.timings.append(compute)

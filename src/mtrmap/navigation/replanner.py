@@ -9,6 +9,7 @@ the same cost would alternate as noise moves their costs, and the robot would di
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 
 LOOKAHEAD_POSES = 60  # 3 m of a plan sampled every 0.05 m
+MAX_EXPANSIONS = 50_000  # mtrmap plan's budget: the most a standing robot searches
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class Replanner:
         pose: tuple[float, float, float],
         goal: tuple[float, float, float | None],
         stuck: bool = False,
+        budget_scale: int = 1,
     ) -> Decision:
         """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan;
         ``stuck``: the robot did not move along the current plan last cycle (pressed against
@@ -71,7 +74,9 @@ class Replanner:
         remaining = None if stuck else self._remaining(pose)
         current = math.inf if remaining is None else costmap.path_cost(*remaining)
         try:
-            plan = plan_path(costmap, pose, goal, self.cfg)
+            budget = min(self.cfg.max_expansions * budget_scale, MAX_EXPANSIONS)
+            cfg = dataclasses.replace(self.cfg, max_expansions=budget)
+            plan = plan_path(costmap, pose, goal, cfg)
         except NoPathError as err:  # a proof, or only this cycle's search budget spent
             plan, why = None, "search budget" if err.exhausted else "no path"
         except MtrmapError as err:  # the goal is forbidden on what the robot knows
