@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -233,7 +234,9 @@ def main() -> None:
         done = done_keys(runs)
         jobs = [(t, v) for t in all_tasks for v in ["upper bound", *args.variants]]
         jobs = [j for j in jobs if (j[0]["key"], j[1]) not in done]
-        with ProcessPoolExecutor(args.workers) as pool, runs.open("a") as log:
+        # spawn: the parent has run PyTorch (drawing the pairs), and forked OpenMP hangs
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool, runs.open("a") as log:
             for row in tqdm(pool.map(run_one, jobs), total=len(jobs), desc="runs", unit="run"):
                 log.write(json.dumps(row) + "\n")
                 log.flush()
