@@ -72,7 +72,7 @@ def tasks(tiles: int, pairs_per_tile: int, folder: Path) -> list[dict]:
             start = (t.start[0], t.start[1], math.radians(t.start[2]))
             out.append({"key": f"{scene}/{t.name}", "source": "scene", "scene": scene,
                         "start": start, "goal": (*t.goal, None)})  # fmt: skip
-    paths = write_tiles(folder, TILE, tiles, seed=TILE_SEED, workers=1)
+    paths = write_tiles(folder, TILE, tiles, seed=TILE_SEED, workers=1) if tiles else []
     rng = np.random.default_rng(TILE_SEED)
     for i, path in enumerate(paths):
         emap = load_tile(path).elevation
@@ -215,6 +215,44 @@ def _median(values: list[float]) -> float:
     return round(float(np.median(values)), 3) if values else math.nan
 
 
+def draw_side_by_side(key: str, variants: list[str], out: Path) -> None:
+    """Navigate the scene task ``key`` with each variant and draw the runs in a row: the
+    terrain, the adopted plans (faded), the track and where each run ended."""
+    import matplotlib.pyplot as plt
+
+    from mtrmap.viz import save_figure
+    from mtrmap.viz.elevation import draw_elevation
+
+    with tempfile.TemporaryDirectory() as tmp:
+        task = next(t for t in tasks(0, 0, Path(tmp)) if t["key"] == key)
+    emap = terrain_of(task)
+    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants), 4.6), dpi=100)
+    for ax, variant in zip(np.atleast_1d(axes), variants, strict=True):
+        isotropic, sensor = VARIANTS[variant]
+        nav = Navigator(
+            emap, pretrained_student(), lidar_preset(sensor), NavigateConfig(isotropic=isotropic)
+        )
+        r = nav.run(task["start"], task["goal"])
+        draw_elevation(ax, emap, colorbar=False)
+        for i, poses in enumerate(r.plans):
+            ax.plot(
+                poses[:, 0],
+                poses[:, 1],
+                color="tab:blue",
+                lw=0.8,
+                alpha=0.2 + 0.6 * (i + 1) / len(r.plans),
+            )
+        colour = "tab:green" if r.success else "tab:red"
+        ax.plot(r.track[:, 1], r.track[:, 2], color=colour, lw=2)
+        ax.plot(*task["start"][:2], "o", color="black")
+        ax.plot(*task["goal"][:2], "*", color="black", ms=12)
+        ax.plot(r.final_x, r.final_y, "s" if r.success else "X", color=colour, ms=8)
+        ax.set_title(f"{variant}: {r.reason}", fontsize="small")
+    fig.suptitle(f"{key}: closed loop from an empty map, per variant", fontsize="medium")
+    fig.tight_layout()
+    save_figure(fig, out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -226,7 +264,12 @@ def main() -> None:
     parser.add_argument("--runs", default="docs/bench/navigate_runs.jsonl")
     parser.add_argument("--json", default="docs/bench/navigate.json")
     parser.add_argument("--tile-dir", default="", help="keep the tiles here (default: a temp)")
+    parser.add_argument("--figure", default="", help="draw one scene task's runs side by side")
+    parser.add_argument("--figure-task", default="causeway/causeway east")
     args = parser.parse_args()
+    if args.figure:
+        draw_side_by_side(args.figure_task, args.variants, Path(args.figure))
+        return
     runs = Path(args.runs)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.tile_dir or tmp)
