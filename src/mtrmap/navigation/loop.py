@@ -41,7 +41,7 @@ from mtrmap.models.checkpoint import read_meta
 from mtrmap.navigation.replanner import Replanner
 from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotropic
 from mtrmap.plan.hybrid_astar import PlannerConfig
-from mtrmap.plan.run import planning_radius
+from mtrmap.plan.run import geometric_baseline, planning_radius
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec, SteeringSpec
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
 from mtrmap.sensing.lidar import SpinningLidar
@@ -232,9 +232,9 @@ class Navigator:
             planning_radius(self.robot), reverse=cfg.reverse, max_expansions=cfg.plan_expansions
         )
         self.replanner = Replanner(planner, cfg.replan_gain)
-        self.geometric = (
-            _geometric_thresholds(meta, model) if cfg.isotropic == "geometric" else None
-        )
+        self.geometric = None
+        if cfg.isotropic == "geometric":
+            self.geometric = geometric_baseline(meta, model, terrain.resolution)
         self.rng = np.random.default_rng(cfg.seed)
         drive = DriveConfig(speed_mps=cfg.speed_mps)
         self.vehicle = Vehicle(terrain, drive, self.robot, self.steering)
@@ -478,14 +478,3 @@ def _stalled(history, t: float, xy, cfg: NavigateConfig) -> str:
 def _corner_centre(emap: ElevationMap) -> tuple[float, float]:
     """The map-frame centre of ``emap``'s cell (0, 0)."""
     return emap.origin[0] + emap.resolution / 2, emap.origin[1] + emap.resolution / 2
-
-
-def _geometric_thresholds(meta: dict, model: Path):
-    from mtrmap.mapping.geometric import GeometricThresholds
-
-    entry = meta.get("geometric_baseline")
-    if entry is None:
-        raise MtrmapError(
-            f"{model} carries no geometric baseline thresholds (--isotropic geometric)"
-        )
-    return GeometricThresholds(**entry["thresholds"]), entry["patch_cells"] * meta["resolution"]

@@ -67,13 +67,7 @@ def plan_on_map(
     front = robot.length_m / 2
     mtr = None
     if request.isotropic == "geometric":
-        from mtrmap.mapping.geometric import GeometricThresholds
-
-        entry = meta.get("geometric_baseline")
-        if entry is None:
-            raise MtrmapError(f"{model} carries no geometric baseline thresholds")
-        window = entry["patch_cells"] * emap.resolution
-        thresholds = GeometricThresholds(**entry["thresholds"])
+        thresholds, window = geometric_baseline(meta, model, emap.resolution)
         costmap = geometric_costmap(emap, thresholds, window, front, cost)
     else:
         mtr = (
@@ -85,6 +79,17 @@ def plan_on_map(
             costmap = DirectionalCostmap.from_mtrmap(mtr, front, cost)
     radius = request.turning_radius_m or planning_radius(robot)
     return PlanResult(plan_path(costmap, start, goal, PlannerConfig(radius)), costmap, mtr)
+
+
+def geometric_baseline(meta: dict, model: Path, resolution: float):
+    """(GeometricThresholds, window in metres) of the geometric baseline a student checkpoint
+    carries (its ``geometric_baseline`` entry), for maps at ``resolution``."""
+    from mtrmap.mapping.geometric import GeometricThresholds
+
+    entry = meta.get("geometric_baseline")
+    if entry is None:
+        raise MtrmapError(f"{model} carries no geometric baseline thresholds")
+    return GeometricThresholds(**entry["thresholds"]), entry["patch_cells"] * resolution
 
 
 # Plans turn no tighter than this times the robot's smallest turn, so that a path follower
