@@ -25,6 +25,7 @@ of a cell is within 2 x ``tolerance_m`` of its current height.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,11 +54,15 @@ FULL_COST = 0.8
 
 @dataclass(frozen=True)
 class UpdateStats:
-    """What one update recomputed: share of output cells and number of network calls."""
+    """What one update recomputed: share of output cells and number of network calls; and why:
+    the shares of input cells that moved past the tolerance (or became unknown) and that
+    became known or entered the window (NaN on a first frame)."""
 
     recomputed_fraction: float
     calls: int
     full: bool
+    changed_fraction: float = float("nan")
+    new_fraction: float = float("nan")
 
 
 class RollingMTrMapper:
@@ -107,12 +112,17 @@ class RollingMTrMapper:
         else:
             reference, raw = shifted
             changed = _changed(reference, heights, self.tolerance_m)
+            new = np.isfinite(heights) & ~np.isfinite(reference)
             heights_ref = np.where(changed, heights, reference)
             # outputs that changed inputs reach or the last frame did not have, except those
             # the unknown policy hides anyway (they become visible only through a change)
             reach = ndimage.maximum_filter(changed, size=2 * HALF + 1, mode="constant")
             dirty = (reach | np.isnan(raw[0])) & ~hidden
-            self.stats = self._recompute(raw, heights, unknown, dirty)
+            self.stats = dataclasses.replace(
+                self._recompute(raw, heights, unknown, dirty),
+                changed_fraction=float((changed & ~new).mean()),
+                new_fraction=float(new.mean()),
+            )
         self._last = (emap, heights_ref, raw)
         return self.mapper._result(emap, raw, unknown, filled, hidden)
 

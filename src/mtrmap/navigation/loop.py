@@ -154,8 +154,12 @@ class NavigationResult:
     The first nine fields are ``mtrmap drive``'s. ``reason`` is one of :data:`REASONS`;
     ``detail`` says it in words. ``observed_fraction``: share of the terrain's cells the
     robot measured. ``compute_ms``: {part: {median, p95}} per cycle, parts scan, fuse, map,
-    plan and their total. ``recomputed_fraction``: the median share of the window the rolling
-    mapper recomputed per cycle.
+    plan, their total, and "robot" (fuse + map + plan: without the simulator's ray casting,
+    which a real lidar does in its own hardware); ``keeps_up`` holds the total's p95 against
+    a cycle. ``recomputed_fraction``: the median share of the window the rolling mapper
+    recomputed per cycle; ``changed_fraction`` and ``new_fraction``: the median shares of the
+    window's cells whose fused height moved past the mapper's tolerance, and that the robot
+    saw for the first time (each dirties the 45 x 45 cells its receptive field reaches).
     """
 
     success: bool
@@ -175,6 +179,8 @@ class NavigationResult:
     keeps_up: bool
     cycle_hz: float
     recomputed_fraction: float
+    changed_fraction: float
+    new_fraction: float
     plans: list = field(repr=False, default_factory=list)
     track: np.ndarray = field(repr=False, default=None)
     observed: ElevationMap = field(repr=False, default=None)
@@ -342,7 +348,10 @@ class Navigator:
         t4 = time.perf_counter()
         compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
         log.timings.append(compute)
-        log.recomputed.append(self.rolling.stats.recomputed_fraction)
+        stats = self.rolling.stats
+        log.recomputed.append(
+            (stats.recomputed_fraction, stats.changed_fraction, stats.new_fraction)
+        )
         if decision.replanned:
             log.plans.append(decision.path)
         log.last_reason = decision.reason
@@ -382,6 +391,9 @@ class Navigator:
         timings, recomputed = log.timings, log.recomputed
         parts = {p: [t[p] for t in timings] for p in PARTS}
         parts["total"] = [sum(t.values()) for t in timings]
+        # what the robot itself computes: a real lidar delivers its points (the scan here is
+        # the simulator casting rays), so this is the figure to hold against a robot's CPU
+        parts["robot"] = [t["fuse"] + t["map"] + t["plan"] for t in timings]
         compute_ms = {
             p: {
                 "median": round(1000 * float(np.median(v)), 1) if v else math.nan,
@@ -409,7 +421,9 @@ class Navigator:
             compute_ms=compute_ms,
             keeps_up=keeps_up,
             cycle_hz=self.cfg.cycle_hz,
-            recomputed_fraction=float(np.median(recomputed)) if recomputed else math.nan,
+            recomputed_fraction=_median_of(recomputed, 0),
+            changed_fraction=_median_of(recomputed, 1),
+            new_fraction=_median_of(recomputed, 2),
             plans=log.plans,
             track=self.vehicle.track(),
             observed=self.fusion.elevation(),
@@ -473,6 +487,10 @@ def _stalled(history, t: float, xy, cfg: NavigateConfig) -> str:
         moved = f"under {100 * cfg.stall_distance_m:.0f} cm in {cfg.stall_time_s:g} s"
         return f"stalled at ({xy[0]:.2f}, {xy[1]:.2f}): {moved}"
     return ""
+
+
+def _median_of(rows: list[tuple], i: int) -> float:
+    return float(np.median([r[i] for r in rows])) if rows else math.nan
 
 
 def _corner_centre(emap: ElevationMap) -> tuple[float, float]:

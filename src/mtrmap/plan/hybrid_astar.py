@@ -26,7 +26,6 @@ from __future__ import annotations
 import heapq
 import math
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -338,10 +337,14 @@ def _heuristic_grid(costmap: DirectionalCostmap, goal, cfg: PlannerConfig):
     trav = costmap.heading_probabilities()
     _, rows, cols = trav.shape
     h, w = rows // factor, cols // factor
-    coarse = trav[:, : h * factor, : w * factor].reshape(NUM_DIRECTIONS, h, factor, w, factor)
-    with warnings.catch_warnings():  # an all-unknown block is NaN, and stays forbidden
-        warnings.simplefilter("ignore", RuntimeWarning)
-        best = np.nanmax(coarse, axis=(2, 4))  # optimistic: the best cell of the block
+    fine = trav[:, : h * factor, : w * factor]
+    # optimistic: the best cell of each block; fmax skips NaN (an all-unknown block stays NaN,
+    # forbidden) and, unlike nanmax, copies nothing (a fifth of a closed-loop cycle's plan)
+    best = fine[:, 0::factor, 0::factor]
+    for dr in range(factor):
+        for dc in range(factor):
+            if dr or dc:
+                best = np.fmax(best, fine[:, dr::factor, dc::factor])
     per_metre = costmap.cost_per_metre(best)  # (8, h, w), inf where forbidden
     cell = costmap.resolution * factor
     index = np.arange(h * w).reshape(h, w)
