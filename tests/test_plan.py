@@ -100,6 +100,33 @@ def test_isotropic_variants_take_the_worst_or_best_heading():
         isotropic(mtr, "mean", FRONT)
 
 
+def test_the_margin_keeps_a_wall_beside_unseen_ground_when_unknown_is_allowed():
+    """A wall (P = 0) with unseen ground (NaN) beside it: with unknown cells allowed, the wall's
+    2-cell margin reaches into the unseen cells and known cells near it, and unseen cells
+    farther away stay unknown. With unknown forbidden, unknown ranks lowest and spreads."""
+    trav = blank(0.9)
+    trav[:, :, 200:210] = 0.0  # the wall: columns 200..209
+    trav[:, :, 180:200] = np.nan  # unseen ground west of it
+    allowed = costmap(trav, unknown_cost=1.0).trav[0, 200]
+    assert (allowed[198:200] == 0).all()  # unseen, within the margin: the wall's P
+    assert np.isnan(allowed[180:198]).all()  # unseen, beyond it: unknown
+    assert (allowed[200:212] == 0).all() and allowed[212] == pytest.approx(0.9)
+    forbidden = costmap(trav).trav[0, 200]
+    assert np.isnan(forbidden[178:202]).all() and forbidden[202] == 0 and forbidden[177] > 0.8
+
+
+def test_the_ground_under_the_robot_is_unknown_and_what_lies_ahead_of_it_is_not():
+    cm = costmap(blank(0.2), unknown_cost=1.0)  # forbidden everywhere the map has a value
+    stand = cm.without_footprint(8.0, 8.0, math.pi / 4, 0.49, 0.43)
+    along = np.array([0.0, 0.3, 0.47, 0.55, -0.47])
+    x, y = 8.0 + along * math.cos(math.pi / 4), 8.0 + along * math.sin(math.pi / 4)
+    under = stand.trav[0][stand.cells(x, y)[:2]]
+    assert np.isnan(under[[0, 1, 2, 4]]).all() and under[3] == pytest.approx(0.2)
+    side = stand.cells(8.0 - 0.5 * math.sin(math.pi / 4), 8.0 + 0.5 * math.cos(math.pi / 4))
+    assert stand.trav[0][side[:2]] == pytest.approx(0.2)  # beside the robot, past its width
+    assert np.isfinite(cm.trav[0][cm.cells(8.0, 8.0)[:2]])  # a copy: the original is kept
+
+
 # --- the search --------------------------------------------------------------------------------
 
 
@@ -264,3 +291,30 @@ def test_the_causeway_is_crossed_lengthwise_and_the_drive_gets_there():
     assert result.success, result.reason
     with pytest.raises(NoPathError):
         plan_path(isotropic(mtr, "min", FRONT), start, (*task.goal, None), cfg)
+
+
+def test_a_plan_that_turns_onto_a_ramp_beside_its_side_drop_is_driven_to_the_goal():
+    """The step scene's climb: the only way up the 0.3 m step is a 2 m wide ramp at its north
+    end (y 12.5..14.5 m), with the step's drop along the ramp's south side. The plan turns
+    onto the ramp next to that drop; the follower must stay within the planner's 8 cm margin
+    on the turn, by half of it as the margin assumes, and arrive (with v0.5's 0.6 m
+    look-ahead it strayed 5.3 cm)."""
+    from mtrmap.plan.run import PlanRequest, plan_on_map
+    from mtrmap.pretrained import pretrained_student
+    from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+    from mtrmap.sim.drive import DriveConfig, drive_path
+    from mtrmap.terrain.planning_scenes import step
+
+    emap, tasks = step()
+    task = next(t for t in tasks if t.name.startswith("step up"))
+    start = (*task.start[:2], math.radians(task.start[2]))
+    planned = plan_on_map(emap, start, (*task.goal, None), PlanRequest(), pretrained_student())
+    poses = planned.plan.poses
+    on_ramp = poses[(poses[:, 0] > 5.0) & (poses[:, 0] < 8.0) & (poses[:, 1] > 12.0)]
+    assert len(on_ramp) and on_ramp[:, 1].min() < 13.5  # within 1 m of the drop's edge
+    turned = np.abs(np.diff(np.unwrap(poses[:, 2]))).sum()
+    assert turned > math.pi  # up to the ramp, onto it, and back south on the top
+    result = drive_path(emap, poses, DriveConfig(), RobotSpec(), HUNTER_SE_STEERING)
+    assert result.success, result.reason
+    half_margin = CostConfig().margin_cells * RES / 2  # the margin is twice the follower's error
+    assert result.max_offset_m < half_margin, f"strayed {result.max_offset_m:.3f} m from the plan"

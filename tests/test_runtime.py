@@ -118,8 +118,12 @@ assert "torch" not in sys.modules and "mujoco" not in sys.modules
 print("ok")
 """
     result = subprocess.run(
-        [str(runtime / "python"), "-c", script], capture_output=True, text=True, timeout=300,
-        cwd=tmp_path, env={"HOME": str(tmp_path), "MTRMAP_CACHE_DIR": str(tmp_path / "cache")},
+        [str(runtime / "python"), "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={"HOME": str(tmp_path), "MTRMAP_CACHE_DIR": str(tmp_path / "cache")},
     )
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-3000:]
 

@@ -73,8 +73,6 @@ def teacher_probabilities(teacher, emap, robot: RobotSpec) -> np.ndarray:
     return predict_traversable(teacher, patches, "cpu", NUM_DIRECTIONS)
 
 
-
-
 def run_behaviour(student: Path, teacher: Path | None = None, raised: bool = False) -> dict:
     """{"rows": [{scene, sim (8 labels), student (8 P), teacher (8 P or absent)}], "right":
     {model: scene-headings where P > 0.5 matches the simulated label}, "total": scene-headings}."""

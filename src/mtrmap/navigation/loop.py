@@ -237,7 +237,9 @@ class Navigator:
         planner = PlannerConfig(
             planning_radius(self.robot), reverse=cfg.reverse, max_expansions=cfg.plan_expansions
         )
-        self.replanner = Replanner(planner, cfg.replan_gain)
+        margin = self.cost.margin_cells * terrain.resolution
+        stand = (self.robot.length_m / 2 + margin, self.robot.width_m / 2 + margin)
+        self.replanner = Replanner(planner, cfg.replan_gain, stand)
         self.geometric = None
         if cfg.isotropic == "geometric":
             self.geometric = geometric_baseline(meta, model, terrain.resolution)

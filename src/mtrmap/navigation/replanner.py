@@ -48,10 +48,12 @@ class Decision:
 class Replanner:
     """Holds the plan being followed and decides when a new one replaces it."""
 
-    def __init__(self, cfg: PlannerConfig, gain: float = 0.15, stand_radius_m: float = 0.55):
+    def __init__(
+        self, cfg: PlannerConfig, gain: float = 0.15, stand_m: tuple[float, float] = (0.49, 0.43)
+    ):
         if not 0 <= gain < 1:
             raise MtrmapError(f"the replanning gain must be in [0, 1), got {gain}")
-        self.cfg, self.gain, self.stand_radius_m = cfg, gain, stand_radius_m
+        self.cfg, self.gain, self.stand_m = cfg, gain, stand_m
         self.path: np.ndarray | None = None
         self.directions: np.ndarray | None = None
         self.replans = 0
@@ -68,9 +70,10 @@ class Replanner:
         ``stuck``: the robot did not move along the current plan last cycle (pressed against
         something the map let it near), so the current plan is dropped.
 
-        The cells within ``stand_radius_m`` of the robot count as unknown (at their cost):
-        the robot stands there, and a start that the map forbids would leave it no plan."""
-        costmap = costmap.without_disc(pose[0], pose[1], self.stand_radius_m)
+        The cells under the robot, a rectangle of half sides ``stand_m`` (along, across its
+        heading: its own plus the costmap's margin), count as unknown (at their cost): the
+        robot stands there, and a start that the map forbids would leave it no plan."""
+        costmap = costmap.without_footprint(*pose, *self.stand_m)
         remaining = None if stuck else self._remaining(pose)
         current = math.inf if remaining is None else costmap.path_cost(*remaining)
         try:

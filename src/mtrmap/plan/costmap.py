@@ -42,7 +42,12 @@ class CostConfig:
         margin_cells: a pose's P is the least P of its heading within this many cells of the
             point read (a morphological erosion): the follower's tracking error and the map's
             blur at sharp edges (steps, path borders) then stay on the allowed side (2 cells,
-            8 cm: about twice the follower's tracking error).
+            8 cm: over twice the follower's largest tracking error, 3.3 cm, measured by
+            benchmarks/follower.py on bends, slopes and rough ground). Unknown cells rank as
+            what they cost: where they are forbidden, as the lowest P (unknown spreads);
+            where they are allowed, a forbidden cell's P spreads into them and known cells
+            take the least P of their known neighbours (so a wall beside unseen ground keeps
+            its margin).
     """
 
     min_probability: float = 0.7
@@ -78,11 +83,7 @@ class DirectionalCostmap:
         if self.trav.ndim != 3 or self.trav.shape[0] != NUM_DIRECTIONS:
             raise MtrmapError(f"a costmap needs (8, H, W) probabilities, got {self.trav.shape}")
         if cfg.margin_cells:
-            size = (1, 2 * cfg.margin_cells + 1, 2 * cfg.margin_cells + 1)
-            # NaN (unknown) spreads as unknown: a minimum filter that treats it as lowest
-            low = np.where(np.isnan(self.trav), -1.0, self.trav)
-            low = ndimage.minimum_filter(low, size=size, mode="nearest")
-            self.trav = np.where(low < 0, np.nan, low).astype(np.float32)
+            self.trav = _eroded(self.trav, cfg)
         self.resolution, self.origin = float(resolution), tuple(map(float, origin))
         self.front_offset_m, self.cfg = float(front_offset_m), cfg
         self.shape = self.trav.shape[1:]
@@ -130,18 +131,29 @@ class DirectionalCostmap:
             cost = np.where(np.isnan(p), 1 + cfg.unknown_cost, cost)
         return cost
 
-    def without_disc(self, x: float, y: float, radius_m: float) -> DirectionalCostmap:
-        """A copy in which the cells within ``radius_m`` of (x, y) are unknown. A robot that
-        replans from where it stands uses it: the map cannot judge the ground under the
-        robot (its lidar's blind zone, its own footprint), and the robot is on it anyway."""
+    def without_footprint(
+        self, x: float, y: float, yaw: float, half_length_m: float, half_width_m: float
+    ) -> DirectionalCostmap:
+        """A copy in which the cells under the robot at (x, y, yaw), a rectangle of half sides
+        ``half_length_m`` along its heading and ``half_width_m`` across, are unknown. A robot
+        that replans from where it stands uses it: the map cannot judge the ground under the
+        robot (its lidar's blind zone, its own footprint), and the robot is on it anyway.
+        Only the footprint: what lies ahead of the bumper is read as mapped, so a wall there
+        stays a wall."""
         out = copy.copy(self)
-        rows, cols = np.ogrid[: self.shape[0], : self.shape[1]]
-        cx = self.origin[0] + (cols + 0.5) * self.resolution
-        cy = self.origin[1] + (rows + 0.5) * self.resolution
-        disc = (cx - x) ** 2 + (cy - y) ** 2 <= radius_m**2
+        reach = np.hypot(half_length_m, half_width_m)
+        r0, c0, _ = self.cells(x - reach, y - reach)
+        r1, c1, _ = self.cells(x + reach, y + reach)
+        rows, cols = np.ogrid[r0 : r1 + 1, c0 : c1 + 1]
+        dx = self.origin[0] + (cols + 0.5) * self.resolution - x
+        dy = self.origin[1] + (rows + 0.5) * self.resolution - y
+        along = dx * np.cos(yaw) + dy * np.sin(yaw)
+        across = -dx * np.sin(yaw) + dy * np.cos(yaw)
+        under = (np.abs(along) <= half_length_m) & (np.abs(across) <= half_width_m)
         out.trav = self.trav.copy()
-        out.trav[:, disc] = np.nan
-        out.known = self.known & ~disc
+        out.trav[:, r0 : r1 + 1, c0 : c1 + 1][:, under] = np.nan
+        out.known = self.known.copy()
+        out.known[r0 : r1 + 1, c0 : c1 + 1][under] = False
         return out
 
     def path_cost(self, poses: np.ndarray, directions: np.ndarray | None = None) -> float:
@@ -161,6 +173,20 @@ class DirectionalCostmap:
     def heading_probabilities(self) -> np.ndarray:
         """(8, H, W) P per bin, NaN unknown (the heuristic's graph uses it)."""
         return self.trav
+
+
+def _eroded(trav: np.ndarray, cfg: CostConfig) -> np.ndarray:
+    """(8, H, W) the least P within ``cfg.margin_cells`` of each cell, per heading
+    (:class:`CostConfig`'s ``margin_cells`` says how unknown cells rank)."""
+    size = (1, 2 * cfg.margin_cells + 1, 2 * cfg.margin_cells + 1)
+    unknown = np.isnan(trav)
+    if cfg.unknown_cost is None:  # unknown is forbidden: it ranks lowest and spreads
+        low = ndimage.minimum_filter(np.where(unknown, -1.0, trav), size=size, mode="nearest")
+        return np.where(low < 0, np.nan, low).astype(np.float32)
+    # unknown is allowed: the least known P around (2: no known neighbour)
+    low = ndimage.minimum_filter(np.where(unknown, 2.0, trav), size=size, mode="nearest")
+    spread = unknown & (low < cfg.min_probability)  # a forbidden cell's margin reaches it
+    return np.where(unknown & ~spread, np.nan, low).astype(np.float32)
 
 
 def isotropic(

@@ -48,7 +48,11 @@ class DriveConfig:
     Attributes:
         speed_mps: cruise speed of the rear-axle centre (issue 11: 0.5 m/s).
         lookahead_min_m, lookahead_time_s: pure-pursuit look-ahead distance along the path,
-            max(lookahead_min_m, lookahead_time_s * speed).
+            max(lookahead_min_m, lookahead_time_s * speed): 0.35 m at 0.5 m/s. Pure pursuit
+            cuts a bend's entry and exit by about the look-ahead squared over twice the
+            radius; at 0.6 m the robot strayed up to 7 cm from the planner's tightest bends,
+            at 0.35 m up to 3.3 cm, on flat, sloped (20 deg) and rough ground alike
+            (benchmarks/follower.py), well inside the planner's 8 cm margin.
         slow_distance_m, min_speed_mps: within this distance of the path's end the speed
             falls linearly, to no less than min_speed_mps (or the cruise speed if lower).
             The default is the labelling protocol's 0.2 m/s: at 0.1 m/s the simulated wheel
@@ -67,11 +71,19 @@ class DriveConfig:
         drop_gap_m: the robot is placed this far above the ground.
         reverse_speed_mps: the speed backward (a path's reversing parts; the labelling
             protocol's 0.2 m/s, at which the labels were driven).
+        curve_speed_mps, curve_radius_m: the speed on a bend of ``curve_radius_m`` (the
+            planner's tightest turn) or tighter; between straight and that bend the speed
+            falls linearly with the path's curvature, read over the look-ahead plus
+            ``curve_preview_m`` ahead so that the robot has slowed before the bend (its
+            look-ahead follows the speed). Off by default (the cruise speed): at 0.5 m/s it
+            took the Hunter SE 25-45 % longer through bends and reduced its tracking error
+            by under 0.5 cm once the look-ahead was short (benchmarks/follower.py); a faster
+            robot may need it.
     """
 
     speed_mps: float = 0.5
-    lookahead_min_m: float = 0.6
-    lookahead_time_s: float = 1.0
+    lookahead_min_m: float = 0.35
+    lookahead_time_s: float = 0.7
     slow_distance_m: float = 0.5
     min_speed_mps: float = 0.2
     arrive_distance_m: float = 0.05
@@ -86,6 +98,9 @@ class DriveConfig:
     record_hz: float = 20.0
     drop_gap_m: float = 0.01
     reverse_speed_mps: float = 0.2
+    curve_speed_mps: float = 0.5
+    curve_radius_m: float = 1.75
+    curve_preview_m: float = 0.5
 
     def __post_init__(self) -> None:
         require(
@@ -106,13 +121,30 @@ class DriveConfig:
             record_hz="(0, 1000]",
             drop_gap_m="[0, inf)",
             reverse_speed_mps="(0, 5]",
+            curve_speed_mps="(0, 5]",
+            curve_radius_m="(0, inf)",
+            curve_preview_m="[0, inf)",
         )
         if self.time_limit_s is not None:
             require(self, time_limit_s="(0, inf)")
 
     @property
     def lookahead_m(self) -> float:
-        return max(self.lookahead_min_m, self.lookahead_time_s * self.speed_mps)
+        """The look-ahead at cruise speed (the longest)."""
+        return self.lookahead_at(self.speed_mps)
+
+    def lookahead_at(self, speed_mps: float) -> float:
+        return max(self.lookahead_min_m, self.lookahead_time_s * speed_mps)
+
+    def speed_for(self, remaining_m: float, curvature: float) -> float:
+        """The speed command with ``remaining_m`` of path left and the path's largest
+        ``curvature`` (1/m) ahead: cruise, slower on bends, and a linear ramp at the end."""
+        low = min(self.min_speed_mps, self.speed_mps)
+        bend = min(abs(curvature) * self.curve_radius_m, 1.0)
+        speed = self.speed_mps - bend * max(self.speed_mps - self.curve_speed_mps, 0.0)
+        if remaining_m >= self.slow_distance_m:
+            return speed
+        return min(speed, max(low, self.speed_mps * remaining_m / self.slow_distance_m))
 
     def time_limit_for(self, path_length_m: float) -> float:
         if self.time_limit_s is not None:
@@ -234,6 +266,7 @@ class PathTrack:
         tail = (xy[-1] - xy[-2]) / seg[-1]
         self.xy = np.vstack([xy, xy[-1] + tail * max(extend_m, 1e-3)])
         self.s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1))]
+        self.curvature = _vertex_curvature(self.xy, self.s)
         self._segment = 0
 
     @property
@@ -260,10 +293,27 @@ class PathTrack:
         cross = d[k, 0] * (p[1] - a[k, 1]) - d[k, 1] * (p[0] - a[k, 0])
         return min(float(s), self.length_m), float(math.copysign(dist[k], cross))
 
+    def max_curvature(self, s0: float, s1: float) -> float:
+        """The largest |curvature| (1/m) of the path between arc lengths s0 and s1."""
+        lo = max(int(np.searchsorted(self.s, s0)) - 1, 0)
+        hi = int(np.searchsorted(self.s, s1)) + 1
+        return float(self.curvature[lo:hi].max()) if hi > lo else 0.0
+
     def point_at(self, s: float) -> np.ndarray:
         """The (x, y) at arc length ``s`` (clipped to the extended polyline)."""
         s = min(max(s, 0.0), self.s[-1])
         return np.array([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])
+
+
+def _vertex_curvature(xy: np.ndarray, s: np.ndarray, span_m: float = 0.15) -> np.ndarray:
+    """(N,) |curvature| (1/m) at each vertex of a polyline: the turn of its heading over the
+    ``span_m`` around it (plans are sampled every few cm, where one segment's turn is noise)."""
+    heading = np.unwrap(np.arctan2(*np.diff(xy, axis=0).T[::-1]))
+    mid = (s[:-1] + s[1:]) / 2  # a segment's heading belongs to its middle
+    lo = np.interp(s - span_m / 2, mid, heading)
+    hi = np.interp(s + span_m / 2, mid, heading)
+    length = np.minimum(s + span_m / 2, mid[-1]) - np.maximum(s - span_m / 2, mid[0])
+    return np.abs(hi - lo) / np.maximum(length, 1e-3)
 
 
 def pure_pursuit_steer(
@@ -400,7 +450,7 @@ class _Drive:
 
     def _follow(self) -> str:
         """Drive until arrival ("") or a failure (its reason)."""
-        cfg, track = self.cfg, self.track
+        track = self.track
         history: deque[tuple[float, float]] = deque()
         tick = 0
         while True:
@@ -415,19 +465,24 @@ class _Drive:
                 return failure
             if self._arrived(xy, s):
                 return ""
-            speed = self._speed(track.length_m - s)
-            target = track.point_at(s + cfg.lookahead_m)
-            steer = pure_pursuit_steer(xy, yaw, target, self.scene.robot.wheelbase_m)
-            self._step(speed, steer)
+            self._step(*self.command(track, xy, yaw, s, 1.0))
             tick += 1
 
-    def _speed(self, remaining_m: float) -> float:
-        """The speed command with ``remaining_m`` of path left: cruise, then a linear ramp."""
-        cfg = self.cfg
-        low = min(cfg.min_speed_mps, cfg.speed_mps)
-        if remaining_m >= cfg.slow_distance_m:
-            return cfg.speed_mps
-        return max(low, cfg.speed_mps * remaining_m / cfg.slow_distance_m)
+    def command(self, track: PathTrack, xy, yaw: float, s: float, gear: float):
+        """(speed m/s signed by the gear, steering rad) to follow ``track`` from arc length
+        ``s``: the speed of :meth:`DriveConfig.speed_for`, pure pursuit at the look-ahead of
+        that speed. Backward, the robot pursues with its heading turned round and steers the
+        other way, at no more than ``reverse_speed_mps`` and the shortest look-ahead."""
+        cfg, wheelbase = self.cfg, self.scene.robot.wheelbase_m
+        remaining = track.length_m - s
+        bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
+        speed = cfg.speed_for(remaining, bend)
+        if gear > 0:
+            target = track.point_at(s + cfg.lookahead_at(speed))
+            return speed, pure_pursuit_steer(xy, yaw, target, wheelbase)
+        target = track.point_at(s + cfg.lookahead_min_m)
+        steer = -pure_pursuit_steer(xy, yaw + math.pi, target, wheelbase)
+        return -min(cfg.reverse_speed_mps, speed), steer
 
     def _stop_and_judge(self) -> str:
         """Brake to rest (up to 2 s), then "" for success or why the goal was missed."""
@@ -640,8 +695,7 @@ class Vehicle:
         return ""
 
     def _follow_segment(self, segment: np.ndarray, gear: float, t_end: float) -> str:
-        """Pure pursuit along one direction's part until its end or ``t_end``. Backward, the
-        robot pursues with its heading turned round and steers the other way."""
+        """Follow one direction's part (:meth:`_Drive.command`) until its end or ``t_end``."""
         d = self._drive
         lookahead = d.cfg.lookahead_m if gear > 0 else d.cfg.lookahead_min_m
         track = PathTrack(segment[:, :2], extend_m=2 * lookahead)
@@ -658,14 +712,7 @@ class Vehicle:
             remaining = track.length_m - s
             if remaining <= 1e-6:
                 break
-            target = track.point_at(s + lookahead)
-            if gear > 0:
-                steer = pure_pursuit_steer(xy, yaw, target, self.robot.wheelbase_m)
-                d._step(d._speed(remaining), steer)
-            else:
-                steer = -pure_pursuit_steer(xy, yaw + math.pi, target, self.robot.wheelbase_m)
-                speed = min(d.cfg.reverse_speed_mps, d._speed(remaining))
-                d._step(-speed, steer)
+            d._step(*d.command(track, xy, yaw, s, gear))
         return ""
 
     def hold(self, duration_s: float) -> str:
