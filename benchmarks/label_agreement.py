@@ -93,9 +93,7 @@ def simulate_scenes() -> dict[str, np.ndarray]:
     for name, emap in behaviour_scenes().items():
         x, y = emap.cell_to_world(*probe_terrains.centre_cell(emap))
         poses = [(float(x), float(y), math.degrees(h)) for h in HEADINGS_RAD]
-        for k, (outcome, label) in enumerate(
-            simulate_poses(emap, poses, sim, LabelThresholds())
-        ):
+        for k, (outcome, label) in enumerate(simulate_poses(emap, poses, sim, LabelThresholds())):
             rows.append((f"scene:{name}/k{k}", label, outcome.as_dict()))
     out = {f: np.array([r[2][f] for r in rows], np.float64) for f in FLOAT_FIELDS}
     out["invalid"] = np.array([r[2]["invalid"] for r in rows], bool)
@@ -279,16 +277,22 @@ def compare(args) -> None:
         for kind, v in sorted(r["differ_by_kind"].items()):
             print(f"    {kind:<20} {v['differ']:>3} of {v['samples']}")
         if r["differing"]:
-            print("    by distance to the deciding threshold: " + ", ".join(
-                f"{k}: {v}" for k, v in r["differ_by_margin"].items()))
+            print(
+                "    by distance to the deciding threshold: "
+                + ", ".join(f"{k}: {v}" for k, v in r["differ_by_margin"].items())
+            )
             rules = {}
             for row in r["differing"]:
                 rules[row["closest_rule"]] = rules.get(row["closest_rule"], 0) + 1
             print("    closest rule: " + ", ".join(f"{k}: {v}" for k, v in sorted(rules.items())))
-            print("    a band marked uncertain: " + "; ".join(
-                f"{k} flags {v['share_of_samples']:.1%} of samples, catches "
-                f"{v['differing_caught']} of {r['labels_differ']}"
-                for k, v in r["uncertain_band"].items()))
+            print(
+                "    a band marked uncertain: "
+                + "; ".join(
+                    f"{k} flags {v['share_of_samples']:.1%} of samples, catches "
+                    f"{v['differing_caught']} of {r['labels_differ']}"
+                    for k, v in r["uncertain_band"].items()
+                )
+            )
     summary = {
         group: summarise([r for r in pairs.values() if r["same_mujoco"] == same])
         for group, same in (("same_mujoco", True), ("across_mujoco", False))

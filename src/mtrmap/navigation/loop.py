@@ -85,6 +85,11 @@ class NavigateConfig:
             budget, up to mtrmap plan's 50,000.
         reverse: plans may back up (penalised, at the reverse speed): a dead end the robot
             could not see from afar is left backward.
+        max_reverse_climb_deg: backing up a slope steeper than this (on the robot's fused
+            map) is forbidden. The MTrMap's directions are directions of travel from forward
+            drives; the Hunter SE crossed every ramp backward that it crossed forward except
+            the climbs of 20 deg and more, where it stalled (benchmarks/reverse.py); 15 deg
+            is the steepest it backed up.
         seed: the lidar's noise and dropout.
     """
 
@@ -102,6 +107,7 @@ class NavigateConfig:
     give_up_cycles: int = 3
     plan_expansions: int = 6000
     reverse: bool = True
+    max_reverse_climb_deg: float = 15.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -118,6 +124,7 @@ class NavigateConfig:
             stall_distance_m="[0, inf)",
             give_up_cycles="[1, 1000]",
             plan_expansions="[100, 10000000]",
+            max_reverse_climb_deg="[0, 90]",
         )
         if self.isotropic is not None and self.isotropic not in ISOTROPIC:
             raise MtrmapError(
@@ -156,8 +163,9 @@ class NavigationResult:
     robot measured. ``compute_ms``: {part: {median, p95}} per cycle, parts scan, fuse, map,
     plan, their total, and "robot" (fuse + map + plan: without the simulator's ray casting,
     which a real lidar does in its own hardware); ``keeps_up`` holds the total's p95 against
-    a cycle. ``recomputed_fraction``: the median share of the window the rolling mapper
-    recomputed per cycle; ``changed_fraction`` and ``new_fraction``: the median shares of the
+    a cycle. ``max_offset_m``, ``p95_offset_m``: the robot centre's distance from the plan
+    it was following (the follower's tracking error in the loop). ``recomputed_fraction``:
+    the median share of the window the rolling mapper recomputed per cycle; ``changed_fraction`` and ``new_fraction``: the median shares of the
     window's cells whose fused height moved past the mapper's tolerance, and that the robot
     saw for the first time (each dirties the 45 x 45 cells its receptive field reaches).
     """
@@ -178,6 +186,8 @@ class NavigationResult:
     compute_ms: dict
     keeps_up: bool
     cycle_hz: float
+    max_offset_m: float
+    p95_offset_m: float
     recomputed_fraction: float
     changed_fraction: float
     new_fraction: float
@@ -276,13 +286,24 @@ class Navigator:
             from mtrmap.plan.costmap import geometric_costmap
 
             thresholds, window = self.geometric
-            return geometric_costmap(self.fusion.elevation(), thresholds, window, front, self.cost)
+            costmap = geometric_costmap(
+                self.fusion.elevation(), thresholds, window, front, self.cost
+            )
+            if self.cfg.reverse:
+                costmap.limit_reverse_climbs(
+                    self.fusion.elevation(), self.cfg.max_reverse_climb_deg
+                )
+            return costmap
         whole = MTrMap(
             resolution=self.terrain.resolution, origin=self.terrain.origin, trav=self.trav
         )
         if self.cfg.isotropic in ("min", "max"):
-            return isotropic(whole, self.cfg.isotropic, front, self.cost)
-        return DirectionalCostmap.from_mtrmap(whole, front, self.cost)
+            costmap = isotropic(whole, self.cfg.isotropic, front, self.cost)
+        else:
+            costmap = DirectionalCostmap.from_mtrmap(whole, front, self.cost)
+        if self.cfg.reverse:
+            costmap.limit_reverse_climbs(self.fusion.elevation(), self.cfg.max_reverse_climb_deg)
+        return costmap
 
     # -- the driver --
 
@@ -423,6 +444,8 @@ class Navigator:
             compute_ms=compute_ms,
             keeps_up=keeps_up,
             cycle_hz=self.cfg.cycle_hz,
+            max_offset_m=stats["max_offset_m"],
+            p95_offset_m=stats["p95_offset_m"],
             recomputed_fraction=_median_of(recomputed, 0),
             changed_fraction=_median_of(recomputed, 1),
             new_fraction=_median_of(recomputed, 2),
@@ -492,7 +515,9 @@ def _stalled(history, t: float, xy, cfg: NavigateConfig) -> str:
 
 
 def _median_of(rows: list[tuple], i: int) -> float:
-    return float(np.median([r[i] for r in rows])) if rows else math.nan
+    """The median of field ``i`` over the cycles that have it (a first frame has no change)."""
+    values = [r[i] for r in rows if math.isfinite(r[i])]
+    return float(np.median(values)) if values else math.nan
 
 
 def _corner_centre(emap: ElevationMap) -> tuple[float, float]:

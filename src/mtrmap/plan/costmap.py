@@ -91,6 +91,7 @@ class DirectionalCostmap:
         # that its body (not only the front point the labels are about) stays on known ground
         with np.errstate(invalid="ignore"):
             self.known = np.isfinite(self.trav).any(axis=0)
+        self.reverse_forbidden: np.ndarray | None = None  # (8, H, W): limit_reverse_climbs
 
     @classmethod
     def from_mtrmap(
@@ -105,12 +106,32 @@ class DirectionalCostmap:
         inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
         return np.clip(row, 0, self.shape[0] - 1), np.clip(col, 0, self.shape[1] - 1), inside
 
-    def probability(self, x, y, yaw) -> np.ndarray:
+    def limit_reverse_climbs(self, emap: ElevationMap, max_climb_deg: float) -> None:
+        """Forbid backing up slopes steeper than ``max_climb_deg``, read on ``emap`` (the
+        robot's map, on this costmap's grid): the labels were driven forward, and backing
+        up a slope the robot climbs forward can stall it (the Hunter SE stalls backing up
+        20 deg, which it climbs forward; benchmarks/reverse.py). The climb is the terrain's
+        gradient along the direction of travel, over the wheelbase's scale (heights smoothed
+        with a 3-cell Gaussian); unknown heights do not forbid."""
+        if emap.shape != self.shape:
+            raise MtrmapError(f"the elevation map is {emap.shape}, the costmap {self.shape}")
+        z = emap.heights.astype(np.float64)
+        known = np.isfinite(z)
+        z = ndimage.gaussian_filter(np.where(known, z, 0.0), 3.0)
+        weight = ndimage.gaussian_filter(known.astype(np.float64), 3.0)
+        z = np.divide(z, weight, out=np.zeros_like(z), where=weight > 1e-6)
+        gy, gx = np.gradient(z, self.resolution)
+        angles = np.arange(NUM_DIRECTIONS) * np.pi / 4
+        climb = np.cos(angles)[:, None, None] * gx + np.sin(angles)[:, None, None] * gy
+        self.reverse_forbidden = (climb > np.tan(np.radians(max_climb_deg))) & known
+
+    def probability(self, x, y, yaw, backward: bool = False) -> np.ndarray:
         """P(traversable) of robot poses (centre x, y in metres, yaw in rad); NaN where the
         front centre is on an unknown cell, or the centre is where the map has no value at any
         heading (within 22 cells of the edge, or of unknown input); 0 where the centre or the
         front centre is off the map: the robot cannot drive off it, even where unknown cells
-        are allowed."""
+        are allowed. ``backward``: ``yaw`` is the direction of travel of a robot backing up,
+        and the climbs :meth:`limit_reverse_climbs` forbids are 0."""
         x, y, yaw = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (x, y, yaw)))
         fx = x + self.front_offset_m * np.cos(yaw)
         fy = y + self.front_offset_m * np.sin(yaw)
@@ -119,6 +140,9 @@ class DirectionalCostmap:
         k0 = np.floor(k).astype(np.int64) % NUM_DIRECTIONS
         w = (k - np.floor(k)).astype(np.float32)
         p = (1 - w) * self.trav[k0, row, col] + w * self.trav[(k0 + 1) % NUM_DIRECTIONS, row, col]
+        if backward and self.reverse_forbidden is not None:
+            nearest = np.round(k).astype(np.int64) % NUM_DIRECTIONS
+            p = np.where(self.reverse_forbidden[nearest, row, col], 0.0, p)
         crow, ccol, centre_inside = self.cells(x, y)
         on_map = inside & centre_inside
         return np.where(on_map, np.where(self.known[crow, ccol], p, np.nan), 0.0)
@@ -165,9 +189,11 @@ class DirectionalCostmap:
             return 0.0
         step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
         heading = poses[1:, 2]
-        if directions is not None:
-            heading = np.where(np.asarray(directions)[1:] < 0, heading + np.pi, heading)
         p = self.probability(poses[1:, 0], poses[1:, 1], heading)
+        if directions is not None and (np.asarray(directions)[1:] < 0).any():
+            back = np.asarray(directions)[1:] < 0
+            p_back = self.probability(poses[1:, 0], poses[1:, 1], heading + np.pi, backward=True)
+            p = np.where(back, p_back, p)
         return float((step * self.cost_per_metre(p)).sum())
 
     def heading_probabilities(self) -> np.ndarray:

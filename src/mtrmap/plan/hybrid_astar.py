@@ -264,7 +264,7 @@ class _Search:
         dy = np.where(straight, s * np.sin(yaw), (np.cos(yaw) - np.cos(yaws)) / safe)
         xs, ys = x + dx, y + dy
         moving = yaws if move > 0 else yaws + np.pi  # the heading the robot travels in
-        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving))
+        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving, move < 0))
         cfg = self.cfg
         scale = 1.0 if move > 0 else cfg.reverse_cost
         switch = cfg.switch_cost_m if gear and gear != move else 0.0

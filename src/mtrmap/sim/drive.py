@@ -745,12 +745,16 @@ class Vehicle:
         return data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
 
     def stats(self) -> dict:
-        """Distance driven (m) and the largest |roll|, |pitch| (deg) so far."""
+        """Distance driven (m), the largest |roll|, |pitch| (deg) so far, and the centre's
+        largest and 95th-percentile distance from the path it was following (m)."""
         d = self._drive
+        offsets = np.asarray(d.offsets or [0.0])
         return {
             "distance_m": d.distance,
             "max_roll_deg": math.degrees(d.max_roll),
             "max_pitch_deg": math.degrees(d.max_pitch),
+            "max_offset_m": float(offsets.max()),
+            "p95_offset_m": float(np.percentile(offsets, 95)),
         }
 
     def track(self) -> np.ndarray:
