@@ -166,8 +166,9 @@ class NavigationResult:
     a cycle. ``max_offset_m``, ``p95_offset_m``: the robot centre's distance from the plan
     it was following (the follower's tracking error in the loop). ``recomputed_fraction``:
     the median share of the window the rolling mapper recomputed per cycle;
-    ``changed_fraction`` and ``new_fraction``: the median shares of the window's cells whose fused height moved past the mapper's tolerance, and that the robot
-    saw for the first time (each dirties the 45 x 45 cells its receptive field reaches).
+    ``changed_fraction`` and ``new_fraction``: the median shares of the window's cells whose
+    fused height moved past the mapper's tolerance, and that the robot saw for the first
+    time (each dirties the 45 x 45 cells its receptive field reaches).
     """
 
     success: bool
