@@ -73,6 +73,8 @@ nav:
       - Held-out tiles: experiments/held_out_tiles.md
       - Speed of earlier students: experiments/speed_history.md
       - Planning: experiments/planning.md
+      - The path follower: experiments/follower.md
+      - Backing up: experiments/reverse.md
       - Closed-loop navigation: experiments/navigate.md
   - Design: design.md
   - API reference: api.md

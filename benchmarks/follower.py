@@ -43,21 +43,25 @@ from mtrmap.sim.drive import TRACK_COLUMNS, DriveConfig, drive_path
 from mtrmap.terrain.planning_scenes import SCENES
 
 SIDE_M, RES = 16.0, 0.04
-SETTINGS = {  # name: DriveConfig overrides
-    "look-ahead 0.6 m (v0.5)": {"lookahead_min_m": 0.6, "lookahead_time_s": 1.0},
-    "look-ahead 0.6 m, 0.3 m/s on the tightest bend": {
-        "lookahead_min_m": 0.6,
-        "lookahead_time_s": 1.0,
-        "curve_speed_mps": 0.3,
-    },
-    "look-ahead 0.35 m + 0.7 s x speed (default)": {},
-    "0.35 m/s on bends, look-ahead 0.35 m + 0.7 s": {
-        "curve_speed_mps": 0.35,
-        "lookahead_min_m": 0.35,
-        "lookahead_time_s": 0.7,
-    },
-    "0.3 m/s on bends, look-ahead 0.35 m": {"curve_speed_mps": 0.3, "lookahead_min_m": 0.35},
-    "0.25 m/s on bends, look-ahead 0.3 m": {"curve_speed_mps": 0.25, "lookahead_min_m": 0.3},
+SETTINGS = {  # id: (what it is, DriveConfig overrides)
+    "v05": (
+        "look-ahead 0.6 m at 0.5 m/s (v0.5)",
+        {"lookahead_min_m": 0.6, "lookahead_time_s": 1.0},
+    ),
+    "v05_slow_bends": (
+        "look-ahead 0.6 m, 0.3 m/s on the tightest bend",
+        {"lookahead_min_m": 0.6, "lookahead_time_s": 1.0, "curve_speed_mps": 0.3},
+    ),
+    "default": ("look-ahead 0.35 m at 0.5 m/s (0.7 s x speed; the default)", {}),
+    "slow_bends": ("look-ahead 0.35 m, 0.35 m/s on bends", {"curve_speed_mps": 0.35}),
+    "slower_bends": (
+        "look-ahead 0.35 m, 0.3 m/s on bends",
+        {"curve_speed_mps": 0.3, "lookahead_time_s": 1.0},
+    ),
+    "slowest_bends": (
+        "look-ahead 0.3 m, 0.25 m/s on bends",
+        {"curve_speed_mps": 0.25, "lookahead_min_m": 0.3, "lookahead_time_s": 1.0},
+    ),
 }
 
 
@@ -136,17 +140,18 @@ def main() -> None:
     todo = cases(radius)
     rows = {}
     with tqdm(total=len(todo) * len(SETTINGS), desc="drives") as bar:
-        for setting, overrides in SETTINGS.items():
+        for setting, (_, overrides) in SETTINGS.items():
             rows[setting] = {}
             for name, emap, path in todo:
                 rows[setting][name] = drive(emap, path, overrides)
                 bar.update()
     out = {"machine": machine_summary(), "turning_radius_m": round(radius, 3),
-           "settings": {k: v for k, v in SETTINGS.items()}, "drives": rows}  # fmt: skip
+           "settings": {k: {"description": d, "overrides": o} for k, (d, o) in SETTINGS.items()},
+           "drives": rows}  # fmt: skip
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     print(f"Machine: {out['machine']}")
     for setting, per_case in rows.items():
-        print(setting)
+        print(f"{setting}: {SETTINGS[setting][0]}")
         for name, r in per_case.items():
             cm = {k: 100 * r[f"{k}_offset_m"] for k in ("max", "p95", "mean")}
             verdict = "ok  " if r["success"] else "FAIL"

@@ -31,7 +31,7 @@ import json
 import math
 import multiprocessing
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -141,13 +141,31 @@ def closed_loop(task: dict, variant: str) -> dict:
         result = nav.run(task["start"], task["goal"])
     except MtrmapError as err:  # a start the robot cannot stand on (tile pairs are unchecked)
         return {"key": task["key"], "variant": variant, "refused": str(err)}
-    return {"key": task["key"], "variant": variant, **result.summary()}
+    row = {"key": task["key"], "variant": variant, **result.summary()}
+    if task["source"] == "tile":  # where a run ended: the terrain kind, for the misses' table
+        row["kind_at_end"] = kind_at(task, result.final_x, result.final_y)
+    return row
+
+
+def kind_at(task: dict, x: float, y: float) -> str:
+    tile = load_tile(Path(task["tile"]))
+    r, c = (int(round(v)) for v in tile.elevation.world_to_cell(x, y))
+    r = min(max(r, 0), tile.kind_map.shape[0] - 1)
+    c = min(max(c, 0), tile.kind_map.shape[1] - 1)
+    return tile.kind_names[int(tile.kind_map[r, c])]
 
 
 def run_one(job: tuple[dict, str]) -> dict:
     task, variant = job
     row = upper_bound(task) if variant == "upper bound" else closed_loop(task, variant)
     return {**row, "source": task["source"]}
+
+
+def _one_thread() -> None:
+    """Each worker computes on one core: two workers share the two without oversubscribing."""
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def done_keys(runs: Path) -> set[tuple[str, str]]:
@@ -195,6 +213,8 @@ def summarise_variant(rows: list[dict], feasible: set, bound: dict) -> dict:
         if r.get("success")
     ]
     compute = [r["compute_ms"]["total"] for r in rows if "compute_ms" in r]
+    robot = [r["compute_ms"]["robot"] for r in rows if "robot" in r.get("compute_ms", {})]
+    offsets = [r["max_offset_m"] for r in rows if "max_offset_m" in r]
     return {
         "success": share(on, lambda r: r.get("success", False)),
         "tip_overs": share(rows, lambda r: r.get("reason") == "tilt"),
@@ -207,6 +227,16 @@ def summarise_variant(rows: list[dict], feasible: set, bound: dict) -> dict:
         "distance_vs_upper_bound_median": _median([d for _, d in ratios]),
         "compute_ms_median": _median([c["median"] for c in compute]),
         "compute_ms_p95_max": max((c["p95"] for c in compute), default=math.nan),
+        "robot_compute_ms_median": _median([c["median"] for c in robot]),
+        "robot_compute_ms_p95_median": _median([c["p95"] for c in robot]),
+        "max_offset_m_median": _median(offsets),
+        "max_offset_m_max": round(max(offsets), 3) if offsets else math.nan,
+        "recomputed_fraction_median": _median(
+            [r["recomputed_fraction"] for r in rows if "recomputed_fraction" in r]
+        ),
+        "new_fraction_median": _median(
+            [r["new_fraction"] for r in rows if math.isfinite(r.get("new_fraction", math.nan))]
+        ),
         "keeps_up": share([r for r in rows if "keeps_up" in r], lambda r: r["keeps_up"]),
     }
 
@@ -279,9 +309,11 @@ def main() -> None:
         jobs = [j for j in jobs if (j[0]["key"], j[1]) not in done]
         # spawn: the parent has run PyTorch (drawing the pairs), and forked OpenMP hangs
         spawn = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(args.workers, mp_context=spawn) as pool, runs.open("a") as log:
-            for row in tqdm(pool.map(run_one, jobs), total=len(jobs), desc="runs", unit="run"):
-                log.write(json.dumps(row) + "\n")
+        pool = ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=_one_thread)
+        with pool, runs.open("a") as log:
+            futures = [pool.submit(run_one, job) for job in jobs]
+            for future in tqdm(as_completed(futures), total=len(jobs), desc="runs", unit="run"):
+                log.write(json.dumps(future.result()) + "\n")  # in the order they finish
                 log.flush()
     rows = [json.loads(line) for line in runs.read_text().splitlines()]
     record = {"machine": machine_summary(), "tile_seed": TILE_SEED, **summarise(rows)}

@@ -126,7 +126,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
         check_output_file(path, option)
     lidar = load_lidar(args.sensor)
     given = {"seed": args.seed, "time_limit_s": args.time_limit, "isotropic": args.isotropic}
-    given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed}
+    given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed,
+              "max_reverse_climb_deg": args.max_reverse_climb}  # fmt: skip
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     navigator = Navigator(terrain, resolve_model(args.model), lidar, cfg)
@@ -296,5 +297,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--time-limit", type=POSITIVE, metavar="S", help="simulated seconds")
     p.add_argument("--cycle-hz", type=POSITIVE, help="cycles per second (default 2)")
     p.add_argument("--speed", type=POSITIVE, metavar="V", help="cruise speed, m/s (default 0.5)")
+    p.add_argument(
+        "--max-reverse-climb",
+        type=float,
+        metavar="DEG",
+        help="never back up a slope steeper than this on the robot's map (default 15: the "
+        "Hunter SE stalls backing up 20 deg, which it climbs forward)",
+    )
     add_map_reading_args(p)
     p.set_defaults(func=cmd_navigate)
