@@ -127,21 +127,24 @@ def test_the_ground_under_the_robot_is_unknown_and_what_lies_ahead_of_it_is_not(
     assert np.isfinite(cm.trav[0][cm.cells(8.0, 8.0)[:2]])  # a copy: the original is kept
 
 
-def test_backing_up_a_slope_steeper_than_the_reverse_limit_is_forbidden():
-    """A 20 deg ramp rising east: backing east (up) is forbidden at a 15 deg limit, backing
-    west (down) and backing across it are not, and driving forward is untouched."""
+def test_backing_up_or_down_a_slope_steeper_than_the_reverse_limits_is_forbidden():
+    """A 20 deg ramp rising east, then a 0.3 m drop: backing east up the ramp is forbidden at
+    a 15 deg limit, backing west down it and across it are not; backing down the drop is
+    forbidden at a 35 deg limit; driving forward is untouched."""
     from mtrmap.grid import ElevationMap
 
     x = (np.arange(SIDE) + 0.5) * RES
-    z = np.tile(np.clip((x - 6.0) * math.tan(math.radians(20)), 0, 1.0), (SIDE, 1))
+    z = np.clip((x - 6.0) * math.tan(math.radians(20)), 0, 1.0) - 0.3 * (x > 12.0)
     cm = costmap(blank(0.9))
-    cm.limit_reverse_climbs(ElevationMap.from_array(z.astype(np.float32), RES), 15.0)
+    cm.limit_reverse_slopes(ElevationMap.from_array(np.tile(z, (SIDE, 1)), RES), 15.0, 35.0)
     on_ramp = (7.5, 8.0)
     assert cm.probability(*on_ramp, 0.0, backward=True) == 0  # travelling east: up
     assert cm.probability(*on_ramp, math.pi, backward=True) == pytest.approx(0.9)  # down
     assert cm.probability(*on_ramp, math.pi / 2, backward=True) == pytest.approx(0.9)
     assert cm.probability(*on_ramp, 0.0) == pytest.approx(0.9)  # forward: the MTrMap's
     assert cm.probability(3.0, 8.0, 0.0, backward=True) == pytest.approx(0.9)  # level ground
+    assert cm.probability(11.6, 8.0, 0.0, backward=True) == 0  # down the drop
+    assert cm.probability(12.4, 8.0, math.pi, backward=True) == 0  # up the drop
     poses = np.array([[7.4, 8.0, math.pi], [7.6, 8.0, math.pi]])  # facing west, backing east
     assert cm.path_cost(poses, np.array([-1, -1])) == math.inf
     assert math.isfinite(cm.path_cost(poses[::-1], np.array([1, 1])))

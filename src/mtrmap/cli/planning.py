@@ -127,7 +127,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     lidar = load_lidar(args.sensor)
     given = {"seed": args.seed, "time_limit_s": args.time_limit, "isotropic": args.isotropic}
     given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed,
-              "max_reverse_climb_deg": args.max_reverse_climb}  # fmt: skip
+              "max_reverse_climb_deg": args.max_reverse_climb,
+              "max_reverse_descent_deg": args.max_reverse_descent}  # fmt: skip
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     navigator = Navigator(terrain, resolve_model(args.model), lidar, cfg)
@@ -303,6 +304,13 @@ def add_parsers(sub) -> None:
         metavar="DEG",
         help="never back up a slope steeper than this on the robot's map (default 15: the "
         "Hunter SE stalls backing up 20 deg, which it climbs forward)",
+    )
+    p.add_argument(
+        "--max-reverse-descent",
+        type=float,
+        metavar="DEG",
+        help="never back down a slope steeper than this (default 35; a 25 cm step's "
+        "smoothed slope is steeper: the Hunter SE tipped over backing down 30 cm)",
     )
     add_map_reading_args(p)
     p.set_defaults(func=cmd_navigate)

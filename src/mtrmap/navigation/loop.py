@@ -85,11 +85,28 @@ class NavigateConfig:
             budget, up to mtrmap plan's 50,000.
         reverse: plans may back up (penalised, at the reverse speed): a dead end the robot
             could not see from afar is left backward.
-        max_reverse_climb_deg: backing up a slope steeper than this (on the robot's fused
-            map) is forbidden. The MTrMap's directions are directions of travel from forward
-            drives; the Hunter SE crossed every ramp backward that it crossed forward except
-            the climbs of 20 deg and more, where it stalled (benchmarks/reverse.py); 15 deg
-            is the steepest it backed up.
+        commit_tilt_deg: while the robot rolls or pitches more than this, it is crossing
+            something (a step's edge, a ramp's lip) and keeps following its plan forward
+            without replanning. Stopping there left it hung over a 0.3 m step it would have
+            driven down, its lidar, tipped, seeing the step's foot worst: edge returns
+            between top and foot (mixed pixels) made a bump there that the new plan backed
+            away from.
+        max_reverse_climb_deg, max_reverse_descent_deg: backing up a slope steeper than
+            the first, or down one steeper than the second (on the robot's fused map), is
+            forbidden. The MTrMap's directions are directions of travel from forward drives;
+            the Hunter SE crossed every ramp backward that it crossed forward except the
+            climbs of 20 deg and more, where it stalled, and it tipped over backing down a
+            30 cm drop (benchmarks/reverse.py): 15 deg is the steepest climb it backed up,
+            35 deg the steepest descent, which a 25 cm step's smoothed slope exceeds.
+        unseen_penalty: the mapper's penalty on partly seen footprints (logits per unseen
+            share); None: the checkpoint's (2.12 for the shipped student).
+        uncertain_as_unknown: a pose that only the unseen penalty forbids (its P is below
+            ``min_probability`` with the penalty and not without) counts as unknown, allowed
+            at the unknown cost, not forbidden. The penalty keeps a map read once as safe as
+            a clean one; in the loop, where unknown cells are allowed and re-observed every
+            cycle, forbidding them made the partly seen frontier worse than the unseen ground
+            beyond it: a step's edge, whose foot a lidar above it never sees, was forbidden
+            while the unknown was not, and the robot could not go down the step.
         seed: the lidar's noise and dropout.
     """
 
@@ -107,7 +124,11 @@ class NavigateConfig:
     give_up_cycles: int = 3
     plan_expansions: int = 6000
     reverse: bool = True
+    commit_tilt_deg: float = 15.0
     max_reverse_climb_deg: float = 15.0
+    max_reverse_descent_deg: float = 35.0
+    unseen_penalty: float | None = None
+    uncertain_as_unknown: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -125,6 +146,8 @@ class NavigateConfig:
             give_up_cycles="[1, 1000]",
             plan_expansions="[100, 10000000]",
             max_reverse_climb_deg="[0, 90]",
+            commit_tilt_deg="[0, 90]",
+            max_reverse_descent_deg="[0, 90]",
         )
         if self.isotropic is not None and self.isotropic not in ISOTROPIC:
             raise MtrmapError(
@@ -132,6 +155,8 @@ class NavigateConfig:
             )
         if self.time_limit_s is not None:
             require(self, time_limit_s="(0, inf)")
+        if self.unseen_penalty is not None:
+            require(self, unseen_penalty="[0, inf)")
 
     def time_limit_for(self, distance_m: float) -> float:
         if self.time_limit_s is not None:
@@ -242,7 +267,8 @@ class Navigator:
             terrain, fusion or FusionConfig(range_noise_std_m=lidar.range_noise_std_m)
         )
         self.caster = TerrainRaycaster(terrain)
-        self.rolling = RollingMTrMapper(MTrMapper.from_checkpoint(model))
+        mapper = MTrMapper.from_checkpoint(model, unseen_penalty=cfg.unseen_penalty)
+        self.rolling = RollingMTrMapper(mapper)
         self.trav = np.full((8, *terrain.shape), np.nan, np.float32)
         self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
         planner = PlannerConfig(
@@ -258,6 +284,7 @@ class Navigator:
         drive = DriveConfig(speed_mps=cfg.speed_mps)
         self.vehicle = Vehicle(terrain, drive, self.robot, self.steering)
         self._mount_height = 0.0
+        self._reverse_limits = (cfg.max_reverse_climb_deg, cfg.max_reverse_descent_deg)
 
     # -- the nodes --
 
@@ -276,9 +303,13 @@ class Navigator:
         MTrMap of everything it has seen."""
         window = self.fusion.window(x, y, self.cfg.window_m)
         mtr = self.rolling.update(window).mtrmap
+        trav = mtr.trav
+        penalty = self.rolling.mapper.unseen_penalty
+        if self.cfg.uncertain_as_unknown and penalty and mtr.observed is not None:
+            trav = uncertain_as_unknown(trav, mtr.observed, penalty, self.cfg.min_probability)
         r0, c0 = (int(round(v)) for v in self.terrain.world_to_cell(*_corner_centre(window)))
         rows, cols = window.shape
-        self.trav[:, r0 : r0 + rows, c0 : c0 + cols] = mtr.trav
+        self.trav[:, r0 : r0 + rows, c0 : c0 + cols] = trav
         return window, mtr
 
     def costmap(self) -> DirectionalCostmap:
@@ -291,9 +322,7 @@ class Navigator:
                 self.fusion.elevation(), thresholds, window, front, self.cost
             )
             if self.cfg.reverse:
-                costmap.limit_reverse_climbs(
-                    self.fusion.elevation(), self.cfg.max_reverse_climb_deg
-                )
+                costmap.limit_reverse_slopes(self.fusion.elevation(), *self._reverse_limits)
             return costmap
         whole = MTrMap(
             resolution=self.terrain.resolution, origin=self.terrain.origin, trav=self.trav
@@ -303,7 +332,7 @@ class Navigator:
         else:
             costmap = DirectionalCostmap.from_mtrmap(whole, front, self.cost)
         if self.cfg.reverse:
-            costmap.limit_reverse_climbs(self.fusion.elevation(), self.cfg.max_reverse_climb_deg)
+            costmap.limit_reverse_slopes(self.fusion.elevation(), *self._reverse_limits)
         return costmap
 
     # -- the driver --
@@ -368,7 +397,9 @@ class Navigator:
         t3 = time.perf_counter()
         stuck = log.moved_m is not None and log.moved_m < STUCK_M
         scale = 2**log.over_budget  # each cycle without a plan doubles the next one's budget
-        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck, scale)
+        roll, pitch = self.vehicle.attitude()
+        committed = max(abs(roll), abs(pitch)) > math.radians(self.cfg.commit_tilt_deg)
+        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck, scale, committed)
         t4 = time.perf_counter()
         compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
         log.timings.append(compute)
@@ -513,6 +544,20 @@ def _stalled(history, t: float, xy, cfg: NavigateConfig) -> str:
         moved = f"under {100 * cfg.stall_distance_m:.0f} cm in {cfg.stall_time_s:g} s"
         return f"stalled at ({xy[0]:.2f}, {xy[1]:.2f}): {moved}"
     return ""
+
+
+def uncertain_as_unknown(
+    trav: np.ndarray, observed: np.ndarray, penalty: float, min_probability: float
+) -> np.ndarray:
+    """(8, H, W) ``trav`` with NaN where only the unseen penalty puts P below
+    ``min_probability``: P = sigmoid(l - penalty (1 - observed)) < min_probability <=
+    sigmoid(l), with l the network's logit (``observed``: (8, H, W) footprint shares)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logit = np.log(trav) - np.log1p(-trav)
+    raw = logit + np.float32(penalty) * (1 - observed)
+    threshold = math.log(min_probability / (1 - min_probability))
+    uncertain = (trav < min_probability) & (raw >= threshold)
+    return np.where(uncertain, np.float32(np.nan), trav)
 
 
 def _median_of(rows: list[tuple], i: int) -> float:

@@ -65,16 +65,22 @@ class Replanner:
         goal: tuple[float, float, float | None],
         stuck: bool = False,
         budget_scale: int = 1,
+        committed: bool = False,
     ) -> Decision:
         """Plan from ``pose`` to ``goal`` on ``costmap`` and keep or replace the current plan;
         ``stuck``: the robot did not move along the current plan last cycle (pressed against
-        something the map let it near), so the current plan is dropped.
+        something the map let it near), so the current plan is dropped. ``committed``: the
+        robot is in the middle of crossing something (tilted over a step's edge or a ramp's
+        lip) and keeps the current plan as it is, whatever the map now says of it: stopping
+        or backing there leaves it hung, and its tipped lidar sees that ground worst.
 
         The cells under the robot, a rectangle of half sides ``stand_m`` (along, across its
         heading: its own plus the costmap's margin), count as unknown (at their cost): the
         robot stands there, and a start that the map forbids would leave it no plan."""
-        costmap = costmap.without_footprint(*pose, *self.stand_m)
         remaining = None if stuck else self._remaining(pose)
+        if committed and remaining is not None and (remaining[1] > 0).all():
+            return self._keep(remaining, math.nan)
+        costmap = costmap.without_footprint(*pose, *self.stand_m)
         current = math.inf if remaining is None else costmap.path_cost(*remaining)
         try:
             budget = min(self.cfg.max_expansions * budget_scale, MAX_EXPANSIONS)

@@ -91,7 +91,7 @@ class DirectionalCostmap:
         # that its body (not only the front point the labels are about) stays on known ground
         with np.errstate(invalid="ignore"):
             self.known = np.isfinite(self.trav).any(axis=0)
-        self.reverse_forbidden: np.ndarray | None = None  # (8, H, W): limit_reverse_climbs
+        self.reverse_forbidden: np.ndarray | None = None  # (8, H, W): limit_reverse_slopes
 
     @classmethod
     def from_mtrmap(
@@ -106,13 +106,16 @@ class DirectionalCostmap:
         inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
         return np.clip(row, 0, self.shape[0] - 1), np.clip(col, 0, self.shape[1] - 1), inside
 
-    def limit_reverse_climbs(self, emap: ElevationMap, max_climb_deg: float) -> None:
-        """Forbid backing up slopes steeper than ``max_climb_deg``, read on ``emap`` (the
-        robot's map, on this costmap's grid): the labels were driven forward, and backing
-        up a slope the robot climbs forward can stall it (the Hunter SE stalls backing up
-        20 deg, which it climbs forward; benchmarks/reverse.py). The climb is the terrain's
-        gradient along the direction of travel, over the wheelbase's scale (heights smoothed
-        with a 3-cell Gaussian); unknown heights do not forbid."""
+    def limit_reverse_slopes(
+        self, emap: ElevationMap, max_climb_deg: float, max_descent_deg: float
+    ) -> None:
+        """Forbid backing up slopes steeper than ``max_climb_deg`` and down slopes steeper
+        than ``max_descent_deg``, read on ``emap`` (the robot's map, on this costmap's grid).
+        The labels were driven forward, and the Hunter SE stalls backing up 20 deg, which it
+        climbs forward, and tipped over backing down a 30 cm drop (benchmarks/reverse.py).
+        The slope is the terrain's gradient along the direction of travel, over the
+        wheelbase's scale (heights smoothed with a 3-cell Gaussian, which turns a 25 cm step
+        into a 40 deg slope); unknown heights do not forbid."""
         if emap.shape != self.shape:
             raise MtrmapError(f"the elevation map is {emap.shape}, the costmap {self.shape}")
         z = emap.heights.astype(np.float64)
@@ -123,7 +126,10 @@ class DirectionalCostmap:
         gy, gx = np.gradient(z, self.resolution)
         angles = np.arange(NUM_DIRECTIONS) * np.pi / 4
         climb = np.cos(angles)[:, None, None] * gx + np.sin(angles)[:, None, None] * gy
-        self.reverse_forbidden = (climb > np.tan(np.radians(max_climb_deg))) & known
+        steep = (climb > np.tan(np.radians(max_climb_deg))) | (
+            climb < -np.tan(np.radians(max_descent_deg))
+        )
+        self.reverse_forbidden = steep & known
 
     def probability(self, x, y, yaw, backward: bool = False) -> np.ndarray:
         """P(traversable) of robot poses (centre x, y in metres, yaw in rad); NaN where the
@@ -131,7 +137,7 @@ class DirectionalCostmap:
         heading (within 22 cells of the edge, or of unknown input); 0 where the centre or the
         front centre is off the map: the robot cannot drive off it, even where unknown cells
         are allowed. ``backward``: ``yaw`` is the direction of travel of a robot backing up,
-        and the climbs :meth:`limit_reverse_climbs` forbids are 0."""
+        and the slopes :meth:`limit_reverse_slopes` forbids are 0."""
         x, y, yaw = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (x, y, yaw)))
         fx = x + self.front_offset_m * np.cos(yaw)
         fy = y + self.front_offset_m * np.sin(yaw)

@@ -738,6 +738,11 @@ class Vehicle:
         xy, yaw = self._drive._centre()
         return float(xy[0]), float(xy[1]), yaw
 
+    def attitude(self) -> tuple[float, float]:
+        """(roll left-side-up, pitch nose-up) of the base now, radians."""
+        roll, pitch, _ = self._drive._attitude()
+        return roll, pitch
+
     def body_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """(3,) position and (3, 3) body-to-map rotation of the base: it rolls and pitches
         with the ground, and a sensor mounted on it with it."""
