@@ -123,6 +123,40 @@ def test_a_plan_is_kept_until_a_new_one_is_clearly_cheaper_or_it_becomes_invalid
     assert (np.abs(ys) > 1.0).all()  # the new plan goes round the wall
 
 
+def test_a_tilted_robot_keeps_its_forward_plan_whatever_the_map_now_says():
+    """Committed (tilted over an edge), the robot keeps the rest of its plan even where the
+    map now forbids it; not committed, the same map makes it replan round the wall."""
+    start, goal = (-3.0, 0.0, 0.0), (3.0, 0.0, None)
+    wall = np.zeros((250, 250), bool)
+    wall[100:150, 120:130] = True
+    for committed, expect_straight in ((True, True), (False, False)):
+        replanner = Replanner(PlannerConfig(turning_radius_m=1.75), gain=0.15)
+        replanner.update(open_costmap(), start, goal)
+        after = replanner.update(
+            open_costmap(blocked=wall), (-2.9, 0.0, 0.0), goal, committed=committed
+        )
+        ys = after.path[np.abs(after.path[:, 0]) < 0.3, 1]
+        assert (np.abs(ys).max() < 0.3) == expect_straight
+        assert after.replanned != expect_straight
+
+
+def test_only_the_unseen_penalty_s_verdict_becomes_unknown():
+    """P below the threshold because of the penalty alone -> NaN (unknown, allowed at a cost);
+    below it without the penalty, or above it with, -> kept."""
+    from mtrmap.navigation.loop import uncertain_as_unknown
+
+    def sigmoid(x):
+        return 1 / (1 + np.exp(-x))
+
+    logit = np.array([2.0, 2.0, 0.0, 3.0], np.float32)  # P without penalty: .88 .88 .5 .95
+    observed = np.array([0.5, 1.0, 0.5, 0.9], np.float32)
+    trav = sigmoid(logit - 2.12 * (1 - observed)).astype(np.float32)  # .72 .88 .26 .93
+    trav[0] = sigmoid(logit[0] - 2.12 * 0.8)  # observed 0.2: .59, forbidden by the penalty
+    observed[0] = 0.2
+    out = uncertain_as_unknown(trav[:, None, None], observed[:, None, None], 2.12, 0.7)[:, 0, 0]
+    assert np.isnan(out[0]) and out[1] == trav[1] and out[2] == trav[2] and out[3] == trav[3]
+
+
 def test_no_plan_when_the_goal_is_walled_in():
     ring = np.zeros((250, 250), bool)
     rows, cols = np.indices(ring.shape)
