@@ -155,6 +155,17 @@ def test_only_the_unseen_penalty_s_verdict_becomes_unknown():
     observed[0] = 0.2
     out = uncertain_as_unknown(trav[:, None, None], observed[:, None, None], 2.12, 0.7)[:, 0, 0]
     assert np.isnan(out[0]) and out[1] == trav[1] and out[2] == trav[2] and out[3] == trav[3]
+    rng = np.random.default_rng(0)  # against the definition, on random maps with NaN
+    logit = rng.normal(1.0, 2.0, (8, 40, 40)).astype(np.float32)
+    observed = rng.choice([0.0, 0.3, 0.7, 1.0], (8, 40, 40)).astype(np.float32)
+    trav = sigmoid(logit - 2.12 * (1 - observed)).astype(np.float32)
+    trav[:, :5] = np.nan
+    out = uncertain_as_unknown(trav, observed, 2.12, 0.7)
+    with np.errstate(invalid="ignore"):
+        only = (trav < 0.7) & (sigmoid(logit) >= 0.7)
+    off = np.abs(sigmoid(logit) - 0.7) < 1e-4  # float32 rounding at the threshold
+    assert (np.isnan(out) == (only | np.isnan(trav)))[~off].all()
+    assert np.array_equal(out[~np.isnan(out)], trav[~np.isnan(out)])
 
 
 def test_no_plan_when_the_goal_is_walled_in():

@@ -550,14 +550,21 @@ def uncertain_as_unknown(
     trav: np.ndarray, observed: np.ndarray, penalty: float, min_probability: float
 ) -> np.ndarray:
     """(8, H, W) ``trav`` with NaN where only the unseen penalty puts P below
-    ``min_probability``: P = sigmoid(l - penalty (1 - observed)) < min_probability <=
-    sigmoid(l), with l the network's logit (``observed``: (8, H, W) footprint shares)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        logit = np.log(trav) - np.log1p(-trav)
-    raw = logit + np.float32(penalty) * (1 - observed)
+    ``min_probability`` = t: P = sigmoid(l - penalty (1 - observed)) < t <= sigmoid(l), with l
+    the network's logit (``observed``: (8, H, W) footprint shares). Equivalently
+    sigmoid(logit(t) - penalty (1 - observed)) <= P < t, evaluated only where P < t and the
+    footprint was partly unseen (a small share of a map: no logit of every cell)."""
+    with np.errstate(invalid="ignore"):
+        candidates = np.flatnonzero((trav < min_probability) & (observed < 1))
+    if not len(candidates):
+        return trav
     threshold = math.log(min_probability / (1 - min_probability))
-    uncertain = (trav < min_probability) & (raw >= threshold)
-    return np.where(uncertain, np.float32(np.nan), trav)
+    unseen = 1 - observed.ravel()[candidates]
+    floor = 1 / (1 + np.exp(np.float32(penalty) * unseen - np.float32(threshold)))
+    out = trav.copy()
+    flat = out.ravel()
+    flat[candidates[trav.ravel()[candidates] >= floor]] = np.nan
+    return out
 
 
 def _median_of(rows: list[tuple], i: int) -> float:
