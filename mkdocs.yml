@@ -41,6 +41,7 @@ nav:
       - Training and the pipeline: guide/training.md
       - Maps as robots see them: guide/sensor_maps.md
       - On the robot: guide/robot.md
+      - Your own robot: guide/robots.md
       - Planning and driving: guide/planning.md
       - Closed-loop navigation: guide/navigation.md
       - Evaluating on your data: guide/evaluating.md

@@ -140,6 +140,7 @@ def test_bad_input_one_line_error_nonzero_exit_nothing_written(tmp_path, args, m
 # What each command reads and writes, in the words its --help must use for them.
 COMMAND_IO = {
     "demo": ("shipped model", "--out"),
+    "robot": ("urdf", "--out", "--png"),
     "map": ("elevation", "--out"),
     "export": ("--model", "--out"),
     "plot": ("file", "--output"),

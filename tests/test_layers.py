@@ -18,6 +18,7 @@ RANKS = {
     "terrain": 1,
     "data": 1,
     "viz": 1,
+    "robots": 1,
     "sim": 2,
     "models": 2,
     "sensing": 3,

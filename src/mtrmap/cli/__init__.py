@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mtrmap.cli import data, learn, maps, planning, sensing
+from mtrmap.cli import data, learn, maps, planning, robots, sensing
 from mtrmap.errors import EXTRAS, MtrmapError, missing_extra
 
 
@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         "physics simulation. Each command explains itself with --help.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (maps, planning, sensing, data, learn):
+    for module in (maps, planning, sensing, data, learn, robots):
         module.add_parsers(sub)
     return parser
 

@@ -1,0 +1,72 @@
+"""``mtrmap robot``: robot files, imported from a URDF and drawn (issue 31)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from mtrmap.cli.common import check_output_file
+from mtrmap.errors import MtrmapError
+
+
+def cmd_robot(args: argparse.Namespace) -> None:
+    from mtrmap.robots import load_robot, save_robot
+
+    if args.action == "import":
+        from mtrmap.robots.urdf import import_urdf
+
+        if not args.out:
+            raise MtrmapError("mtrmap robot import needs --out robot.yaml (the file to write)")
+        check_output_file(Path(args.out), "--out")
+        robot = import_urdf(args.file, tuple(Path(p) for p in args.package_path))
+        save_robot(robot, args.out)  # written only once the whole import succeeded
+        print(f"wrote {args.out} ({robot.robot.name}, {robot.drive}); check it with "
+              f"`mtrmap robot show {args.out} --png robot.png`")  # fmt: skip
+        _print_figures(robot)
+        return
+    robot = load_robot(args.file)
+    _print_figures(robot)
+    if args.png:
+        from mtrmap.viz.robot import draw_robot
+
+        check_output_file(Path(args.png), "--png")
+        draw_robot(robot.robot, robot.steering, robot.drive, args.png)
+        print(f"wrote {args.png}")
+
+
+def _print_figures(robot) -> None:
+    from mtrmap.viz.robot import derived_figures
+
+    figures = derived_figures(robot.robot, robot.steering, robot.drive, 0.04)
+    print(json.dumps(figures, indent=1))
+
+
+def add_parsers(sub) -> None:
+    """Register this module's commands."""
+    p = sub.add_parser(
+        "robot",
+        help="import a robot file from a URDF, or show one (figures and a drawing)",
+        description="`mtrmap robot import ROBOT.urdf --out robot.yaml [--package-path DIR]` "
+        "reads the wheels (continuous joints with a cylinder or STL/OBJ mesh collision), the "
+        "steering joints, the chassis collisions and the masses, and writes a robot file: "
+        "sizes, masses, wheels and steering, with the Hunter SE's values for what a URDF does "
+        "not hold (torque, friction, label limits), named in its source field. "
+        "`mtrmap robot show robot.yaml [--png robot.png]` prints the figures derived from a "
+        "robot file (footprint, clearance, turning radius, the patch it needs) and draws its "
+        "top and side views. The shipped Hunter SE file is src/mtrmap/robots/hunter_se.yaml. "
+        "Exit 2 on a URDF without wheels, a wheel of zero size, a mesh not found, a mass <= 0, "
+        "or a robot file with an unknown or out-of-range field; nothing is written then.",
+    )
+    p.add_argument("action", choices=("import", "show"), help="import a URDF, or show a file")
+    p.add_argument("file", metavar="FILE", help="the URDF (import) or the robot file (show)")
+    p.add_argument("--out", help="import: the robot file to write (.yaml or .json)")
+    p.add_argument(
+        "--package-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="import: a folder holding ROS packages, for package:// mesh URIs (repeatable)",
+    )
+    p.add_argument("--png", help="show: draw the robot's top and side views here")
+    p.set_defaults(func=cmd_robot, parser=p)

@@ -1,0 +1,395 @@
+"""A robot file from a URDF: wheels, steering, chassis, masses (``mtrmap robot import``).
+
+What is read (REP-103 frames: x forward, y left, z up; every link placed by chaining its
+joints' origins from the root link):
+
+- **wheels**: continuous joints whose child link has a cylinder or mesh collision (STL or
+  OBJ; ``package://`` resolved through ``package_paths``); radius and width from the cylinder,
+  or from the mesh's extent across and along the joint's axis;
+- **steering**: revolute joints about z whose child link carries a wheel joint; the steering
+  limit is the smallest of their upper limits;
+- **chassis**: the collision geometry (box, cylinder, sphere, mesh) of every other link, as
+  its bounding box in the root frame;
+- **masses**: every link's inertial mass and centre of mass.
+
+What the URDF does not hold (wheel torque, top speed, steering rate, tyre friction, the label
+rules' limits) keeps the Hunter SE's value, and the file's ``source`` says which were taken
+so. The body frame of :class:`~mtrmap.robot.RobotSpec` is centred midway between the front
+and rear axles at axle height; the URDF's root frame is re-centred there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mtrmap.errors import MtrmapError
+from mtrmap.robot import RobotSpec, SteeringSpec
+from mtrmap.robots import RobotFile
+
+# RobotSpec fields a URDF gives; the rest keep the Hunter SE's (RobotFile.source names them)
+FROM_URDF = (
+    "name", "length_m", "width_m", "height_m", "chassis_width_m", "chassis_height_m",
+    "ground_clearance_m", "wheelbase_m", "track_m", "wheel_radius_m", "wheel_width_m",
+    "mass_kg", "rear_wheel_mass_kg", "front_wheel_mass_kg", "sensor_mass_kg",
+    "com_offset_x_m", "com_height_m",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """A wheel in the root frame: its joint, centre (3,) m, radius and width m, mass kg."""
+
+    joint: str
+    centre: np.ndarray
+    radius_m: float
+    width_m: float
+    mass_kg: float
+
+
+def import_urdf(path: str | Path, package_paths: tuple[Path, ...] = ()) -> RobotFile:
+    """The :class:`RobotFile` of the URDF at ``path`` (module docstring).
+
+    Raises:
+        MtrmapError: an unreadable URDF; no wheels; a wheel of zero radius or width; a mesh
+            that cannot be found or read; a mass <= 0; naming the link or joint.
+    """
+    path = Path(path)
+    urdf = _Urdf(path, tuple(Path(p) for p in package_paths))
+    wheels = urdf.wheels()
+    steer_deg = urdf.steering_limit_deg(wheels)
+    boxes = urdf.chassis_boxes({w.joint for w in wheels})
+    robot = _robot_spec(urdf, wheels, boxes)
+    drive = "ackermann" if steer_deg is not None else "skid"
+    steering = SteeringSpec()
+    if steer_deg is not None:
+        steer_deg = min(steer_deg, 59.0)
+        radius = robot.wheelbase_m / math.tan(math.radians(steer_deg))
+        steering = dataclasses.replace(
+            steering, max_steer_deg=round(steer_deg, 3), min_turning_radius_m=round(radius, 4)
+        )
+    kept = [f.name for f in dataclasses.fields(RobotSpec) if f.name not in FROM_URDF]
+    source = (
+        f"imported from {path.name} by mtrmap robot import; defaults (the Hunter SE's) for "
+        f"{', '.join(kept)}" + ("" if steer_deg is not None else "; no steering joints: skid")
+    )
+    return RobotFile(robot=robot, steering=steering, drive=drive, source=source)
+
+
+def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> RobotSpec:
+    """The RobotSpec of the wheels and chassis boxes ((2, 3) min / max corners, root frame)."""
+    centres = np.array([w.centre for w in wheels])
+    radius = float(np.median([w.radius_m for w in wheels]))
+    width = float(np.median([w.width_m for w in wheels]))
+    xs = centres[:, 0]
+    mid = (xs.max() + xs.min()) / 2
+    front = [w for w in wheels if w.centre[0] > mid + 1e-6] or wheels
+    rear = [w for w in wheels if w.centre[0] < mid - 1e-6] or wheels
+    front_x = float(np.mean([w.centre[0] for w in front]))
+    rear_x = float(np.mean([w.centre[0] for w in rear]))
+    wheelbase = front_x - rear_x
+    if wheelbase <= 0:
+        raise MtrmapError(
+            f"{urdf.path}: the wheels ({', '.join(w.joint for w in wheels)}) all sit on one "
+            "axle; mtrmap needs wheels ahead of and behind the centre"
+        )
+    track = float(np.mean([abs(w.centre[1]) for w in wheels]) * 2)
+    axle_z = float(np.mean(centres[:, 2]))
+    ground = axle_z - radius
+    origin = np.array([(front_x + rear_x) / 2, float(np.mean(centres[:, 1])), axle_z])
+    wheel_lo = centres - [radius, width / 2, radius]
+    wheel_hi = centres + [radius, width / 2, radius]
+    chassis = np.array(boxes) if boxes else np.empty((0, 2, 3))
+    lo = np.min([wheel_lo.min(axis=0), *chassis[:, 0]], axis=0)
+    hi = np.max([wheel_hi.max(axis=0), *chassis[:, 1]], axis=0)
+    chassis_lo = chassis[:, 0].min(axis=0) if len(chassis) else lo
+    chassis_hi = chassis[:, 1].max(axis=0) if len(chassis) else hi
+    mass, com = urdf.mass_and_centre()
+    wheel_mass = {j: w.mass_kg for w in wheels for j in [w.joint]}
+    values = {
+        "name": urdf.name,
+        "length_m": float(hi[0] - lo[0]),
+        "width_m": float(max(hi[1] - lo[1], track + width)),
+        "height_m": float(hi[2] - ground),
+        "chassis_width_m": float(chassis_hi[1] - chassis_lo[1]),
+        "chassis_height_m": float(chassis_hi[2] - ground),
+        "ground_clearance_m": float(max(chassis_lo[2] - ground, 0.0)),
+        "wheelbase_m": wheelbase,
+        "track_m": track,
+        "wheel_radius_m": radius,
+        "wheel_width_m": width,
+        "mass_kg": mass,
+        "rear_wheel_mass_kg": float(np.mean([wheel_mass[w.joint] for w in rear])),
+        "front_wheel_mass_kg": float(np.mean([wheel_mass[w.joint] for w in front])),
+        "sensor_mass_kg": 0.0,  # the URDF's links carry every mass
+        "com_offset_x_m": float(com[0] - origin[0]),
+        "com_height_m": float(com[2] - ground),
+    }
+    values = {k: round(v, 4) if isinstance(v, float) else v for k, v in values.items()}
+    try:
+        return dataclasses.replace(RobotSpec(), **values)
+    except MtrmapError as err:
+        raise MtrmapError(f"{urdf.path}: the imported robot is not valid: {err}") from None
+
+
+class _Urdf:
+    """A parsed URDF: links, joints, and each link's pose in the root frame."""
+
+    def __init__(self, path: Path, package_paths: tuple[Path, ...]):
+        self.path, self.package_paths = path, package_paths
+        if not path.is_file():
+            raise MtrmapError(f"URDF {path} does not exist")
+        try:
+            root = ET.parse(path).getroot()
+        except ET.ParseError as err:
+            raise MtrmapError(f"{path} is not valid XML: {err}") from None
+        if root.tag != "robot":
+            raise MtrmapError(f"{path} is not a URDF: its root element is <{root.tag}>")
+        self.name = root.get("name") or path.stem
+        self.links = {link.get("name"): link for link in root.findall("link")}
+        self.joints = {joint.get("name"): joint for joint in root.findall("joint")}
+        children = {j.find("child").get("link") for j in self.joints.values()}
+        roots = [name for name in self.links if name not in children]
+        if len(roots) != 1:
+            raise MtrmapError(f"{path}: expected one root link, found {roots or 'none'}")
+        self.root = roots[0]
+        self.poses = self._link_poses()
+
+    # -- geometry --
+
+    def _link_poses(self) -> dict[str, np.ndarray]:
+        """{link: (4, 4) pose in the root frame}, chaining joint origins from the root."""
+        by_parent: dict[str, list] = {}
+        for joint in self.joints.values():
+            by_parent.setdefault(joint.find("parent").get("link"), []).append(joint)
+        poses, todo = {self.root: np.eye(4)}, [self.root]
+        while todo:
+            parent = todo.pop()
+            for joint in by_parent.get(parent, []):
+                child = joint.find("child").get("link")
+                poses[child] = poses[parent] @ _origin(joint)
+                todo.append(child)
+        return poses
+
+    def wheels(self) -> list[Wheel]:
+        out = []
+        for name, joint in self.joints.items():
+            if joint.get("type") != "continuous":
+                continue
+            child = joint.find("child").get("link")
+            found = self._wheel_geometry(self.links[child], joint)
+            if found is None:
+                continue
+            centre, radius, width = found
+            if not (radius > 1e-6 and width > 1e-6):
+                raise MtrmapError(
+                    f"{self.path}: wheel joint {name!r} (link {child!r}) has radius "
+                    f"{radius:g} m and width {width:g} m; both must be positive"
+                )
+            out.append(Wheel(name, centre, radius, width, self._mass(child)))
+        if not out:
+            raise MtrmapError(
+                f"{self.path}: no wheels found (a wheel is a continuous joint whose child "
+                "link has a cylinder or mesh collision)"
+            )
+        return out
+
+    def _wheel_geometry(self, link, joint):
+        """(centre (3,), radius, width) of a wheel link's first cylinder or mesh collision."""
+        pose = self.poses[link.get("name")]
+        axis = _axis(joint)
+        for collision in link.findall("collision"):
+            geom = collision.find("geometry")
+            local = _origin(collision)
+            cylinder, mesh = geom.find("cylinder"), geom.find("mesh")
+            if cylinder is not None:
+                centre = (pose @ local)[:3, 3]
+                return centre, float(cylinder.get("radius")), float(cylinder.get("length"))
+            if mesh is not None:
+                points = self._mesh_points(mesh, link.get("name"))
+                points = (pose @ local @ np.c_[points, np.ones(len(points))].T).T[:, :3]
+                world_axis = pose[:3, :3] @ axis
+                centre = (points.min(axis=0) + points.max(axis=0)) / 2
+                along = (points - centre) @ world_axis
+                across = np.linalg.norm((points - centre) - np.outer(along, world_axis), axis=1)
+                return centre, float(across.max()), float(along.max() - along.min())
+        return None
+
+    def steering_limit_deg(self, wheels: list[Wheel]) -> float | None:
+        """The smallest upper limit (deg) of the revolute z joints that carry a wheel, or None."""
+        wheel_parents = {self.joints[w.joint].find("parent").get("link") for w in wheels}
+        limits = []
+        for name, joint in self.joints.items():
+            child = joint.find("child").get("link")
+            if joint.get("type") != "revolute" or child not in wheel_parents:
+                continue
+            if abs(abs(_axis(joint)[2]) - 1) > 1e-3:
+                continue
+            limit = joint.find("limit")
+            upper = float(limit.get("upper", "nan")) if limit is not None else math.nan
+            if not math.isfinite(upper) or upper <= 0:
+                raise MtrmapError(
+                    f"{self.path}: steering joint {name!r} needs a positive upper limit (rad)"
+                )
+            limits.append(math.degrees(upper))
+        return min(limits) if limits else None
+
+    def chassis_boxes(self, wheel_joints: set[str]) -> list[np.ndarray]:
+        """(2, 3) min / max corners in the root frame of every non-wheel collision."""
+        wheel_links = {self.joints[j].find("child").get("link") for j in wheel_joints}
+        boxes = []
+        for name, link in self.links.items():
+            if name in wheel_links or name not in self.poses:
+                continue
+            for collision in link.findall("collision"):
+                corners = self._corners(collision, name)
+                pose = self.poses[name] @ _origin(collision)
+                world = (pose @ np.c_[corners, np.ones(len(corners))].T).T[:, :3]
+                boxes.append(np.array([world.min(axis=0), world.max(axis=0)]))
+        return boxes
+
+    def _corners(self, collision, link: str) -> np.ndarray:
+        """(N, 3) points bounding one collision geometry in its own frame."""
+        geom = collision.find("geometry")
+        for kind in ("box", "cylinder", "sphere", "mesh"):
+            g = geom.find(kind)
+            if g is None:
+                continue
+            if kind == "box":
+                half = np.array([float(v) for v in g.get("size").split()]) / 2
+            elif kind == "cylinder":
+                r, h = float(g.get("radius")), float(g.get("length"))
+                half = np.array([r, r, h / 2])
+            elif kind == "sphere":
+                half = np.full(3, float(g.get("radius")))
+            else:
+                return self._mesh_points(g, link)
+            return (
+                np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+                * half
+            )
+        raise MtrmapError(f"{self.path}: link {link!r} has a collision without a known geometry")
+
+    def _mesh_points(self, mesh, link: str) -> np.ndarray:
+        """(N, 3) vertices of a mesh collision, scaled."""
+        filename = mesh.get("filename") or ""
+        found = self._resolve(filename)
+        if found is None:
+            hint = " (give --package-path DIR for package:// URIs)" if "://" in filename else ""
+            raise MtrmapError(f"{self.path}: link {link!r}: mesh {filename!r} not found{hint}")
+        points = read_mesh_vertices(found)
+        scale = np.array([float(v) for v in (mesh.get("scale") or "1 1 1").split()])
+        return points * scale
+
+    def _resolve(self, filename: str) -> Path | None:
+        if filename.startswith("package://"):
+            package, _, rest = filename[len("package://") :].partition("/")
+            for base in self.package_paths:
+                for candidate in (base / package / rest, base / rest):
+                    if candidate.is_file():
+                        return candidate
+            return None
+        local = Path(filename.removeprefix("file://"))
+        if not local.is_absolute():
+            local = self.path.parent / local
+        return local if local.is_file() else None
+
+    # -- masses --
+
+    def _mass(self, link: str) -> float:
+        inertial = self.links[link].find("inertial")
+        if inertial is None or inertial.find("mass") is None:
+            return 0.0
+        mass = float(inertial.find("mass").get("value"))
+        if not mass > 0:
+            raise MtrmapError(f"{self.path}: link {link!r} has mass {mass:g} kg; it must be > 0")
+        return mass
+
+    def mass_and_centre(self) -> tuple[float, np.ndarray]:
+        """Total mass (kg) and centre of mass (3,) in the root frame."""
+        total, moment = 0.0, np.zeros(3)
+        for name in self.links:
+            mass = self._mass(name)
+            if mass and name in self.poses:
+                inertial = self.links[name].find("inertial")
+                moment += mass * (self.poses[name] @ _origin(inertial))[:3, 3]
+                total += mass
+        if not total > 0:
+            raise MtrmapError(f"{self.path}: no link has a mass; the robot's mass must be > 0")
+        return total, moment / total
+
+
+def _origin(element) -> np.ndarray:
+    """(4, 4) transform of an element's <origin xyz rpy> (identity without one)."""
+    origin = element.find("origin") if element is not None else None
+    xyz = [
+        float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
+    ]
+    rpy = [
+        float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+    ]
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
+    out = np.eye(4)
+    out[:3, :3] = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    out[:3, 3] = xyz
+    return out
+
+
+def _axis(joint) -> np.ndarray:
+    axis = joint.find("axis")
+    values = np.array(
+        [float(v) for v in (axis.get("xyz") if axis is not None else "1 0 0").split()]
+    )
+    norm = np.linalg.norm(values)
+    if not norm > 0:
+        raise MtrmapError(f"joint {joint.get('name')!r} has a zero axis")
+    return values / norm
+
+
+def read_mesh_vertices(path: Path) -> np.ndarray:
+    """(N, 3) vertices of an STL (binary or ASCII) or OBJ file; MtrmapError if unreadable."""
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise MtrmapError(f"cannot read mesh {path}: {err}") from None
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".obj":
+            rows = [
+                line.split()[1:4] for line in data.decode().splitlines() if line.startswith("v ")
+            ]
+            points = np.array(rows, float)
+        elif suffix == ".stl":
+            points = _stl_vertices(data)
+        else:
+            raise MtrmapError(
+                f"mesh {path}: only STL and OBJ meshes are read, not {suffix or 'this'}"
+            )
+    except (ValueError, UnicodeDecodeError, struct.error) as err:
+        raise MtrmapError(f"mesh {path} is damaged: {err}") from None
+    if points.ndim != 2 or len(points) == 0:
+        raise MtrmapError(f"mesh {path} has no vertices")
+    return points
+
+
+def _stl_vertices(data: bytes) -> np.ndarray:
+    if len(data) >= 84:
+        (count,) = struct.unpack_from("<I", data, 80)
+        if 84 + 50 * count == len(data):  # binary: a 50-byte record per triangle
+            records = np.frombuffer(
+                data, np.dtype([("n", "<3f4"), ("v", "<9f4"), ("a", "<u2")]), count, 84
+            )
+            return records["v"].reshape(-1, 3).astype(float)
+    text = data.decode()
+    rows = [line.split()[1:4] for line in text.splitlines() if line.strip().startswith("vertex")]
+    return np.array(rows, float)

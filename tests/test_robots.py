@@ -1,0 +1,183 @@
+"""Robot files and their import from a URDF (issue 31): the shipped Hunter SE file is the
+simulation's robot exactly; a URDF's wheels, steering, chassis and masses become the file's
+numbers; bad URDFs and bad files are refused by name, and nothing is written."""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+
+import numpy as np
+import pytest
+
+from mtrmap.cli import main
+from mtrmap.errors import MtrmapError
+from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+from mtrmap.robots import HUNTER_SE_FILE, RobotFile, load_robot, save_robot
+from mtrmap.robots.urdf import import_urdf
+
+
+def test_the_shipped_hunter_se_file_is_the_simulations_robot_exactly():
+    robot = load_robot(HUNTER_SE_FILE)
+    assert robot.robot == RobotSpec() and robot.steering == HUNTER_SE_STEERING
+    assert robot.drive == "ackermann"
+
+
+def test_a_robot_file_saves_and_reloads_and_refuses_unknown_or_bad_fields(tmp_path):
+    path = tmp_path / "robot.yaml"
+    save_robot(RobotFile(), path)
+    assert load_robot(path) == RobotFile()
+    assert path.read_text().startswith("# An mtrmap robot file")
+    path.write_text("robot:\n  wheel_radius: 0.2\n")
+    with pytest.raises(MtrmapError, match="wheel_radius"):
+        load_robot(path)
+    path.write_text("robot:\n  mass_kg: -3\n")
+    with pytest.raises(MtrmapError, match="mass_kg must be positive"):
+        load_robot(path)
+    path.write_text("drive: tracked\n")
+    with pytest.raises(MtrmapError, match="drive must be one of"):
+        load_robot(path)
+
+
+# --- URDF import --------------------------------------------------------------------------------
+
+
+def wheel(name: str, parent: str, x: float, y: float, z: float, radius=0.1375, width=0.15,
+          mass=4.5, geometry: str | None = None) -> str:  # fmt: skip
+    """A wheel link and its continuous joint (axis y), a cylinder rotated onto y by default."""
+    geometry = geometry or f'<cylinder radius="{radius}" length="{width}"/>'
+    return f"""
+  <link name="{name}">
+    <inertial><mass value="{mass}"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin rpy="1.5708 0 0"/><geometry>{geometry}</geometry></collision>
+  </link>
+  <joint name="{name}_joint" type="continuous">
+    <parent link="{parent}"/><child link="{name}"/><origin xyz="{x} {y} {z}"/><axis xyz="0 1 0"/>
+  </joint>"""
+
+
+def hunter_like(steering: bool = True, body_mass: float = 28.0, extra: str = "") -> str:
+    """A URDF with the Hunter SE's geometry: root at the ground (base_footprint), the chassis
+    box from 12 to 31 cm, wheels of radius 0.1375 m on a 0.55 m base and a 0.52 m track."""
+    z = 0.1375
+    parts = [wheel("rear_left", "base_link", -0.275, 0.26, 0.0),
+             wheel("rear_right", "base_link", -0.275, -0.26, 0.0)]  # fmt: skip
+    for side, y in (("left", 0.26), ("right", -0.26)):
+        if steering:
+            parts.append(f"""
+  <link name="knuckle_{side}"/>
+  <joint name="steer_{side}" type="revolute">
+    <parent link="base_link"/><child link="knuckle_{side}"/><origin xyz="0.275 {y} 0"/>
+    <axis xyz="0 0 1"/><limit lower="-0.384" upper="0.384" effort="30" velocity="2"/>
+  </joint>""")
+            parts.append(wheel(f"front_{side}", f"knuckle_{side}", 0, 0, 0, mass=2.5))
+        else:
+            parts.append(wheel(f"front_{side}", "base_link", 0.275, y, 0, mass=2.5))
+    return f"""<?xml version="1.0"?>
+<robot name="hunter_like">
+  <link name="base_footprint"/>
+  <joint name="base_joint" type="fixed">
+    <parent link="base_footprint"/><child link="base_link"/><origin xyz="0 0 {z}"/>
+  </joint>
+  <link name="base_link">
+    <inertial><origin xyz="-0.05 0 0.0625"/><mass value="{body_mass}"/>
+      <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 {0.215 - z}"/>
+      <geometry><box size="0.82 0.64 0.19"/></geometry></collision>
+  </link>{"".join(parts)}{extra}
+</robot>
+"""
+
+
+def write(tmp_path, text: str, name: str = "robot.urdf"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_a_hunter_like_urdf_imports_to_the_hunter_se_s_numbers(tmp_path):
+    robot = import_urdf(write(tmp_path, hunter_like()))
+    r = robot.robot
+    assert robot.drive == "ackermann" and r.name == "hunter_like"
+    for field, value in (("wheelbase_m", 0.55), ("track_m", 0.52), ("wheel_radius_m", 0.1375),
+                         ("wheel_width_m", 0.15), ("ground_clearance_m", 0.12),
+                         ("chassis_height_m", 0.31), ("chassis_width_m", 0.64),
+                         ("mass_kg", 42.0), ("rear_wheel_mass_kg", 4.5),
+                         ("front_wheel_mass_kg", 2.5)):  # fmt: skip
+        assert getattr(r, field) == pytest.approx(value, abs=1e-3), field
+    assert r.length_m == pytest.approx(0.825, abs=1e-3)  # the wheels stick out 2.5 mm
+    assert r.width_m == pytest.approx(0.67, abs=1e-3)  # track + one tyre width
+    # centre of mass: the body's 5 cm behind the middle, 6.25 cm above the axles; wheels at 0
+    assert r.com_offset_x_m == pytest.approx(28 * -0.05 / 42 + 2 * (4.5 - 2.5) * -0.275 / 42,
+                                             abs=1e-3)  # fmt: skip
+    assert r.com_height_m == pytest.approx(0.1375 + 28 * 0.0625 / 42, abs=1e-3)
+    assert robot.steering.max_steer_deg == pytest.approx(22.0, abs=0.01)
+    assert robot.steering.min_turning_radius_m == pytest.approx(0.55 / math.tan(0.384), abs=1e-3)
+    assert "tyre_friction" in robot.source  # defaulted, and said so
+
+
+def test_a_urdf_without_steering_joints_is_a_skid_steer(tmp_path):
+    robot = import_urdf(write(tmp_path, hunter_like(steering=False)))
+    assert robot.drive == "skid" and robot.robot.wheelbase_m == pytest.approx(0.55)
+    with pytest.raises(MtrmapError, match="skid drive"):
+        robot.require_simulated()
+
+
+def binary_stl(path, radius: float, width: float, n: int = 24) -> None:
+    """A closed cylinder about z (radius, width along z) as a binary STL."""
+    angles = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.c_[radius * np.cos(angles), radius * np.sin(angles)]
+    tris = []
+    for i in range(n):
+        a, b = ring[i], ring[(i + 1) % n]
+        lo, hi = -width / 2, width / 2
+        tris += [((*a, lo), (*b, lo), (*b, hi)), ((*a, lo), (*b, hi), (*a, hi)),
+                 ((0, 0, lo), (*b, lo), (*a, lo)), ((0, 0, hi), (*a, hi), (*b, hi))]  # fmt: skip
+    with open(path, "wb") as f:
+        f.write(b"\0" * 80 + struct.pack("<I", len(tris)))
+        for tri in tris:
+            f.write(struct.pack("<12fH", 0, 0, 0, *np.ravel(tri), 0))
+
+
+def test_mesh_wheels_are_measured_and_package_uris_resolved(tmp_path):
+    meshes = tmp_path / "pkgs" / "my_robot" / "meshes"
+    meshes.mkdir(parents=True)
+    binary_stl(meshes / "wheel.stl", 0.165, 0.1)
+    mesh = '<mesh filename="package://my_robot/meshes/wheel.stl"/>'
+    text = hunter_like(steering=False).replace('<cylinder radius="0.1375" length="0.15"/>', mesh)
+    path = write(tmp_path, text)
+    with pytest.raises(MtrmapError, match="wheel.stl.*not found.*--package-path"):
+        import_urdf(path)
+    robot = import_urdf(path, (tmp_path / "pkgs",))
+    assert robot.robot.wheel_radius_m == pytest.approx(0.165, abs=1e-3)
+    assert robot.robot.wheel_width_m == pytest.approx(0.1, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda t: t.replace('type="continuous"', 'type="fixed"'), "no wheels found"),
+        (lambda t: t.replace('radius="0.1375"', 'radius="0"', 1), "rear_left_joint.*radius 0"),
+        (lambda t: t.replace('<mass value="28.0"/>', '<mass value="0"/>'), "base_link.*mass 0"),
+        (lambda t: t.replace("</robot>", "<bad"), "not valid XML"),
+    ],
+)
+def test_a_bad_urdf_is_refused_by_name_and_nothing_is_written(tmp_path, capsys, edit, message):
+    path = write(tmp_path, edit(hunter_like()))
+    out = tmp_path / "robot.yaml"
+    assert main(["robot", "import", str(path), "--out", str(out)]) == 2
+    assert not out.exists()
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+
+
+def test_robot_import_then_show_writes_the_file_and_draws_it(tmp_path, capsys):
+    urdf, out, png = write(tmp_path, hunter_like()), tmp_path / "r.yaml", tmp_path / "r.png"
+    assert main(["robot", "import", str(urdf), "--out", str(out)]) == 0
+    assert load_robot(out).robot.wheelbase_m == pytest.approx(0.55)
+    assert main(["robot", "show", str(out), "--png", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert '"centre_turning_radius_m"' in text and png.stat().st_size > 10_000
+    assert main(["robot", "show", str(HUNTER_SE_FILE)]) == 0
