@@ -194,6 +194,25 @@ def summarise(rows: list[dict]) -> dict:
     bound = {r["key"]: r for r in rows if r["variant"] == "upper bound"}
     feasible = {k for k, r in bound.items() if r["feasible"]}
     out = {"tasks": len(bound), "feasible": len(feasible), "variants": {}}
+    out["tile_tasks"] = sum(1 for r in bound.values() if r["source"] == "tile")
+    out["tile_feasible"] = sum(1 for k in feasible if bound[k]["source"] == "tile")
+    out["misses"] = [  # the directional variants' failures on feasible tasks, for the next run
+        {
+            k: r.get(k)
+            for k in (
+                "key",
+                "variant",
+                "reason",
+                "detail",
+                "kind_at_end",
+                "final_x",
+                "final_y",
+                "final_yaw_deg",
+            )
+        }  # fmt: skip
+        for r in rows
+        if r["variant"].startswith("directional") and r["key"] in feasible and not r.get("success")
+    ]
     for variant in VARIANTS:
         mine = [r for r in rows if r["variant"] == variant and r["key"] in bound]
         out["variants"][variant] = summarise_variant(mine, feasible, bound)
@@ -296,11 +315,17 @@ def main() -> None:
     parser.add_argument("--tile-dir", default="", help="keep the tiles here (default: a temp)")
     parser.add_argument("--figure", default="", help="draw one scene task's runs side by side")
     parser.add_argument("--figure-task", default="causeway/causeway east")
+    parser.add_argument(
+        "--summarise", action="store_true", help="only summarise --runs into --json (no runs)"
+    )
     args = parser.parse_args()
     if args.figure:
         draw_side_by_side(args.figure_task, args.variants, Path(args.figure))
         return
     runs = Path(args.runs)
+    if args.summarise:
+        write_summary(runs, Path(args.json))
+        return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.tile_dir or tmp)
         all_tasks = tasks(args.tiles, args.pairs_per_tile, folder)
@@ -315,9 +340,13 @@ def main() -> None:
             for future in tqdm(as_completed(futures), total=len(jobs), desc="runs", unit="run"):
                 log.write(json.dumps(future.result()) + "\n")  # in the order they finish
                 log.flush()
+    write_summary(runs, Path(args.json))
+
+
+def write_summary(runs: Path, out: Path) -> None:
     rows = [json.loads(line) for line in runs.read_text().splitlines()]
     record = {"machine": machine_summary(), "tile_seed": TILE_SEED, **summarise(rows)}
-    Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
+    out.write_text(json.dumps(record, indent=1) + "\n")
     print(json.dumps(record, indent=1))
 
 
