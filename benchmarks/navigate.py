@@ -216,10 +216,9 @@ def summarise(rows: list[dict]) -> dict:
     for variant in VARIANTS:
         mine = [r for r in rows if r["variant"] == variant and r["key"] in bound]
         out["variants"][variant] = summarise_variant(mine, feasible, bound)
-        scenes = [r for r in mine if r["source"] == "scene"]
-        out["variants"][variant]["scenes"] = share(
-            [r for r in scenes if r["key"] in feasible], lambda r: r.get("success", False)
-        )
+        for source, name in (("scene", "scenes"), ("tile", "tiles")):
+            part = [r for r in mine if r["source"] == source and r["key"] in feasible]
+            out["variants"][variant][name] = share(part, lambda r: r.get("success", False))
     return out
 
 
