@@ -63,8 +63,10 @@ TILE_SEED = 2027
 TILE = TileConfig(blocks=4)  # every registered kind; 5.25 m blocks (training tiles: 3 a side)
 
 
-def tasks(tiles: int, pairs_per_tile: int, folder: Path) -> list[dict]:
-    """Every task: scene tasks, then random pairs on the tiles (written into ``folder``)."""
+def tasks(tiles: int, pairs_per_tile: int, folder: Path, batches: int = 1) -> list[dict]:
+    """Every task: scene tasks, then random pairs on the tiles (written into ``folder``).
+    Batch b > 0 adds ``tiles`` more tiles (the next indices) with pairs from their own
+    generator, so that adding a batch leaves the earlier tasks as they were."""
     out = []
     for scene, make in SCENES.items():
         _, scene_tasks = make()
@@ -72,9 +74,12 @@ def tasks(tiles: int, pairs_per_tile: int, folder: Path) -> list[dict]:
             start = (t.start[0], t.start[1], math.radians(t.start[2]))
             out.append({"key": f"{scene}/{t.name}", "source": "scene", "scene": scene,
                         "start": start, "goal": (*t.goal, None)})  # fmt: skip
-    paths = write_tiles(folder, TILE, tiles, seed=TILE_SEED, workers=1) if tiles else []
-    rng = np.random.default_rng(TILE_SEED)
+    count = tiles * batches
+    paths = write_tiles(folder, TILE, count, seed=TILE_SEED, workers=1) if count else []
     for i, path in enumerate(paths):
+        batch = i // tiles
+        if i % tiles == 0:
+            rng = np.random.default_rng(TILE_SEED if batch == 0 else [TILE_SEED, batch])
         emap = load_tile(path).elevation
         for j, (start, goal) in enumerate(random_pairs(emap, pairs_per_tile, rng)):
             out.append({"key": f"tile{i}/{j}", "source": "tile", "tile": str(path),
@@ -238,9 +243,11 @@ def summarise_variant(rows: list[dict], feasible: set, bound: dict) -> dict:
         "tip_overs": share(rows, lambda r: r.get("reason") == "tilt"),
         "stalls": share(rows, lambda r: r.get("reason") == "stall"),
         "false_give_ups": share(on, lambda r: r.get("reason") == "no path"),
-        "infeasible_given_up_safely": share(
-            off, lambda r: r.get("reason") in ("no path", "time out", "stall") or "refused" in r
+        # the issue's rule: it gives up (no path, or a time-out) without tipping over
+        "infeasible_given_up": share(
+            off, lambda r: r.get("reason") in ("no path", "time out") or "refused" in r
         ),
+        "infeasible_no_tip_over": share(off, lambda r: r.get("reason") != "tilt"),
         "time_vs_upper_bound_median": _median([t for t, _ in ratios]),
         "distance_vs_upper_bound_median": _median([d for _, d in ratios]),
         "compute_ms_median": _median([c["median"] for c in compute]),
@@ -307,6 +314,9 @@ def main() -> None:
     )
     parser.add_argument("--tiles", type=int, default=3)
     parser.add_argument("--pairs-per-tile", type=int, default=3)
+    parser.add_argument(
+        "--batches", type=int, default=1, help="batches of --tiles tiles (each adds tasks)"
+    )
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", default="docs/bench/navigate_runs.jsonl")
@@ -314,6 +324,12 @@ def main() -> None:
     parser.add_argument("--tile-dir", default="", help="keep the tiles here (default: a temp)")
     parser.add_argument("--figure", default="", help="draw one scene task's runs side by side")
     parser.add_argument("--figure-task", default="causeway/causeway east")
+    parser.add_argument(
+        "--feasible-tiles-only",
+        action="store_true",
+        help="run the closed-loop variants on the tiles' feasible tasks only (the upper "
+        "bound decides; every drawn pair still gets its upper-bound run)",
+    )
     parser.add_argument(
         "--summarise", action="store_true", help="only summarise --runs into --json (no runs)"
     )
@@ -327,19 +343,33 @@ def main() -> None:
         return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.tile_dir or tmp)
-        all_tasks = tasks(args.tiles, args.pairs_per_tile, folder)
-        done = done_keys(runs)
-        jobs = [(t, v) for t in all_tasks for v in ["upper bound", *args.variants]]
-        jobs = [j for j in jobs if (j[0]["key"], j[1]) not in done]
+        all_tasks = tasks(args.tiles, args.pairs_per_tile, folder, args.batches)
         # spawn: the parent has run PyTorch (drawing the pairs), and forked OpenMP hangs
         spawn = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(args.workers, mp_context=spawn, initializer=_one_thread)
         with pool, runs.open("a") as log:
-            futures = [pool.submit(run_one, job) for job in jobs]
-            for future in tqdm(as_completed(futures), total=len(jobs), desc="runs", unit="run"):
-                log.write(json.dumps(future.result()) + "\n")  # in the order they finish
-                log.flush()
+            bounds = [(t, "upper bound") for t in all_tasks]  # first: which tasks are feasible
+            _run_jobs(pool, log, bounds, done_keys(runs))
+            feasible = feasible_keys(runs)
+            jobs = [(t, v) for t in all_tasks for v in args.variants]
+            if args.feasible_tiles_only:  # the closed loop on the tiles' feasible tasks only
+                jobs = [j for j in jobs if j[0]["source"] == "scene" or j[0]["key"] in feasible]
+            _run_jobs(pool, log, jobs, done_keys(runs))
     write_summary(runs, Path(args.json))
+
+
+def _run_jobs(pool, log, jobs: list, done: set) -> None:
+    """Run the ``jobs`` (task, variant) not in ``done``, appending each row as it finishes."""
+    jobs = [j for j in jobs if (j[0]["key"], j[1]) not in done]
+    futures = [pool.submit(run_one, job) for job in jobs]
+    for future in tqdm(as_completed(futures), total=len(jobs), desc="runs", unit="run"):
+        log.write(json.dumps(future.result()) + "\n")  # in the order they finish
+        log.flush()
+
+
+def feasible_keys(runs: Path) -> set[str]:
+    rows = [json.loads(line) for line in runs.read_text().splitlines()]
+    return {r["key"] for r in rows if r["variant"] == "upper bound" and r["feasible"]}
 
 
 def write_summary(runs: Path, out: Path) -> None:
