@@ -20,6 +20,13 @@ from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 
 LOOKAHEAD_POSES = 60  # 3 m of a plan sampled every 0.05 m
+# The robot this far from the nearest pose of its plan, or turned this far from that pose's
+# heading, can no longer follow it: the follower strays by at most 3.3 cm (benchmarks/
+# follower.py), but after backing up to a cusp the robot can face 50 deg off the plan's next
+# part, which an Ackermann robot cannot turn onto in place; kept, that plan drove it off the
+# causeway. The plan is then made afresh from where the robot stands.
+MAX_DEVIATION_M = 0.25
+MAX_HEADING_DEVIATION_RAD = math.radians(25.0)
 MAX_EXPANSIONS = 50_000  # mtrmap plan's budget: the most a standing robot searches
 
 
@@ -107,12 +114,18 @@ class Replanner:
 
     def _remaining(self, pose):
         """(poses, directions) of the current plan from the pose nearest the robot on, or
-        None. The nearest is sought among the next 3 m of the plan only, so a plan that
-        reverses and comes back past the same spot is not cut short."""
+        None (no plan, or the robot is off it: :data:`MAX_DEVIATION_M`,
+        :data:`MAX_HEADING_DEVIATION_RAD`). The nearest is sought among the next 3 m of the
+        plan only, so a plan that reverses and comes back past the same spot is not cut
+        short."""
         if self.path is None or len(self.path) < 2:
             return None
         window = self.path[:LOOKAHEAD_POSES]
-        i = int(np.argmin(np.hypot(window[:, 0] - pose[0], window[:, 1] - pose[1])))
+        distance = np.hypot(window[:, 0] - pose[0], window[:, 1] - pose[1])
+        i = int(np.argmin(distance))
         if len(self.path) - i < 2:
             return None
+        turned = abs((self.path[i, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        if distance[i] > MAX_DEVIATION_M or turned > MAX_HEADING_DEVIATION_RAD:
+            return None  # no longer followable from here: plan afresh
         return self.path[i:], self.directions[i:]
