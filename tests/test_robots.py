@@ -155,6 +155,35 @@ def test_mesh_wheels_are_measured_and_package_uris_resolved(tmp_path):
     assert robot.robot.wheel_width_m == pytest.approx(0.1, abs=1e-3)
 
 
+def collada(path, radius: float, width: float, n: int = 24) -> None:
+    """A cylinder's vertices about z as a COLLADA file in centimetres (<unit meter=0.01>)."""
+    angles = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.c_[radius * np.cos(angles), radius * np.sin(angles)] * 100
+    points = [(*p, z) for p in ring for z in (-50 * width, 50 * width)]
+    text = " ".join(f"{v:.4f}" for p in points for v in p)
+    path.write_text(f"""<?xml version="1.0"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit meter="0.01" name="centimeter"/></asset>
+  <library_geometries><geometry id="w"><mesh>
+    <source id="w-pos">
+      <float_array id="w-pos-array" count="{3 * len(points)}">{text}</float_array>
+    </source>
+    <vertices id="w-vtx"><input semantic="POSITION" source="#w-pos"/></vertices>
+  </mesh></geometry></library_geometries>
+</COLLADA>
+""")
+
+
+def test_collada_wheels_are_read_in_their_units(tmp_path):
+    collada(tmp_path / "wheel.dae", 0.08, 0.06)
+    text = hunter_like(steering=False).replace(
+        '<cylinder radius="0.1375" length="0.15"/>', '<mesh filename="wheel.dae"/>'
+    )
+    robot = import_urdf(write(tmp_path, text))  # a relative mesh path: beside the URDF
+    assert robot.robot.wheel_radius_m == pytest.approx(0.08, abs=1e-3)
+    assert robot.robot.wheel_width_m == pytest.approx(0.06, abs=1e-3)
+
+
 @pytest.mark.parametrize(
     ("edit", "message"),
     [

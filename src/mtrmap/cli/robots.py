@@ -48,7 +48,7 @@ def add_parsers(sub) -> None:
         "robot",
         help="import a robot file from a URDF, or show one (figures and a drawing)",
         description="`mtrmap robot import ROBOT.urdf --out robot.yaml [--package-path DIR]` "
-        "reads the wheels (continuous joints with a cylinder or STL/OBJ mesh collision), the "
+        "reads the wheels (continuous joints with a cylinder or STL/OBJ/DAE mesh collision), the "
         "steering joints, the chassis collisions and the masses, and writes a robot file: "
         "sizes, masses, wheels and steering, with the Hunter SE's values for what a URDF does "
         "not hold (torque, friction, label limits), named in its source field. "

@@ -3,9 +3,9 @@
 What is read (REP-103 frames: x forward, y left, z up; every link placed by chaining its
 joints' origins from the root link):
 
-- **wheels**: continuous joints whose child link has a cylinder or mesh collision (STL or
-  OBJ; ``package://`` resolved through ``package_paths``); radius and width from the cylinder,
-  or from the mesh's extent across and along the joint's axis;
+- **wheels**: continuous joints whose child link has a cylinder or mesh collision (STL, OBJ
+  or COLLADA; ``package://`` resolved through ``package_paths``); radius and width from the
+  cylinder, or from the mesh's extent across and along the joint's axis;
 - **steering**: revolute joints about z whose child link carries a wheel joint; the steering
   limit is the smallest of their upper limits;
 - **chassis**: the collision geometry (box, cylinder, sphere, mesh) of every other link, as
@@ -364,7 +364,9 @@ def read_mesh_vertices(path: Path) -> np.ndarray:
         raise MtrmapError(f"cannot read mesh {path}: {err}") from None
     suffix = path.suffix.lower()
     try:
-        if suffix == ".obj":
+        if suffix == ".dae":
+            points = _collada_vertices(data)
+        elif suffix == ".obj":
             rows = [
                 line.split()[1:4] for line in data.decode().splitlines() if line.startswith("v ")
             ]
@@ -375,11 +377,35 @@ def read_mesh_vertices(path: Path) -> np.ndarray:
             raise MtrmapError(
                 f"mesh {path}: only STL and OBJ meshes are read, not {suffix or 'this'}"
             )
-    except (ValueError, UnicodeDecodeError, struct.error) as err:
+    except (ValueError, UnicodeDecodeError, struct.error, ET.ParseError) as err:
         raise MtrmapError(f"mesh {path} is damaged: {err}") from None
     if points.ndim != 2 or len(points) == 0:
         raise MtrmapError(f"mesh {path} has no vertices")
     return points
+
+
+def _collada_vertices(data: bytes) -> np.ndarray:
+    """(N, 3) positions of every mesh of a COLLADA file, in metres (its <unit meter>); the
+    scene graph's node transforms are not applied (meshes exported for URDFs carry none)."""
+    root = ET.fromstring(data)
+    ns = {"c": root.tag[1:].split("}")[0]} if root.tag.startswith("{") else {"c": ""}
+    q = (lambda tag: f"c:{tag}") if ns["c"] else (lambda tag: tag)  # noqa: E731
+    unit = root.find(f".//{q('asset')}/{q('unit')}", ns)
+    metres = float(unit.get("meter", "1")) if unit is not None else 1.0
+    points = []
+    for mesh in root.iterfind(f".//{q('mesh')}", ns):
+        sources = {src.get("id"): src for src in mesh.iterfind(q("source"), ns)}
+        for vertices in mesh.iterfind(q("vertices"), ns):
+            for inp in vertices.iterfind(q("input"), ns):
+                if inp.get("semantic") != "POSITION":
+                    continue
+                source = sources.get(inp.get("source", "").lstrip("#"))
+                array = source.find(q("float_array"), ns) if source is not None else None
+                if array is not None and array.text:
+                    points.append(np.array(array.text.split(), float).reshape(-1, 3))
+    if not points:
+        return np.empty((0, 3))
+    return np.concatenate(points) * metres
 
 
 def _stl_vertices(data: bytes) -> np.ndarray:
