@@ -69,7 +69,7 @@ def main() -> None:
             }
             total, net = times["end to end (MTrMapper.map)"], times["network (engine logits)"]
             times["remainder (end to end - network)"] = round(total - net, 2)
-            out[f"{backend}/{name}"] = times
+            out.setdefault(backend, {})[name] = times
             print(f"{backend} fp32, {name} {args.side}x{args.side}: " + ", ".join(
                 f"{k} {v:.1f} ms" for k, v in times.items()))  # fmt: skip
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
