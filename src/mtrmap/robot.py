@@ -101,6 +101,18 @@ def uni_patch_extent(robot: RobotSpec, resolution_m: float) -> tuple[float, floa
     return -r - robot.length_m, r, -robot.width_m / 2, robot.width_m / 2
 
 
+def sweep_reach(robot: RobotSpec, resolution_m: float) -> float:
+    """The farthest |dx| or |dy| (m) from its cell that any of the 8 headings' sweeps
+    (:func:`uni_patch_extent`) reaches: what the student's receptive field must cover."""
+    u0, u1, v0, v1 = uni_patch_extent(robot, resolution_m)
+    return max(
+        max(abs(u * math.cos(t) - v * math.sin(t)), abs(u * math.sin(t) + v * math.cos(t)))
+        for t in (k * math.pi / 4 for k in range(8))
+        for u in (u0, u1)
+        for v in (v0, v1)
+    )
+
+
 def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: int) -> None:
     """Refuse patch sizes too small to hold the robot's sweep (docs/design.md §3).
 
@@ -117,12 +129,7 @@ def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: in
             f"uni-directional patch of {uni} cells ({side:.2f} m) cannot hold the robot's "
             f"{u1 - u0:.2f} x {v1 - v0:.2f} m sweep at {resolution_m} m; use a larger patch"
         )
-    reach = max(
-        max(abs(u * math.cos(t) - v * math.sin(t)), abs(u * math.sin(t) + v * math.cos(t)))
-        for t in (k * math.pi / 4 for k in range(8))
-        for u in (u0, u1)
-        for v in (v0, v1)
-    )
+    reach = sweep_reach(robot, resolution_m)
     half = (multi / 2) * resolution_m  # from the cell centre to the patch's outer edge
     if half < reach:
         raise MtrmapError(

@@ -314,25 +314,25 @@ class Navigator:
 
     def costmap(self) -> DirectionalCostmap:
         front = self.robot.length_m / 2
+        elevation = None
         if self.geometric is not None:
             from mtrmap.plan.costmap import geometric_costmap
 
             thresholds, window = self.geometric
-            costmap = geometric_costmap(
-                self.fusion.elevation(), thresholds, window, front, self.cost
-            )
-            if self.cfg.reverse:
-                costmap.limit_reverse_slopes(self.fusion.elevation(), *self._reverse_limits)
-            return costmap
-        whole = MTrMap(
-            resolution=self.terrain.resolution, origin=self.terrain.origin, trav=self.trav
-        )
-        if self.cfg.isotropic in ("min", "max"):
-            costmap = isotropic(whole, self.cfg.isotropic, front, self.cost)
+            elevation = self.fusion.elevation()
+            costmap = geometric_costmap(elevation, thresholds, window, front, self.cost)
         else:
-            costmap = DirectionalCostmap.from_mtrmap(whole, front, self.cost)
+            whole = MTrMap(
+                resolution=self.terrain.resolution, origin=self.terrain.origin, trav=self.trav
+            )
+            if self.cfg.isotropic in ("min", "max"):
+                costmap = isotropic(whole, self.cfg.isotropic, front, self.cost)
+            else:
+                costmap = DirectionalCostmap.from_mtrmap(whole, front, self.cost)
         if self.cfg.reverse:
-            costmap.limit_reverse_slopes(self.fusion.elevation(), *self._reverse_limits)
+            if elevation is None:
+                elevation = self.fusion.elevation()
+            costmap.limit_reverse_slopes(elevation, *self._reverse_limits)
         return costmap
 
     # -- the driver --

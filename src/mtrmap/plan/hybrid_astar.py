@@ -35,6 +35,7 @@ from scipy.sparse import csgraph
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
+from mtrmap.paths import direction_runs
 from mtrmap.plan import dubins
 from mtrmap.plan.costmap import DirectionalCostmap
 
@@ -182,17 +183,12 @@ def resample_directed(samples: np.ndarray, spacing: float) -> tuple[np.ndarray, 
     """(poses (N, 3), directions (N,) int8) every ``spacing`` metres or less along (M, 4)
     samples x, y, yaw, direction; each run of one direction is resampled on its own and a cusp
     pose ends one run and starts the next."""
-    d = samples[:, 3].astype(np.int8)
-    cuts = np.flatnonzero(d[1:] != d[:-1]) + 1
     poses, dirs = [], []
-    start = 0
-    for stop in [*cuts, len(samples)]:
-        run = samples[max(start - 1, 0) : stop, :3]
-        if len(run) >= 2:
-            part = resample(run, spacing)
+    for run, direction in direction_runs(samples[:, 3].astype(np.int8)):
+        if run.stop - run.start >= 2:
+            part = resample(samples[run, :3], spacing)
             poses.append(part)
-            dirs.append(np.full(len(part), d[start], np.int8))
-        start = stop
+            dirs.append(np.full(len(part), direction, np.int8))
     return np.concatenate(poses), np.concatenate(dirs)
 
 

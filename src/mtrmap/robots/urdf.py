@@ -111,7 +111,6 @@ def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> Ro
     chassis_lo = chassis[:, 0].min(axis=0) if len(chassis) else lo
     chassis_hi = chassis[:, 1].max(axis=0) if len(chassis) else hi
     mass, com = urdf.mass_and_centre()
-    wheel_mass = {j: w.mass_kg for w in wheels for j in [w.joint]}
     values = {
         "name": urdf.name,
         "length_m": float(hi[0] - lo[0]),
@@ -125,8 +124,8 @@ def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> Ro
         "wheel_radius_m": radius,
         "wheel_width_m": width,
         "mass_kg": mass,
-        "rear_wheel_mass_kg": float(np.mean([wheel_mass[w.joint] for w in rear])),
-        "front_wheel_mass_kg": float(np.mean([wheel_mass[w.joint] for w in front])),
+        "rear_wheel_mass_kg": float(np.mean([w.mass_kg for w in rear])),
+        "front_wheel_mass_kg": float(np.mean([w.mass_kg for w in front])),
         "sensor_mass_kg": 0.0,  # the URDF's links carry every mass
         "com_offset_x_m": float(com[0] - origin[0]),
         "com_height_m": float(com[2] - ground),

@@ -22,6 +22,7 @@ exceed ``max_tilt_deg``, it never stalls (progress along the path < ``stall_dist
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ from scipy import ndimage
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
+from mtrmap.paths import direction_runs
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
 from mtrmap.sim.config import PhysicsConfig
 from mtrmap.sim.mujoco_scene import TerrainScene, import_mujoco
@@ -266,8 +268,12 @@ class PathTrack:
         tail = (xy[-1] - xy[-2]) / seg[-1]
         self.xy = np.vstack([xy, xy[-1] + tail * max(extend_m, 1e-3)])
         self.s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1))]
-        self.curvature = _vertex_curvature(self.xy, self.s)
         self._segment = 0
+
+    @functools.cached_property
+    def curvature(self) -> np.ndarray:
+        """(N,) |curvature| (1/m) at each vertex (computed when first asked for)."""
+        return _vertex_curvature(self.xy, self.s)
 
     @property
     def end(self) -> np.ndarray:
@@ -475,7 +481,9 @@ class _Drive:
         other way, at no more than ``reverse_speed_mps`` and the shortest look-ahead."""
         cfg, wheelbase = self.cfg, self.scene.robot.wheelbase_m
         remaining = track.length_m - s
-        bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
+        bend = 0.0  # read only when bends slow the robot (off by default: the cruise speed)
+        if cfg.curve_speed_mps < cfg.speed_mps:
+            bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
         speed = cfg.speed_for(remaining, bend)
         if gear > 0:
             target = track.point_at(s + cfg.lookahead_at(speed))
@@ -616,15 +624,12 @@ class _Drive:
 
 
 def _segments(path: np.ndarray, gears: np.ndarray):
-    """(poses, gear) of each run of one direction along ``path``; a cusp pose ends one run
-    and starts the next, and runs under 5 cm are skipped."""
-    cuts = [*(np.flatnonzero(gears[1:] != gears[:-1]) + 1), len(path)]
-    start = 0
-    for stop in cuts:
-        run = path[max(start - 1, 0) : stop]
-        if len(run) >= 2 and np.hypot(*np.diff(run[:, :2], axis=0).T).sum() >= 0.05:
-            yield run, float(gears[start])
-        start = stop
+    """(poses, gear) of each run of one direction along ``path``
+    (:func:`mtrmap.paths.direction_runs`); runs under 5 cm are skipped."""
+    for run, gear in direction_runs(gears):
+        poses = path[run]
+        if len(poses) >= 2 and np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 0.05:
+            yield poses, float(gear)
 
 
 def _wrap(angle: float) -> float:

@@ -8,7 +8,7 @@ import math
 import matplotlib.pyplot as plt
 from matplotlib.patches import Rectangle
 
-from mtrmap.robot import RobotSpec, SteeringSpec, uni_patch_extent
+from mtrmap.robot import RobotSpec, SteeringSpec, sweep_reach, uni_patch_extent
 from mtrmap.viz import save_figure
 
 
@@ -25,23 +25,12 @@ def derived_figures(robot: RobotSpec, steering: SteeringSpec, drive: str, res: f
         "body_mass_kg": round(robot.body_mass_kg, 3),
         "drive": drive,
         "teacher_patch_cells_needed": math.ceil(sweep / res),
-        "sweep_reach_m": round(_reach(robot, res), 3),
+        "sweep_reach_m": round(sweep_reach(robot, res), 3),
     }
     if drive == "ackermann":
         out["max_steer_deg"] = steering.max_steer_deg
         out["centre_turning_radius_m"] = round(steering.centre_turning_radius_m(robot), 3)
     return out
-
-
-def _reach(robot: RobotSpec, res: float) -> float:
-    """The farthest point (m) any of the 8 headings' sweeps reaches from its cell."""
-    u0, u1, v0, v1 = uni_patch_extent(robot, res)
-    return max(
-        max(abs(u * math.cos(t) - v * math.sin(t)), abs(u * math.sin(t) + v * math.cos(t)))
-        for t in (k * math.pi / 4 for k in range(8))
-        for u in (u0, u1)
-        for v in (v0, v1)
-    )
 
 
 def draw_robot(robot: RobotSpec, steering: SteeringSpec, drive: str, out) -> None:
