@@ -1,6 +1,7 @@
 """Driving in the simulation (issue 11): steering, the path follower, ``mtrmap drive``, and the
 labelling scene left exactly as it was."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -457,3 +458,43 @@ def test_drive_cli_exits_2_for_a_start_off_the_map(ramp_files):
     args = ["drive", str(ramp_files / "m.npz"), "--path", str(ramp_files / "off.csv")]
     assert main([*args, "--out", str(out)]) == 2
     assert not out.exists()
+
+
+# --- skid-steer robots (issue 31) -------------------------------------------------------------
+
+SKID = dataclasses.replace(RobotSpec(), name="hunter_skid", drive="skid")
+
+
+def test_a_skid_robot_drives_every_wheel_and_has_no_steering():
+    fine = HeightField.from_map(flat(60, 60, (-1.2, -1.2)))
+    model = mujoco.MjModel.from_xml_string(scene_xml(SKID, PhysicsConfig(), fine, None))
+    driven = {model.actuator(i).name for i in range(model.nu)}
+    assert driven == {"front_left", "front_right", "rear_left", "rear_right"}
+    car = mujoco.MjModel.from_xml_string(scene_xml(RobotSpec(), PhysicsConfig(), fine, None))
+    assert {car.actuator(i).name for i in range(car.nu)} == {"rear_left", "rear_right"}
+    scene = TerrainScene(flat(60, 60, (-1.2, -1.2)), SKID, PhysicsConfig(), HUNTER_SE_STEERING)
+    assert scene.steering is None and scene.model.nu == 4  # the steering spec is ignored
+
+
+def test_a_skid_robot_turns_on_the_spot_where_its_path_does():
+    """2 m east, a quarter turn on the spot (rows at one place), 1.5 m north: it arrives, and it
+    turned where it stood: while its heading was between 10 and 80 deg it was within 20 cm of
+    the corner (it walks ~15 cm as it turns: its rear-heavy body slips more at the front; an
+    arc of the planner's 1.75 m radius would stray 0.5 m from the corner)."""
+    east = np.column_stack([np.linspace(-2, 0, 41), np.zeros(41), np.zeros(41)])
+    turn = np.array([[0.0, 0.0, math.pi / 4], [0.0, 0.0, math.pi / 2]])
+    north = np.column_stack([np.zeros(30), np.linspace(0.05, 1.5, 30), np.full(30, math.pi / 2)])
+    result = drive_path(
+        flat(), np.vstack([east, turn, north]), DriveConfig(), SKID, HUNTER_SE_STEERING
+    )
+    assert result.success, result.reason
+    yaw = np.degrees(result.track[:, 3])
+    turning = result.track[(yaw > 10) & (yaw < 80)]
+    assert len(turning) > 5 and np.hypot(turning[:, 1], turning[:, 2]).max() < 0.2
+    assert abs(result.final_yaw_deg - 90) < 10
+
+
+def test_a_car_is_refused_a_path_that_turns_on_the_spot():
+    path = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2], [0, 1.0, 1.6]])
+    with pytest.raises(MtrmapError, match="turns on the spot at \\(0.00, 0.00\\).*ackermann"):
+        drive_path(flat(), path, DriveConfig(), RobotSpec(), HUNTER_SE_STEERING)

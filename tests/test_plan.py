@@ -14,6 +14,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.grid import MTrMap
 from mtrmap.io import save_elevation
 from mtrmap.mapping.mtrmapper import save_mtrmap
+from mtrmap.paths import TURN, direction_runs
 from mtrmap.plan import dubins
 from mtrmap.plan.costmap import CostConfig, DirectionalCostmap, isotropic
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
@@ -341,3 +342,24 @@ def test_a_plan_that_turns_onto_a_ramp_beside_its_side_drop_is_driven_to_the_goa
     assert result.success, result.reason
     half_margin = CostConfig().margin_cells * RES / 2  # the margin is twice the follower's error
     assert result.max_offset_m < half_margin, f"strayed {result.max_offset_m:.3f} m from the plan"
+
+
+def test_a_skid_robot_turns_on_the_spot_where_a_car_has_no_room():
+    """A 1.2 m corridor (walls P 0.05 either side) with the goal behind the robot: no arc of
+    the 1.9 m radius turns round in it, so a car-like plan does not exist; a skid robot turns
+    on the spot, and every yaw it passes there is allowed by the costmap."""
+    trav = blank(0.05)
+    trav[:, 185:215, 22:-22] = 0.9  # y 7.4 .. 8.6 m, the whole width of the map
+    cm = costmap(trav)
+    start, goal = (8.0, 8.0, 0.0), (5.0, 8.0, math.pi)
+    with pytest.raises(NoPathError):
+        plan_path(cm, start, goal, PlannerConfig(1.9, max_expansions=5000))
+    plan = plan_path(cm, start, goal, PlannerConfig(1.9, point_turns=True))
+    turns = plan.directions == TURN
+    assert turns.any() and (plan.directions != -1).all()
+    for run, direction in direction_runs(plan.directions):
+        if direction == TURN:  # each turn is at one place
+            assert np.ptp(plan.poses[run, 0]) < 1e-9 and np.ptp(plan.poses[run, 1]) < 1e-9
+    assert abs(math.remainder(plan.poses[-1, 2] - math.pi, 2 * math.pi)) <= math.radians(10)
+    assert np.abs(plan.poses[:, 1] - 8.0).max() < 0.6  # it never left the corridor
+    assert_allowed(cm, plan.poses[~turns])

@@ -4,6 +4,7 @@ numbers; bad URDFs and bad files are refused by name, and nothing is written."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import struct
@@ -12,9 +13,19 @@ import numpy as np
 import pytest
 
 from mtrmap.cli import main
+from mtrmap.config import to_dict
 from mtrmap.errors import MtrmapError
+from mtrmap.labels import LabelThresholds
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
-from mtrmap.robots import HUNTER_SE_FILE, RobotFile, load_robot, save_robot
+from mtrmap.robots import (
+    HUNTER_SE_FILE,
+    RobotFile,
+    label_overrides,
+    load_robot,
+    robot_for_model,
+    robot_record,
+    save_robot,
+)
 from mtrmap.robots.urdf import import_urdf
 
 
@@ -121,8 +132,10 @@ def test_a_hunter_like_urdf_imports_to_the_hunter_se_s_numbers(tmp_path):
 def test_a_urdf_without_steering_joints_is_a_skid_steer(tmp_path):
     robot = import_urdf(write(tmp_path, hunter_like(steering=False)))
     assert robot.drive == "skid" and robot.robot.wheelbase_m == pytest.approx(0.55)
-    with pytest.raises(MtrmapError, match="skid drive"):
-        robot.require_simulated()
+    robot.require_simulated()  # skid robots are simulated; castor robots not yet
+    castors = dataclasses.replace(robot.robot, drive="differential")
+    with pytest.raises(MtrmapError, match="differential drive"):
+        castors.require_simulated()
 
 
 def binary_stl(path, radius: float, width: float, n: int = 24) -> None:
@@ -210,3 +223,50 @@ def test_robot_import_then_show_writes_the_file_and_draws_it(tmp_path, capsys):
     text = capsys.readouterr().out
     assert '"centre_turning_radius_m"' in text and png.stat().st_size > 10_000
     assert main(["robot", "show", str(HUNTER_SE_FILE)]) == 0
+
+
+# --- the robot a model was made for ---------------------------------------------------------
+
+
+def test_a_model_is_used_with_its_own_robot_and_refuses_another_unless_told():
+    hunter_meta = {"robot": to_dict(RobotSpec())}  # a model of mtrmap <= 0.5: no robot file
+    own = robot_for_model(hunter_meta, "m")
+    assert own.robot == RobotSpec() and own.steering == HUNTER_SE_STEERING
+    assert robot_for_model(hunter_meta, "m", load_robot(HUNTER_SE_FILE)).robot == RobotSpec()
+    small = RobotFile(robot=dataclasses.replace(RobotSpec(), name="small", wheel_radius_m=0.09))
+    with pytest.raises(
+        MtrmapError, match="made for the robot 'hunter_se'.*wheel_radius_m.*--any-robot"
+    ):
+        robot_for_model(hunter_meta, "m", small)
+    with pytest.warns(UserWarning, match="--any-robot"):
+        assert robot_for_model(hunter_meta, "m", small, any_robot=True) is small
+    record = robot_record(small)
+    assert robot_for_model({"robot_file": record}, "m", small) == small  # content, not bytes
+    assert (
+        robot_record(dataclasses.replace(small, source="elsewhere"))["sha256"] == record["sha256"]
+    )
+
+
+def test_the_label_limits_scale_with_the_robot_and_the_hunter_se_keeps_the_papers():
+    paper = LabelThresholds()
+    assert label_overrides(RobotSpec()) == {"lateral_m": paper.lateral_m,
+                                           "displacement_m": paper.displacement_m}  # fmt: skip
+    half = dataclasses.replace(RobotSpec(), length_m=0.41, width_m=0.345, wheelbase_m=0.3,
+                               track_m=0.2, chassis_width_m=0.3, wheel_width_m=0.1)  # fmt: skip
+    assert label_overrides(half) == pytest.approx({"lateral_m": 0.03, "displacement_m": 0.25})
+    chosen = dataclasses.replace(paper, lateral_m=0.1)  # a user's own limit is kept
+    assert "lateral_m" not in label_overrides(half, chosen)
+
+
+def test_plan_refuses_a_robot_file_the_model_was_not_made_for(tmp_path, capsys):
+    from mtrmap.grid import ElevationMap
+    from mtrmap.io import save_elevation
+
+    other = tmp_path / "other.yaml"
+    save_robot(RobotFile(robot=dataclasses.replace(RobotSpec(), name="other", mass_kg=60)), other)
+    save_elevation(ElevationMap.from_array(np.zeros((120, 120)), 0.04), tmp_path / "map.npz")
+    args = ["plan", str(tmp_path / "map.npz"), "--start", "1,1,0", "--goal", "3,3",
+            "--out", str(tmp_path / "p.csv"), "--robot", str(other)]  # fmt: skip
+    assert main(args) == 2
+    assert "not 'other'" in capsys.readouterr().err
+    assert not (tmp_path / "p.csv").exists()

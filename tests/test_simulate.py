@@ -1,5 +1,6 @@
 """Batch simulation: deterministic, worker-independent, resumable after a kill, clear errors."""
 
+import dataclasses
 import importlib
 import json
 import os
@@ -12,14 +13,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mtrmap.cli import main
 from mtrmap.data import Dataset
 from mtrmap.data.dataset import sha256_file
 from mtrmap.errors import MtrmapError
 from mtrmap.labels import LabelThresholds, label_arrays
+from mtrmap.robot import RobotSpec
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.poses import read_poses
 from mtrmap.sim.rollout import Rollout
 from mtrmap.sim.sampling import PlanConfig, assign_splits
+from mtrmap.sim.shard import plan_record
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
 
@@ -400,3 +404,31 @@ def test_info_resimulates_shards_and_finds_them_byte_identical(tiles, tmp_path, 
     altered = checks[shard.name]
     assert not altered.identical and altered.labels_differ == altered.samples
     assert all(c.identical for name, c in checks.items() if name != shard.name)
+
+
+def test_simulate_with_a_robot_file_keeps_it_and_labels_for_its_size(tiles, tmp_path):
+    """A skid robot 1.5x the Hunter SE's size: the plan records its drive and the label limits
+    that scale with size (lateral with the width, displacement with the length); the dataset
+    keeps the file, so a model trained on it records the steering too."""
+    from mtrmap.robots import RobotFile, save_robot
+
+    h = RobotSpec()
+    big = dataclasses.replace(
+        h, name="big_skid", drive="skid", length_m=1.5 * h.length_m, width_m=1.5 * h.width_m,
+        chassis_width_m=1.5 * h.chassis_width_m, wheelbase_m=1.5 * h.wheelbase_m,
+        track_m=1.5 * h.track_m,
+    )  # fmt: skip
+    robot_path, out = tmp_path / "big.yaml", tmp_path / "data"
+    save_robot(RobotFile(robot=big), robot_path)
+    args = ["simulate", "--terrains", str(tiles), "--out", str(out), "--samples", "32"]
+    assert main([*args, "--workers", "1", "--robot", str(robot_path)]) == 0
+    plan = json.loads((out / "plan.json").read_text())["config"]
+    assert plan["sim"]["robot"]["drive"] == "skid"
+    assert plan["labels"]["lateral_m"] == pytest.approx(0.09)
+    assert plan["labels"]["displacement_m"] == pytest.approx(0.75)
+    assert plan["labels"]["time_s"] == LabelThresholds().time_s  # not a size
+    ds = Dataset(out)
+    assert ds.robot() == big and ds.robot_file().robot == big
+    # the Hunter SE's plan keeps its old form: no drive field, the paper's limits
+    hunter = plan_record(config())
+    assert "drive" not in hunter["sim"]["robot"] and hunter["labels"]["lateral_m"] == 0.06

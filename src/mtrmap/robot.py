@@ -15,6 +15,7 @@ Another robot is another ``RobotSpec`` (a JSON/YAML file loaded with
 
 Steering is a separate :class:`SteeringSpec`: the labelling protocol drives straight, and a
 ``RobotSpec`` is hashed into every dataset and checkpoint, so steering numbers stay out of it.
+The drive type is in the ``RobotSpec``: which wheels are driven changes what a robot climbs.
 """
 
 from __future__ import annotations
@@ -24,10 +25,18 @@ from dataclasses import dataclass
 
 from mtrmap.errors import MtrmapError
 
+# ackermann: front steering, rear-wheel drive (the Hunter SE). skid: every wheel driven, each
+# side at its own speed, no steering: it turns by skidding, on the spot if need be (Husky,
+# Scout, Jackal, Pioneer 3-AT; ROS's diff_drive_controller drives these too). differential:
+# one driven axle and castors: recorded by the importer, not simulated yet.
+DRIVES = ("ackermann", "skid", "differential")
+SIMULATED_DRIVES = ("ackermann", "skid")
+
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """A wheeled ground robot with rear-wheel drive and straight-held front steering.
+    """A four-wheeled ground robot: rear-wheel drive with front steering (``drive`` ackermann,
+    held straight while labelling) or every wheel driven (skid).
 
     Body frame: x forward, y left, z up, origin at the chassis centre at axle height.
     """
@@ -66,8 +75,11 @@ class RobotSpec:
     # gains make the drive reach 0.2 m/s within ~0.1 s on flat ground.
     drive_stiffness_nm_per_rad: float = 300.0
     drive_damping_nm_s: float = 5.0
+    drive: str = "ackermann"  # one of DRIVES (above); the Hunter SE steers its front wheels
 
     def __post_init__(self) -> None:
+        if self.drive not in DRIVES:
+            raise MtrmapError(f"robot drive must be one of {', '.join(DRIVES)}, got {self.drive!r}")
         positive = ("length_m", "width_m", "wheelbase_m", "track_m", "wheel_radius_m", "mass_kg")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -76,6 +88,21 @@ class RobotSpec:
             raise MtrmapError("robot wheelbase must be shorter than its length")
         if self.track_m + self.wheel_width_m > self.width_m + 1e-9:
             raise MtrmapError("robot track + wheel width must fit in its overall width")
+
+    @property
+    def driven_wheels(self) -> tuple[str, ...]:
+        """The wheels with a motor (names of :data:`mtrmap.sim.mujoco_scene.WHEELS`)."""
+        if self.drive == "skid":
+            return ("front_left", "front_right", "rear_left", "rear_right")
+        return ("rear_left", "rear_right")
+
+    def require_simulated(self) -> None:
+        """Refuse a drive type the simulation cannot drive yet."""
+        if self.drive not in SIMULATED_DRIVES:
+            raise MtrmapError(
+                f"robot {self.name!r} has a {self.drive} drive; the simulation drives "
+                f"{' and '.join(SIMULATED_DRIVES)} robots so far"
+            )
 
     @property
     def uni_patch_centre_u_m(self) -> float:

@@ -206,3 +206,36 @@ def resolve_model(name: str | None) -> Path:
 
         return pretrained_student()
     return Path(name)
+
+
+def add_robot_args(p, check_model: bool = True) -> None:
+    """``--robot FILE`` (and, where a model is used, ``--any-robot``)."""
+    if not check_model:
+        p.add_argument(
+            "--robot",
+            metavar="FILE",
+            help="the robot file to drive (mtrmap robot import; default: the Hunter SE's)",
+        )
+        return
+    p.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="the robot file this is for (mtrmap robot import); refused unless the model was "
+        "made for the same robot (default: the model's own robot)",
+    )
+    p.add_argument(
+        "--any-robot",
+        action="store_true",
+        help="use the model with another robot than its own (--robot): its maps then say "
+        "what the model's robot can cross, not yours",
+    )
+
+
+def robot_from_args(args, model: Path):
+    """The :class:`~mtrmap.robots.RobotFile` to use with ``model``: ``--robot``'s, checked
+    against the model's robot (``--any-robot`` to skip), or the model's own."""
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import load_robot, robot_for_model
+
+    given = load_robot(args.robot) if getattr(args, "robot", None) else None
+    return robot_for_model(read_meta(model), str(model), given, getattr(args, "any_robot", False))

@@ -59,8 +59,8 @@ def _simulate_config(args: argparse.Namespace):
     """The SimulateConfig from --config (a saved plan.json / config file) and the options."""
     import dataclasses
 
-    from mtrmap.config import from_dict, load_config, read_config_file
-    from mtrmap.robot import RobotSpec
+    from mtrmap.config import from_dict, read_config_file
+    from mtrmap.robots import load_robot, simulate_with_robot
     from mtrmap.sim.batch import SimulateConfig
 
     cfg = SimulateConfig()
@@ -72,9 +72,9 @@ def _simulate_config(args: argparse.Namespace):
         else:
             cfg = from_dict(SimulateConfig, data, where=str(path))
     if args.robot:
-        cfg = dataclasses.replace(
-            cfg, sim=dataclasses.replace(cfg.sim, robot=load_config(RobotSpec, args.robot))
-        )
+        robot = load_robot(args.robot)
+        robot.require_simulated()
+        cfg = simulate_with_robot(cfg, robot)
     plan = cfg.plan
     if args.samples is not None:
         plan = dataclasses.replace(plan, samples=args.samples)
@@ -106,6 +106,10 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         address=args.address,
         only_splits=tuple(s.strip() for s in (args.only_splits or "").split(",") if s.strip()),
     )
+    if args.robot:  # the dataset keeps its robot's file, steering included, for its models
+        from mtrmap.robots import ROBOT_FILE, load_robot, save_robot
+
+        save_robot(load_robot(args.robot), Path(out) / ROBOT_FILE)
     from mtrmap.data import Dataset
 
     counts = Dataset(out).manifest["counts"]
@@ -231,7 +235,12 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("--address", help="Ray cluster address (default: start a local one)")
     p.add_argument("--config", help="SimulateConfig JSON/YAML, or a dataset's plan.json")
-    p.add_argument("--robot", help="RobotSpec JSON/YAML replacing the Hunter SE defaults")
+    p.add_argument(
+        "--robot",
+        help="the robot file to simulate (mtrmap robot import; default: the Hunter SE's); "
+        "its size scales the label rules' lateral and displacement limits, and the dataset "
+        "keeps the file as robot.yaml for the models trained on it",
+    )
     p.add_argument("--plot-dir", help="pose mode: write one rollout figure per pose here")
     add_map_reading_args(p)
     p.set_defaults(func=cmd_simulate)

@@ -146,8 +146,17 @@ def cmd_pipeline(args: argparse.Namespace) -> None:
 
     overrides = read_config_file(args.config) if args.config else None
     cfg = pipeline_config(args.preset, overrides, args.seed)
+    robot = None
+    if args.robot:
+        from mtrmap.robots import load_robot
+        from mtrmap.workflows.pipeline import with_robot
+
+        robot = load_robot(args.robot)
+        cfg = with_robot(cfg, robot)
     check_output_folder(args.out, "--out")
-    report = run_pipeline(Path(args.out), cfg, device=args.device, workers=args.workers)
+    report = run_pipeline(
+        Path(args.out), cfg, device=args.device, workers=args.workers, robot=robot
+    )
     test = report["test"]
     for name in ("teacher", "student", "geometric"):
         print(
@@ -332,6 +341,13 @@ def add_parsers(sub) -> None:
         help="YAML overriding any stage's fields, e.g. a robot: {simulate: {sim: {robot: {...}}}}",
     )
     p.add_argument("--seed", type=NATURAL, help="root seed of every stage (default 0)")
+    p.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="train for this robot file (mtrmap robot import) instead of the Hunter SE: it "
+        "is simulated and labelled (size-scaled lateral and displacement limits), kept in the "
+        "run and recorded in the models, which mtrmap map, plan and navigate then check",
+    )
     p.add_argument(
         "--workers", type=NATURAL, default=0, help="processes for terrain and simulation"
     )

@@ -14,11 +14,13 @@ from mtrmap.cli.common import (
     MtrmapError,
     add_fill_holes_arg,
     add_map_reading_args,
+    add_robot_args,
     check_output_file,
     check_output_folder,
     load_map_from_args,
     resample_from_args,
     resolve_model,
+    robot_from_args,
 )
 
 
@@ -61,6 +63,7 @@ def cmd_map(args: argparse.Namespace) -> None:
 def _load_mapper(args: argparse.Namespace):
     from mtrmap.mapping.mtrmapper import MTrMapper
 
+    robot_from_args(args, resolve_model(args.model))  # refuses a model for another robot
     backend = "onnx" if args.providers and args.backend == "auto" else args.backend
     return MTrMapper.from_checkpoint(
         resolve_model(args.model),
@@ -249,6 +252,7 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("--device", default="cpu", help="torch backend: cpu (default), cuda, ...")
     add_map_reading_args(p)
+    add_robot_args(p)
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser(

@@ -16,9 +16,11 @@ from mtrmap.cli.common import (
     MtrmapError,
     add_fill_holes_arg,
     add_map_reading_args,
+    add_robot_args,
     check_output_file,
     load_map_from_args,
     resolve_model,
+    robot_from_args,
 )
 
 
@@ -58,7 +60,9 @@ def cmd_plan(args: argparse.Namespace) -> None:
         **{k: v for k, v in given.items() if v is not None},
     )
     mtr_path = Path(args.mtrmap) if args.mtrmap else None
-    result = plan_on_map(emap, start, goal, request, resolve_model(args.model), mtr_path)
+    model = resolve_model(args.model)
+    robot = robot_from_args(args, model)
+    result = plan_on_map(emap, start, goal, request, model, mtr_path, robot)
     write_path_csv(Path(args.out), result.plan.poses)
     p = result.plan
     print(
@@ -76,7 +80,7 @@ def cmd_plan(args: argparse.Namespace) -> None:
 def cmd_drive(args: argparse.Namespace) -> None:
     from mtrmap.config import to_dict
     from mtrmap.fsutil import atomic_write_bytes
-    from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
     from mtrmap.sim.drive import TRACK_COLUMNS, DriveConfig, drive_path, read_path_csv
 
     check_output_file(args.out, "--out")
@@ -85,7 +89,8 @@ def cmd_drive(args: argparse.Namespace) -> None:
     path = read_path_csv(args.path)
     emap = load_map_from_args(args.elevation, args)
     goal_yaw = None if args.goal_yaw is None else math.radians(args.goal_yaw)
-    robot, steering = RobotSpec(), HUNTER_SE_STEERING
+    robot_file = load_robot(args.robot or HUNTER_SE_FILE)
+    robot, steering = robot_file.robot, robot_file.steering
     result = drive_path(emap, path, cfg, robot, steering, goal_yaw_rad=goal_yaw)
     record = {
         **result.summary(),
@@ -131,7 +136,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
               "max_reverse_descent_deg": args.max_reverse_descent}  # fmt: skip
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
-    navigator = Navigator(terrain, resolve_model(args.model), lidar, cfg)
+    model = resolve_model(args.model)
+    navigator = Navigator(terrain, model, lidar, cfg, robot=robot_from_args(args, model))
     frames = _frame_writer(Path(args.frames), goal) if args.frames else None
     result = navigator.run(start, goal, frames)
     record = {
@@ -232,6 +238,7 @@ def add_parsers(sub) -> None:
     )
     add_fill_holes_arg(p)
     add_map_reading_args(p)
+    add_robot_args(p)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser(
@@ -262,6 +269,7 @@ def add_parsers(sub) -> None:
         "30 deg of it",
     )
     add_map_reading_args(p)
+    add_robot_args(p, check_model=False)
     p.set_defaults(func=cmd_drive)
 
     p = sub.add_parser(
@@ -313,4 +321,5 @@ def add_parsers(sub) -> None:
         "smoothed slope is steeper: the Hunter SE tipped over backing down 30 cm)",
     )
     add_map_reading_args(p)
+    add_robot_args(p)
     p.set_defaults(func=cmd_navigate)

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.config import from_dict, require
+from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap, MTrMap
 from mtrmap.mapping.mtrmapper import MTrMapper
@@ -42,7 +42,8 @@ from mtrmap.navigation.replanner import Replanner
 from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotropic
 from mtrmap.plan.hybrid_astar import PlannerConfig
 from mtrmap.plan.run import geometric_baseline, planning_radius
-from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec, SteeringSpec
+from mtrmap.robot import RobotSpec, SteeringSpec
+from mtrmap.robots import RobotFile, model_robot
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
 from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
@@ -258,10 +259,12 @@ class Navigator:
         lidar: SpinningLidar,
         cfg: NavigateConfig = NavigateConfig(),
         fusion: FusionConfig | None = None,
+        robot: RobotFile | None = None,
     ):
         meta = read_meta(model)
-        self.robot = from_dict(RobotSpec, meta.get("robot", {}), where=f"{model} robot")
-        self.steering: SteeringSpec = HUNTER_SE_STEERING
+        robot = robot or model_robot(meta, str(model))  # robot_for_model checks a given one
+        self.robot: RobotSpec = robot.robot
+        self.steering: SteeringSpec = robot.steering
         self.terrain, self.lidar, self.cfg = terrain, lidar, cfg
         self.fusion = ElevationFusion(
             terrain, fusion or FusionConfig(range_noise_std_m=lidar.range_noise_std_m)
@@ -272,7 +275,10 @@ class Navigator:
         self.trav = np.full((8, *terrain.shape), np.nan, np.float32)
         self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
         planner = PlannerConfig(
-            planning_radius(self.robot), reverse=cfg.reverse, max_expansions=cfg.plan_expansions
+            planning_radius(self.robot, self.steering),
+            reverse=cfg.reverse,
+            max_expansions=cfg.plan_expansions,
+            point_turns=self.robot.drive == "skid",
         )
         margin = self.cost.margin_cells * terrain.resolution
         stand = (self.robot.length_m / 2 + margin, self.robot.width_m / 2 + margin)

@@ -14,6 +14,11 @@ the robot climbs, descends and crosses the same terrain as well backward as forw
 front-back symmetric body; the Hunter SE's rear-wheel drive and rear-heavy mass make it an
 approximation, which docs/guide/planning.md states).
 
+With ``point_turns`` (a skid robot) the search also turns on the spot, by one eighth of a turn
+at a time: every yaw the robot passes through (each 5 degrees) must be allowed where it stands,
+and the turn costs ``point_turn_cost_m`` per radian times the mean cost per metre there. The
+turn's poses carry direction 0 (:data:`mtrmap.paths.TURN`).
+
 The heuristic uses that the map is fixed: a 2-D Dijkstra from the goal over an 8-connected
 grid of the costmap at twice its cell size, where moving one cell in direction k costs its
 length times the cost per metre of the best P of heading k in the cell it enters. It knows the
@@ -35,7 +40,7 @@ from scipy.sparse import csgraph
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
-from mtrmap.paths import direction_runs
+from mtrmap.paths import TURN, direction_runs
 from mtrmap.plan import dubins
 from mtrmap.plan.costmap import DirectionalCostmap
 
@@ -70,6 +75,8 @@ class PlannerConfig:
         reverse: also drive backward (off by default: ``mtrmap plan`` plans forward).
         reverse_cost: a metre driven backward costs this times a metre forward.
         switch_cost_m: extra cost of each change between forward and backward.
+        point_turns: also turn on the spot (a skid robot), by 45 degrees per expansion.
+        point_turn_cost_m: a radian turned on the spot costs as many metres driven.
     """
 
     turning_radius_m: float = 1.75
@@ -85,6 +92,8 @@ class PlannerConfig:
     reverse: bool = False
     reverse_cost: float = 2.0
     switch_cost_m: float = 3.0
+    point_turns: bool = False
+    point_turn_cost_m: float = 1.0
 
     def __post_init__(self) -> None:
         require(
@@ -101,6 +110,7 @@ class PlannerConfig:
             sample_m="(0, 0.1]",
             reverse_cost="[1, inf)",
             switch_cost_m="[0, inf)",
+            point_turn_cost_m="[0, inf)",
         )
 
 
@@ -186,7 +196,9 @@ def resample_directed(samples: np.ndarray, spacing: float) -> tuple[np.ndarray, 
     poses, dirs = [], []
     for run, direction in direction_runs(samples[:, 3].astype(np.int8)):
         if run.stop - run.start >= 2:
-            part = resample(samples[run, :3], spacing)
+            part = samples[run, :3]
+            # a turn on the spot: where it starts and ends; a drive: every `spacing` metres
+            part = part[[0, -1]] if direction == TURN else resample(part, spacing)
             poses.append(part)
             dirs.append(np.full(len(part), direction, np.int8))
     return np.concatenate(poses), np.concatenate(dirs)
@@ -206,7 +218,7 @@ class _Search:
     def run(self) -> tuple[np.ndarray, float, int]:
         """((M, 4) samples x, y, yaw, direction from the start to the goal, cost, expansions)."""
         cfg, start = self.cfg, self.start
-        open_heap = [(0.0, 0.0, 0, start, 0)]  # f, g, node, pose, gear of the last move
+        open_heap = [(0.0, 0.0, 0, start, _START)]  # f, g, node, pose, gear of the last move
         parents: dict[int, tuple[int, np.ndarray]] = {}
         closed: set[tuple[int, int, int]] = set()
         count, expansions = 1, 0
@@ -243,10 +255,27 @@ class _Search:
 
     def _expand(self, pose, gear: int):
         """(end pose, (n, 4) samples, cost, gear) of each allowed primitive from ``pose``,
-        reached by a move in ``gear`` (0 at the start, +1 forward, -1 backward)."""
+        reached by a move in ``gear`` (+1 forward, -1 backward, 0 a turn on the spot, or
+        ``_START``)."""
         out = []
         for move in self.gears:
             out += self._arcs(pose, move, gear)
+        if self.cfg.point_turns and gear != TURN:  # two turns in a row are one longer turn
+            out += self._spot_turns(pose)
+        return out
+
+    def _spot_turns(self, pose):
+        """Turns on the spot by +-45 degrees from ``pose`` where every yaw passed is allowed."""
+        x, y, yaw = pose
+        out = []
+        for sign in (1.0, -1.0):
+            yaws = yaw + sign * np.radians(np.arange(5.0, 45.1, 5.0))
+            xs, ys = np.full(len(yaws), x), np.full(len(yaws), y)
+            per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, yaws))
+            if np.isfinite(per_metre).all():
+                samples = np.stack([xs, ys, yaws, np.full(len(yaws), TURN)], axis=1)
+                cost = self.cfg.point_turn_cost_m * (math.pi / 4) * float(per_metre.mean())
+                out.append(((x, y, float(yaws[-1])), samples, cost, TURN))
         return out
 
     def _arcs(self, pose, move: int, gear: int):
@@ -263,7 +292,7 @@ class _Search:
         per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving, move < 0))
         cfg = self.cfg
         scale = 1.0 if move > 0 else cfg.reverse_cost
-        switch = cfg.switch_cost_m if gear and gear != move else 0.0
+        switch = cfg.switch_cost_m if gear in (1, -1) and gear != move else 0.0
         out = []
         for i in range(len(self.curvatures)):
             if np.isfinite(per_metre[i]).all():
@@ -320,6 +349,9 @@ class _Search:
         first = chunks[0][0, 3] if chunks else 1.0
         start = np.asarray([[*self.start, first]], np.float64)  # its gear: the first move's
         return np.concatenate([start, *chunks], axis=0)
+
+
+_START = 2  # the gear of the start pose, reached by no move
 
 
 def _wrap(a: float) -> float:

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.grid import ElevationMap, MTrMap
@@ -22,6 +21,7 @@ from mtrmap.plan.costmap import (
 )
 from mtrmap.plan.hybrid_astar import Plan, PlannerConfig, plan_path
 from mtrmap.robot import RobotSpec
+from mtrmap.robots import RobotFile, model_robot
 
 
 @dataclass(frozen=True)
@@ -56,11 +56,14 @@ def plan_on_map(
     request: PlanRequest,
     model: Path,
     mtrmap_path: Path | None = None,
+    robot_file: RobotFile | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` on ``emap`` with the student at ``model`` (or the MTrMap
-    in ``mtrmap_path``), for the robot the student was trained for."""
+    in ``mtrmap_path``), for ``robot_file`` (default: the robot the student was trained for;
+    :func:`mtrmap.robots.robot_for_model` checks a given one)."""
     meta = read_meta(model)
-    robot = from_dict(RobotSpec, meta.get("robot", {}), where=f"{model} robot")
+    robot_file = robot_file or model_robot(meta, str(model))
+    robot = robot_file.robot
     cost = CostConfig(
         request.min_probability, request.weight, request.unknown_cost, request.margin_cells
     )
@@ -77,8 +80,9 @@ def plan_on_map(
             costmap = isotropic(mtr, request.isotropic, front, cost)
         else:
             costmap = DirectionalCostmap.from_mtrmap(mtr, front, cost)
-    radius = request.turning_radius_m or planning_radius(robot)
-    return PlanResult(plan_path(costmap, start, goal, PlannerConfig(radius)), costmap, mtr)
+    radius = request.turning_radius_m or planning_radius(robot, robot_file.steering)
+    planner = PlannerConfig(radius, point_turns=robot.drive == "skid")
+    return PlanResult(plan_path(costmap, start, goal, planner), costmap, mtr)
 
 
 def geometric_baseline(meta: dict, model: Path, resolution: float):
@@ -99,7 +103,9 @@ TURNING_MARGIN = 1.25
 
 def planning_radius(robot: RobotSpec, steering=None) -> float:
     """The turning radius paths are planned with: the robot centre's smallest turning radius
-    (its steering spec; the Hunter SE's by default) times :data:`TURNING_MARGIN`."""
+    (its steering spec; the Hunter SE's by default) times :data:`TURNING_MARGIN`. A skid robot
+    plans its arcs with its file's steering section too (the radius it should turn on while
+    driving; its slip makes tighter ones slow) and turns on the spot where that pays."""
     from mtrmap.robot import HUNTER_SE_STEERING
 
     steering = steering or HUNTER_SE_STEERING

@@ -3,12 +3,12 @@
 A robot file holds what mtrmap needs of a robot, in three sections:
 
 - ``robot``: the body (:class:`~mtrmap.robot.RobotSpec`: sizes, masses, wheels, drive torque,
-  the label rules' tilt and stall limits), metres, kilograms, newton metres;
-- ``steering``: the front-wheel steering (:class:`~mtrmap.robot.SteeringSpec`: angle limit,
-  turning radius, servo), degrees and metres;
-- ``drive``: ``ackermann`` (front steering, rear drive: the simulation, the follower and the
-  planner today), or ``skid`` / ``differential`` (recorded by the importer; the simulation
-  does not drive them yet, and says so when asked to);
+  and its ``drive``: ``ackermann``, front steering and rear drive, or ``skid``, every wheel
+  driven and turning on the spot; ``differential``, one driven axle on castors, is recorded
+  but not simulated yet), metres, kilograms, newton metres;
+- ``steering``: the front-wheel steering of an Ackermann robot
+  (:class:`~mtrmap.robot.SteeringSpec`: angle limit, turning radius, servo), degrees and
+  metres; a skid robot ignores it;
 - ``source``: where the numbers came from (the URDF's path and what was defaulted).
 
 Every field has a default (the Hunter SE's), so a file names only what differs; an unknown
@@ -20,6 +20,9 @@ used.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,8 +33,6 @@ from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.robot import RobotSpec, SteeringSpec
 
-DRIVES = ("ackermann", "skid", "differential")
-SIMULATED_DRIVES = ("ackermann",)
 HUNTER_SE_FILE = Path(__file__).with_name("hunter_se.yaml")
 
 
@@ -41,32 +42,77 @@ class RobotFile:
 
     robot: RobotSpec = field(default_factory=RobotSpec)
     steering: SteeringSpec = field(default_factory=SteeringSpec)
-    drive: str = "ackermann"
     source: str = ""
 
     def __post_init__(self) -> None:
-        if self.drive not in DRIVES:
-            raise MtrmapError(f"drive must be one of {', '.join(DRIVES)}, got {self.drive!r}")
         if self.drive == "ackermann":
             self.steering.check(self.robot)
 
+    @property
+    def drive(self) -> str:
+        return self.robot.drive
+
     def require_simulated(self) -> None:
-        """Refuse a drive type the simulation cannot drive yet."""
-        if self.drive not in SIMULATED_DRIVES:
-            raise MtrmapError(
-                f"robot {self.robot.name!r} has a {self.drive} drive; the simulation drives "
-                f"{', '.join(SIMULATED_DRIVES)} robots only so far"
-            )
+        self.robot.require_simulated()
+
+    def same_robot(self, other: RobotFile) -> bool:
+        """Whether ``other`` describes the same robot: every number of the body, its drive
+        and (for an Ackermann robot) its steering; the ``source`` text does not count."""
+        if to_dict(self.robot) != to_dict(other.robot):
+            return False
+        return self.drive != "ackermann" or to_dict(self.steering) == to_dict(other.steering)
+
+
+def robot_from_dict(values: dict, where: str) -> RobotFile:
+    """A :class:`RobotFile` from its dict. A top-level ``drive`` (files of mtrmap 0.5's
+    ``robot import``) is read as the robot's."""
+    values = dict(values)
+    if "drive" in values:
+        if not isinstance(values.get("robot", {}), dict):
+            raise MtrmapError(f"{where}: robot must be a mapping of RobotSpec fields")
+        values["robot"] = {**values.get("robot", {}), "drive": values.pop("drive")}
+    return from_dict(RobotFile, values, where=where)
+
+
+SECTIONS = ("robot", "steering", "source", "drive")
 
 
 def load_robot(path: str | Path) -> RobotFile:
-    """Read a ``robot.yaml`` (or JSON); MtrmapError naming the file and field if it is wrong."""
-    return from_dict(RobotFile, read_config_file(path), where=str(path))
+    """Read a ``robot.yaml`` (or JSON), or a bare ``RobotSpec`` file (its fields at the top,
+    as ``mtrmap simulate --robot`` took before robot files); MtrmapError naming the file and
+    field if it is wrong."""
+    if not Path(path).is_file():
+        raise MtrmapError(f"robot file {path} does not exist (make one with mtrmap robot import)")
+    values = read_config_file(path)
+    if values and not set(values) & set(SECTIONS):
+        values = {"robot": values}
+    return robot_from_dict(values, where=str(path))
+
+
+ROBOT_FILE = "robot.yaml"  # the robot file a dataset or a pipeline run keeps beside its data
+
+
+def dataset_robot(root: Path, spec: RobotSpec) -> RobotFile:
+    """The robot file of the dataset in ``root`` simulated with ``spec``: its ``robot.yaml``
+    (written by ``mtrmap simulate --robot``), or the Hunter SE's steering around ``spec``.
+
+    Raises:
+        MtrmapError: the ``robot.yaml`` describes another body than the one simulated.
+    """
+    path = Path(root) / ROBOT_FILE
+    if not path.is_file():
+        return RobotFile(robot=spec)
+    robot = load_robot(path)
+    if to_dict(robot.robot) != to_dict(spec):
+        raise MtrmapError(
+            f"{path} is not the robot {root} was simulated with; remove it or simulate again"
+        )
+    return robot
 
 
 HEADER = """\
-# An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec),
-# steering (mtrmap.robot.SteeringSpec), drive (ackermann, skid or differential), source.
+# An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
+# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
 # _s seconds. A field left out takes the Hunter SE's value; `mtrmap robot show` draws it.
 """
@@ -81,3 +127,86 @@ def save_robot(robot: RobotFile, path: str | Path) -> None:
         return
     text = HEADER + yaml.safe_dump(to_dict(robot), sort_keys=False)
     atomic_write_bytes(path, text.encode())
+
+
+# --- the robot a model was made for -----------------------------------------------------------
+
+
+def robot_record(robot: RobotFile) -> dict:
+    """What a dataset or checkpoint records of its robot: the file's content as a dict and
+    the SHA-256 of its canonical JSON (``source`` left out: two imports of one robot match)."""
+    content = to_dict(robot)
+    body = {k: v for k, v in content.items() if k != "source"}
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+    return {"file": content, "sha256": digest}
+
+
+def model_robot(meta: dict, where: str) -> RobotFile:
+    """The robot a checkpoint's ``meta`` says its model was made for: its ``robot_file``, or
+    for a model made before robot files (mtrmap <= 0.5) its ``robot`` with the Hunter SE's
+    steering."""
+    record = meta.get("robot_file")
+    if record is not None:
+        return robot_from_dict(record["file"], where=f"{where} robot file")
+    return RobotFile(robot=from_dict(RobotSpec, meta.get("robot", {}), where=f"{where} robot"))
+
+
+def robot_for_model(
+    meta: dict, where: str, given: RobotFile | None = None, any_robot: bool = False
+) -> RobotFile:
+    """The robot to plan and drive with a model: the model's own when none is ``given``; the
+    ``given`` one when it is the same robot (:meth:`RobotFile.same_robot`) or ``any_robot``.
+
+    Raises:
+        MtrmapError: ``given`` is another robot than the model's and ``any_robot`` is False.
+    """
+    own = model_robot(meta, where)
+    if given is None or given.same_robot(own):
+        return given or own
+    if any_robot:
+        warnings.warn(
+            f"{where} was made for {own.robot.name!r}, used for {given.robot.name!r} "
+            "(--any-robot): its maps say what the other robot can cross",
+            stacklevel=2,
+        )
+        return given
+    differ = [k for k, v in to_dict(given.robot).items() if to_dict(own.robot).get(k) != v] or [
+        "steering"
+    ]
+    raise MtrmapError(
+        f"{where} was made for the robot {own.robot.name!r} "
+        f"(sha256 {robot_record(own)['sha256'][:12]}), not {given.robot.name!r} "
+        f"(sha256 {robot_record(given)['sha256'][:12]}; differs in {', '.join(differ[:6])}). "
+        "Train a model for it (mtrmap pipeline --preset robot --robot FILE), or pass "
+        "--any-robot to use this one anyway"
+    )
+
+
+# The Hunter SE's label limits that scale with the robot's size: a sideways drift or a slide
+# is judged against the robot's width and length (docs/design.md §5).
+_LABEL_SCALES = {"lateral_m": "width_m", "displacement_m": "length_m"}
+
+
+def label_overrides(robot: RobotSpec, labels=None) -> dict:
+    """The label thresholds that depend on size, scaled from the paper's (set for the Hunter
+    SE) in proportion to ``robot``'s width and length; the Hunter SE gets the paper's exactly.
+    A threshold of ``labels`` (a LabelThresholds) that is not the paper's was chosen by the
+    user and is kept."""
+    from mtrmap.labels import LabelThresholds
+
+    paper, hunter = LabelThresholds(), RobotSpec()
+    out = {}
+    for name, size in _LABEL_SCALES.items():
+        if labels is None or getattr(labels, name) == getattr(paper, name):
+            out[name] = getattr(paper, name) * (getattr(robot, size) / getattr(hunter, size))
+    return out
+
+
+def simulate_with_robot(cfg, robot: RobotFile):
+    """``cfg`` (a SimulateConfig) simulating and labelling ``robot`` (:func:`label_overrides`)."""
+    import dataclasses
+
+    labels = dataclasses.replace(cfg.labels, **label_overrides(robot.robot, cfg.labels))
+    return dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, robot=robot.robot), labels=labels
+    )

@@ -1,5 +1,5 @@
-# An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec),
-# steering (mtrmap.robot.SteeringSpec), drive (ackermann, skid or differential), source.
+# An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
+# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
 # _s seconds. A field left out takes the Hunter SE's value; `mtrmap robot show` draws it.
 robot:
@@ -25,6 +25,7 @@ robot:
   max_wheel_torque_nm: 20.0
   drive_stiffness_nm_per_rad: 300.0
   drive_damping_nm_s: 5.0
+  drive: ackermann
 steering:
   max_steer_deg: 22.0
   min_turning_radius_m: 1.36
@@ -32,6 +33,5 @@ steering:
   steer_stiffness_nm_per_rad: 100.0
   steer_damping_nm_s: 4.0
   max_steer_torque_nm: 30.0
-drive: ackermann
 source: 'AgileX Hunter SE: its spec sheet, AgileX ROS driver and the MTrMap paper
   (mtrmap.robot names the source of each number)'

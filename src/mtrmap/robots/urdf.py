@@ -38,7 +38,7 @@ FROM_URDF = (
     "name", "length_m", "width_m", "height_m", "chassis_width_m", "chassis_height_m",
     "ground_clearance_m", "wheelbase_m", "track_m", "wheel_radius_m", "wheel_width_m",
     "mass_kg", "rear_wheel_mass_kg", "front_wheel_mass_kg", "sensor_mass_kg",
-    "com_offset_x_m", "com_height_m",
+    "com_offset_x_m", "com_height_m", "drive",
 )  # fmt: skip
 
 
@@ -65,8 +65,8 @@ def import_urdf(path: str | Path, package_paths: tuple[Path, ...] = ()) -> Robot
     wheels = urdf.wheels()
     steer_deg = urdf.steering_limit_deg(wheels)
     boxes = urdf.chassis_boxes({w.joint for w in wheels})
-    robot = _robot_spec(urdf, wheels, boxes)
     drive = "ackermann" if steer_deg is not None else "skid"
+    robot = dataclasses.replace(_robot_spec(urdf, wheels, boxes), drive=drive)
     steering = SteeringSpec()
     if steer_deg is not None:
         steer_deg = min(steer_deg, 59.0)
@@ -79,7 +79,7 @@ def import_urdf(path: str | Path, package_paths: tuple[Path, ...] = ()) -> Robot
         f"imported from {path.name} by mtrmap robot import; defaults (the Hunter SE's) for "
         f"{', '.join(kept)}" + ("" if steer_deg is not None else "; no steering joints: skid")
     )
-    return RobotFile(robot=robot, steering=steering, drive=drive, source=source)
+    return RobotFile(robot=robot, steering=steering, source=source)
 
 
 def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> RobotSpec:

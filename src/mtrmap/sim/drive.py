@@ -13,6 +13,12 @@ centre on the rear-axle line, has radius R = (ld + 2 b cos a) / (2 sin a) at the
 with ld = |P - centre| and a the bearing of P from the body's heading. The steering angle is
 atan(L / R) = atan2(2 L sin a, ld + L cos a); on a circle of the path it is exact.
 
+A skid-steer robot (``RobotSpec.drive == "skid"``) pursues the same look-ahead point about
+its centre: the circle through the centre and P has curvature 2 sin(a) / ld, and the robot is
+told the yaw rate speed x curvature (capped at ``max_yaw_rate_deg_s``). Where the path turns
+on the spot (consecutive poses at one (x, y), direction 0 in :mod:`mtrmap.paths`) it stops and
+turns to the pose's yaw first.
+
 A drive succeeds iff it ends within ``goal_tolerance_m`` of the last pose (and within
 ``goal_yaw_tolerance_deg`` of the goal heading when one is given), |roll| and |pitch| never
 exceed ``max_tilt_deg``, it never stalls (progress along the path < ``stall_distance_m`` in
@@ -34,7 +40,7 @@ from scipy import ndimage
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
-from mtrmap.paths import direction_runs
+from mtrmap.paths import TURN, direction_runs, with_spot_turns
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
 from mtrmap.sim.config import PhysicsConfig
 from mtrmap.sim.mujoco_scene import TerrainScene, import_mujoco
@@ -81,6 +87,13 @@ class DriveConfig:
             took the Hunter SE 25-45 % longer through bends and reduced its tracking error
             by under 0.5 cm once the look-ahead was short (benchmarks/follower.py); a faster
             robot may need it.
+        max_yaw_rate_deg_s: skid robots: the largest yaw rate asked for, driving or turning
+            on the spot (120 deg/s: each side at 0.55 m/s on the Hunter SE's track). The
+            simulated robot turns far slower than asked (its wheels slip sideways): a skid
+            Hunter SE turned on the spot at about a tenth of the asked rate in MuJoCo, where
+            Coulomb friction predicts half (docs/guide/robots.md).
+        turn_tolerance_deg, turn_time_s: a turn on the spot ends within this of its yaw; one
+            that takes longer than ``turn_time_s`` fails ("could not turn on the spot").
     """
 
     speed_mps: float = 0.5
@@ -103,6 +116,9 @@ class DriveConfig:
     curve_speed_mps: float = 0.5
     curve_radius_m: float = 1.75
     curve_preview_m: float = 0.5
+    max_yaw_rate_deg_s: float = 120.0
+    turn_tolerance_deg: float = 3.0
+    turn_time_s: float = 20.0
 
     def __post_init__(self) -> None:
         require(
@@ -126,6 +142,9 @@ class DriveConfig:
             curve_speed_mps="(0, 5]",
             curve_radius_m="(0, inf)",
             curve_preview_m="[0, inf)",
+            max_yaw_rate_deg_s="(0, 360]",
+            turn_tolerance_deg="(0, 45]",
+            turn_time_s="(0, inf)",
         )
         if self.time_limit_s is not None:
             require(self, time_limit_s="(0, inf)")
@@ -335,6 +354,16 @@ def pure_pursuit_steer(
     return math.atan2(2 * wheelbase_m * math.sin(bearing), ld + wheelbase_m * math.cos(bearing))
 
 
+def pure_pursuit_curvature(centre_xy: np.ndarray, yaw: float, target_xy: np.ndarray) -> float:
+    """Curvature (1/m, + = left) of the circle through the centre, tangent to its heading, and
+    ``target_xy``: 2 sin(a) / ld (a skid robot turns about its centre)."""
+    rel = target_xy - centre_xy
+    ld = float(np.hypot(*rel))
+    if ld < 1e-6:
+        return 0.0
+    return 2 * math.sin(math.atan2(rel[1], rel[0]) - yaw) / ld
+
+
 # --- the drive ------------------------------------------------------------------------------
 
 
@@ -357,12 +386,39 @@ def drive_path(
             :class:`DriveResult`, never an exception.
     """
     path = _checked_path(path)
-    steering.check(robot)
+    robot.require_simulated()
     physics = physics or PhysicsConfig()
+    parts = _parts(path, robot)
     track = PathTrack(path[:, :2], extend_m=2 * cfg.lookahead_m)
     scene = TerrainScene(_filled(emap), robot, physics, steering)
     placement = _start_placement(emap, scene, robot, path[0], cfg.drop_gap_m)
-    return _Drive(emap, scene, track, cfg, goal_yaw_rad).run(placement)
+    return _Drive(emap, scene, track, cfg, goal_yaw_rad, parts).run(placement)
+
+
+def _parts(path: np.ndarray, robot: RobotSpec) -> list | None:
+    """The path as parts driven in turn, ("turn", yaw) and ("drive", poses), or None when it
+    has no turn on the spot (one part: the whole path).
+
+    Raises:
+        MtrmapError: a turn on the spot in the path of a robot that cannot turn so.
+    """
+    directions = with_spot_turns(path)
+    if not (directions == TURN).any():
+        return None
+    if robot.drive != "skid":
+        at = path[int(np.flatnonzero(directions == TURN)[0])]
+        raise MtrmapError(
+            f"the path turns on the spot at ({at[0]:.2f}, {at[1]:.2f}), which a "
+            f"{robot.drive} robot cannot; plan it for this robot (mtrmap plan --robot)"
+        )
+    parts = []
+    for run, direction in direction_runs(directions):
+        poses = path[run]
+        if direction == TURN:
+            parts.append(("turn", float(poses[-1, 2])))
+        elif np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 1e-3:
+            parts.append(("drive", poses))
+    return parts
 
 
 def _checked_path(path: np.ndarray) -> np.ndarray:
@@ -403,8 +459,9 @@ def _start_placement(emap, scene, robot, start, gap_m) -> Placement:
 class _Drive:
     """One drive's state: the scene, the follower, the record and the running checks."""
 
-    def __init__(self, emap, scene, track, cfg: DriveConfig, goal_yaw_rad):
+    def __init__(self, emap, scene, track, cfg: DriveConfig, goal_yaw_rad, parts=None):
         self.emap, self.scene, self.track, self.cfg = emap, scene, track, cfg
+        self.parts, self.done_m = parts, 0.0  # done_m: arc length of the parts driven
         self.goal_yaw = goal_yaw_rad
         self.mujoco = import_mujoco()
         dt = scene.model.opt.timestep
@@ -412,6 +469,8 @@ class _Drive:
         self.dt = self.nstep * dt
         self.record_every = max(1, int(round(1.0 / (cfg.record_hz * self.dt))))
         self.limit_s = cfg.time_limit_for(track.length_m) if track is not None else math.inf
+        turns = sum(kind == "turn" for kind, _ in parts or ())
+        self.limit_s += turns * cfg.turn_time_s
         robot = scene.robot
         self.reach = math.hypot(robot.length_m, robot.width_m) / 2
         self.rows: list[tuple] = []
@@ -419,6 +478,7 @@ class _Drive:
         self.max_roll = self.max_pitch = 0.0
         self.offsets: list[float] = []
         self.progress = 0.0
+        self.part_t0 = 0.0
 
     # -- the phases --
 
@@ -430,10 +490,26 @@ class _Drive:
         reason = self._settle()
         if not reason:
             self.scene.steer_ref_rad = 0.0
-            reason = self._follow()
+            reason = self._follow() if self.parts is None else self._follow_parts()
         if not reason:
             reason = self._stop_and_judge()
         return self._result(reason)
+
+    def _follow_parts(self) -> str:
+        """Drive each part of the path in turn (:func:`_parts`); "" or why it failed. The
+        path's length and the goal stay the whole path's; progress adds up the parts."""
+        path_track = self.track
+        for kind, part in self.parts:
+            if kind == "turn":
+                reason = self.turn_in_place(part)
+            else:
+                self.track = PathTrack(part[:, :2], extend_m=2 * self.cfg.lookahead_m)
+                reason = self._follow()
+                self.done_m += self.track.length_m
+            if reason:
+                break
+        self.track = path_track
+        return reason
 
     def _settle(self) -> str:
         """Hold still until at rest; "" or why the drive cannot start."""
@@ -458,11 +534,12 @@ class _Drive:
         """Drive until arrival ("") or a failure (its reason)."""
         track = self.track
         history: deque[tuple[float, float]] = deque()
+        self.part_t0 = self.t  # stalls count from the start of this part of the path
         tick = 0
         while True:
             xy, yaw = self._centre()
             s, offset = track.project(xy)
-            self.progress = max(self.progress, s)
+            self.progress = max(self.progress, self.done_m + s)
             self.offsets.append(abs(offset))
             if tick % self.record_every == 0:
                 self._record(xy, yaw, s, offset)
@@ -485,12 +562,47 @@ class _Drive:
         if cfg.curve_speed_mps < cfg.speed_mps:
             bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
         speed = cfg.speed_for(remaining, bend)
+        skid = self.scene.robot.drive == "skid"
         if gear > 0:
             target = track.point_at(s + cfg.lookahead_at(speed))
+            if skid:
+                return speed, self._yaw_rate(speed * pure_pursuit_curvature(xy, yaw, target))
             return speed, pure_pursuit_steer(xy, yaw, target, wheelbase)
         target = track.point_at(s + cfg.lookahead_min_m)
+        speed = min(cfg.reverse_speed_mps, speed)
+        if skid:  # backing, the robot turns as it would driving forward with its heading reversed
+            return -speed, self._yaw_rate(speed * pure_pursuit_curvature(xy, yaw + math.pi, target))
         steer = -pure_pursuit_steer(xy, yaw + math.pi, target, wheelbase)
-        return -min(cfg.reverse_speed_mps, speed), steer
+        return -speed, steer
+
+    def _yaw_rate(self, rate: float) -> float:
+        limit = math.radians(self.cfg.max_yaw_rate_deg_s)
+        return min(max(rate, -limit), limit)
+
+    def turn_in_place(self, target_yaw: float, t_stop: float = math.inf) -> str:
+        """Turn a skid robot on the spot to ``target_yaw`` (rad): "" once within
+        ``turn_tolerance_deg`` (or at simulated time ``t_stop``), or why it could not."""
+        cfg = self.cfg
+        t_end = self.t + cfg.turn_time_s
+        tick = 0
+        while True:
+            xy, yaw = self._centre()
+            if tick % self.record_every == 0:
+                self._record(xy, yaw, self.progress, 0.0)
+            tick += 1
+            error = _wrap(target_yaw - yaw)
+            if abs(error) <= math.radians(cfg.turn_tolerance_deg) or self.t >= t_stop:
+                return ""
+            failure = self._hard_failure(xy)
+            if failure:
+                return failure
+            if self.t >= t_end:
+                return (
+                    f"could not turn on the spot at ({xy[0]:.2f}, {xy[1]:.2f}): "
+                    f"{math.degrees(abs(error)):.0f}° short after {cfg.turn_time_s:g} s"
+                )
+            # slow down over the last 20 degrees so that the robot does not overshoot
+            self._step(0.0, self._yaw_rate(3.0 * error))
 
     def _stop_and_judge(self) -> str:
         """Brake to rest (up to 2 s), then "" for success or why the goal was missed."""
@@ -540,7 +652,8 @@ class _Drive:
         history.append((self.t, s))
         while history and history[0][0] < self.t - self.cfg.stall_time_s - 1e-9:
             history.popleft()
-        if self.t >= self.cfg.stall_time_s and s - history[0][1] < self.cfg.stall_distance_m:
+        stalled = s - history[0][1] < self.cfg.stall_distance_m
+        if self.t - self.part_t0 >= self.cfg.stall_time_s and stalled:
             return (
                 f"stalled at ({xy[0]:.2f}, {xy[1]:.2f}): {100 * (s - history[0][1]):.0f} cm of "
                 f"progress in the last {self.cfg.stall_time_s:g} s"
@@ -625,10 +738,13 @@ class _Drive:
 
 def _segments(path: np.ndarray, gears: np.ndarray):
     """(poses, gear) of each run of one direction along ``path``
-    (:func:`mtrmap.paths.direction_runs`); runs under 5 cm are skipped."""
+    (:func:`mtrmap.paths.direction_runs`); runs under 5 cm are skipped, turns on the spot
+    (gear 0) never."""
     for run, gear in direction_runs(gears):
         poses = path[run]
-        if len(poses) >= 2 and np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 0.05:
+        if gear == TURN or (
+            len(poses) >= 2 and np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 0.05
+        ):
             yield poses, float(gear)
 
 
@@ -658,7 +774,7 @@ class Vehicle:
         steering: SteeringSpec,
         physics: PhysicsConfig | None = None,
     ):
-        steering.check(robot)
+        robot.require_simulated()
         scene = TerrainScene(_filled(emap), robot, physics or PhysicsConfig(), steering)
         self._drive = _Drive(emap, scene, None, cfg, None)
         self.emap, self.robot = emap, robot
@@ -691,10 +807,15 @@ class Vehicle:
         path = _checked_path(path)
         gears = np.ones(len(path)) if directions is None else np.asarray(directions, float)
         t_end = self._drive.t + duration_s - 1e-9
+        if (gears == TURN).any() and self.robot.drive != "skid":
+            raise MtrmapError(f"a {self.robot.drive} robot cannot turn on the spot")
         for segment, gear in _segments(path, gears):
             if self._drive.t >= t_end:
                 break
-            failure = self._follow_segment(segment, gear, t_end)
+            if gear == TURN:
+                failure = self._drive.turn_in_place(float(segment[-1, 2]), t_end)
+            else:
+                failure = self._follow_segment(segment, gear, t_end)
             if failure:
                 return failure
         return ""

@@ -13,7 +13,11 @@ holds the front wheels straight, as the labelling protocol drives straight. A *d
 (``steering=SteeringSpec``) adds a steering hinge with a position servo above each front
 wheel; :meth:`TerrainScene.drive_command` turns one (speed, steering angle) command into the
 two Ackermann wheel angles and the two rear-wheel speeds. The labelling scene's MJCF text does
-not depend on the steering code (a test pins its SHA-256).
+not depend on the steering code (a test pins its compiled content).
+
+A skid-steer robot (``RobotSpec.drive == "skid"``) has a speed loop on every wheel and no
+steering: its labelling and drive scenes are one, and :meth:`TerrainScene.drive_command`
+reads its second value as a yaw rate, run as one speed per side.
 """
 
 from __future__ import annotations
@@ -117,6 +121,7 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str, pos: str | N
     """One wheel body at its axle position, or at ``pos`` (its parent's frame) when given."""
     front = name.startswith("front")
     left = name.endswith("left")
+    damping = 0.0 if name in robot.driven_wheels else 0.02  # free wheels roll with a little drag
     x = (1 if front else -1) * robot.wheelbase_m / 2
     y = (1 if left else -1) * robot.track_m / 2
     r, w = robot.wheel_radius_m, robot.wheel_width_m
@@ -131,7 +136,7 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str, pos: str | N
     pos = pos or f"{x} {y} 0"
     return f"""
       <body name="{name}" pos="{pos}">
-        <joint name="{name}" type="hinge" axis="0 1 0" damping="{0.02 if front else 0.0}"/>
+        <joint name="{name}" type="hinge" axis="0 1 0" damping="{damping}"/>
         <inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
         <geom name="{name}" {geom} contype="0" conaffinity="1" condim="3"
               friction="{robot.tyre_friction} 0.005 0.0001" margin="{physics.contact_margin_m}"/>
@@ -230,7 +235,7 @@ def scene_xml(
         f'biastype="affine" biasprm="0 {-kp} {-kd}" '
         f'forcerange="{-robot.max_wheel_torque_nm} {robot.max_wheel_torque_nm}"/>'
         for n in WHEELS
-        if n.startswith("rear")
+        if n in robot.driven_wheels
     )
     if steering is not None:
         actuators += _steering_actuators_xml(steering)
@@ -287,6 +292,8 @@ class TerrainScene:
         self.chassis_map = (
             _pooled_map(self.coarse, elevation.resolution * pool) if self.coarse else elevation
         )
+        if robot.drive != "ackermann":
+            steering = None  # a skid robot steers with its wheel speeds
         if steering is not None:
             steering.check(robot)
         self.steering = steering
@@ -301,14 +308,30 @@ class TerrainScene:
         self.front_site = self.model.site("front").id
         self.steer_ref_rad = 0.0  # the steering servo's reference (centre angle), rad
 
-    def drive_command(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
-        """Command a drive scene: rear-axle centre speed (m/s) and centre steering angle (rad,
-        + = left), clipped to the limit and slewed at the steering rate over ``dt_s`` seconds.
+    def drive_command(self, speed_mps: float, turn: float, dt_s: float) -> None:
+        """Command a drive scene for ``dt_s`` seconds: ``speed_mps`` and ``turn``, a centre
+        steering angle (rad, + = left) for an Ackermann robot, a yaw rate (rad/s, + = left)
+        for a skid robot.
 
-        The front wheels get their Ackermann angles; each rear wheel the speed of its own
-        circle about the turn centre (an electronic differential [est]: the two rear hub
-        motors have separate speed loops), fed to the PI speed loop of the labelling scene.
+        Ackermann: the speed is the rear-axle centre's; the steering angle is clipped to the
+        limit and slewed at the steering rate. The front wheels get their Ackermann angles;
+        each rear wheel the speed of its own circle about the turn centre (an electronic
+        differential [est]: the two rear hub motors have separate speed loops), fed to the PI
+        speed loop of the labelling scene.
+
+        Skid: the speed is the body centre's; each side's wheels run at speed -+ yaw rate x
+        track / 2 (the differential-drive model; the wheels slip sideways as the robot turns,
+        so the body turns slower than commanded, and the follower's feedback makes it up).
         """
+        if self.robot.drive == "skid":
+            side = turn * self.robot.track_m / 2
+            left = (speed_mps - side) / self.robot.wheel_radius_m
+            right = (speed_mps + side) / self.robot.wheel_radius_m
+            self.data.ctrl[:] = (left, right, left, right)  # front_left, front_right, rear_...
+            return
+        self._ackermann_command(speed_mps, turn, dt_s)
+
+    def _ackermann_command(self, speed_mps: float, steer_rad: float, dt_s: float) -> None:
         spec = self.steering
         if spec is None:
             raise ValueError("drive_command needs a scene built with a SteeringSpec")

@@ -57,10 +57,13 @@ class SimulateConfig:
 
 def plan_record(cfg: SimulateConfig) -> dict:
     """The config as plan.json and the manifest record it: without ``refine`` when it refines
-    nothing, so datasets made before it existed still resume and keep their checksums."""
+    nothing and without the robot's ``drive`` when it is ackermann, so datasets made before
+    either existed still resume and keep their checksums."""
     record = to_dict(cfg)
     if not cfg.refine.kinds:
         del record["refine"]
+    if cfg.sim.robot.drive == "ackermann":
+        del record["sim"]["robot"]["drive"]
     return record
 
 

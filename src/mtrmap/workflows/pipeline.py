@@ -16,7 +16,9 @@ from its last checkpoint, and finished evaluations are not repeated.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +33,7 @@ from mtrmap.evaluation.evaluate import evaluate
 from mtrmap.evaluation.report import write_report
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.presets import load_preset
+from mtrmap.robots import ROBOT_FILE, RobotFile, load_robot, save_robot, simulate_with_robot
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.tile import TileConfig
@@ -83,14 +86,35 @@ def pipeline_config(
 STAGES = ("terrain", "simulate", "teacher", "distill", "evaluate", "bench", "report")
 
 
-def run_pipeline(out: Path, cfg: PipelineConfig, device: str = "cpu", workers: int = 0) -> dict:
-    """Run every stage not yet done; returns the report dict."""
+def with_robot(cfg: PipelineConfig, robot: RobotFile) -> PipelineConfig:
+    """``cfg`` simulating, labelling and so training for ``robot`` (``--robot``)."""
+    robot.require_simulated()
+    return dataclasses.replace(cfg, simulate=simulate_with_robot(cfg.simulate, robot))
+
+
+def run_pipeline(
+    out: Path,
+    cfg: PipelineConfig,
+    device: str = "cpu",
+    workers: int = 0,
+    robot: RobotFile | None = None,
+) -> dict:
+    """Run every stage not yet done; returns the report dict. ``robot``: the robot file the
+    config was made for (:func:`with_robot`), kept as ``DIR/robot.yaml`` and in the dataset, so
+    that the models record its steering too."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "pipeline.yaml"
     if cfg_path.is_file():
         if to_dict(load_config(PipelineConfig, cfg_path)) != to_dict(cfg):
             raise MtrmapError(f"{out} was made with another pipeline config; use another --out")
+    robot_path = out / ROBOT_FILE
+    if robot_path.is_file() and (robot is None or not load_robot(robot_path).same_robot(robot)):
+        raise MtrmapError(f"{out} was made for the robot in {robot_path}; use another --out")
+    if robot is not None:
+        if to_dict(robot.robot) != to_dict(cfg.simulate.sim.robot):
+            raise MtrmapError("the pipeline config simulates another robot than --robot's")
+        save_robot(robot, robot_path)
     save_config(cfg, cfg_path)
     timings = {}
     for i, stage in enumerate(STAGES, start=1):
@@ -112,6 +136,8 @@ def _simulate(out, cfg, device, workers):
     # a dataset made with --only-splits is resumed to the whole plan
     if not (data / MANIFEST).is_file() or Dataset(data).unsimulated_splits:
         simulate_dataset(out / "tiles", data, cfg.simulate, workers=workers)
+    if (out / ROBOT_FILE).is_file():
+        shutil.copyfile(out / ROBOT_FILE, data / ROBOT_FILE)
 
 
 def _finished(run: Path, stage_cfg) -> bool:
