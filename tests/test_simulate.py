@@ -410,7 +410,7 @@ def test_simulate_with_a_robot_file_keeps_it_and_labels_for_its_size(tiles, tmp_
     """A skid robot 1.5x the Hunter SE's size: the plan records its drive and the label limits
     that scale with size (lateral with the width, displacement with the length); the dataset
     keeps the file, so a model trained on it records the steering too."""
-    from mtrmap.robots import RobotFile, save_robot
+    from mtrmap.robots import RobotFile, dataset_robot, save_robot
 
     h = RobotSpec()
     big = dataclasses.replace(
@@ -428,7 +428,7 @@ def test_simulate_with_a_robot_file_keeps_it_and_labels_for_its_size(tiles, tmp_
     assert plan["labels"]["displacement_m"] == pytest.approx(0.75)
     assert plan["labels"]["time_s"] == LabelThresholds().time_s  # not a size
     ds = Dataset(out)
-    assert ds.robot() == big and ds.robot_file().robot == big
+    assert ds.robot() == big and dataset_robot(out, ds.robot()).robot == big
     # the Hunter SE's plan keeps its old form: no drive field, the paper's limits
     hunter = plan_record(config())
     assert "drive" not in hunter["sim"]["robot"] and hunter["labels"]["lateral_m"] == 0.06

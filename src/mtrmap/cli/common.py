@@ -135,7 +135,7 @@ def add_fill_holes_arg(p: argparse.ArgumentParser) -> None:
 def add_training_args(p: argparse.ArgumentParser, config_name: str) -> None:
     """Options shared by train-teacher and distill (they override the preset)."""
     p.add_argument("--data", required=True, help="dataset folder")
-    p.add_argument("--preset", default="release", help="tiny, release (default) or paper")
+    p.add_argument("--preset", default="release", help="tiny, release (default), robot or paper")
     p.add_argument("--config", help=f"YAML/JSON overriding {config_name} fields")
     p.add_argument("--epochs", type=COUNT, help="epochs (default: the preset's)")
     p.add_argument(

@@ -128,12 +128,6 @@ class Dataset:
         """The :class:`~mtrmap.robot.RobotSpec` the dataset was simulated with."""
         return from_dict(RobotSpec, self.manifest["config"]["sim"]["robot"], where="dataset robot")
 
-    def robot_file(self):
-        """The :class:`~mtrmap.robots.RobotFile` of the dataset's robot (its steering too)."""
-        from mtrmap.robots import dataset_robot
-
-        return dataset_robot(self.root, self.robot())
-
     @property
     def unsimulated_splits(self) -> tuple[str, ...]:
         """Splits that have tiles but no shards (``mtrmap simulate --only-splits`` left them)."""

@@ -1,7 +1,9 @@
 """Presets: YAML files that override the defaults of each stage, nothing more.
 
 ``tiny``: the whole pipeline in minutes on 2 cores (tests, CI). ``release``: what produced the
-shipped model on one 2-core machine. ``paper``: the paper's sizes and recipes (GPU / cluster).
+shipped model on one 2-core machine. ``robot``: the release recipe on a third of its data, a
+new robot's model in one sitting on 2 cores. ``paper``: the paper's sizes and recipes (GPU /
+cluster).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import yaml
 
 from mtrmap.errors import MtrmapError
 
-NAMES = ("tiny", "release", "paper")
+NAMES = ("tiny", "release", "robot", "paper")
 
 
 def load_preset(name: str) -> dict:

@@ -44,7 +44,7 @@ from mtrmap.models.multitcnn import (
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
 from mtrmap.robot import RobotSpec
-from mtrmap.robots import robot_record
+from mtrmap.robots import dataset_robot, robot_record
 from mtrmap.terrain.registry import check_kind_names
 from mtrmap.terrain.tile import kind_weight_table
 from mtrmap.train.loop import TrainConfig, Trainer
@@ -599,7 +599,8 @@ def distill(
         "dataset_sha256": key["dataset_sha256"],
         "teacher_sha256": key["teacher_sha256"],
         "robot": to_dict(robot),
-        "robot_file": teacher_meta.get("robot_file") or robot_record(ds.robot_file()),
+        "robot_file": teacher_meta.get("robot_file")
+        or robot_record(dataset_robot(ds.root, ds.robot())),
         "resolution": teacher_meta["resolution"],
     }
     # best/ is the epoch with the highest validation balanced accuracy; the log-likelihood is

@@ -30,7 +30,7 @@ from mtrmap.models.unitrat import (
     predict_traversable,
 )
 from mtrmap.robot import RobotSpec, check_patch_sizes
-from mtrmap.robots import robot_record
+from mtrmap.robots import dataset_robot, robot_record
 from mtrmap.terrain import check_kind_names
 from mtrmap.train.loop import TrainConfig, Trainer
 from mtrmap.train.metrics import binary_metrics
@@ -111,7 +111,7 @@ def train_teacher(
         "dataset": str(data),
         "dataset_sha256": manifest_sha256(data),
         "robot": to_dict(robot),
-        "robot_file": robot_record(ds.robot_file()),
+        "robot_file": robot_record(dataset_robot(ds.root, ds.robot())),
         "resolution": ds.tile(0)[0].resolution,
     }
     task = TeacherTask(ds, cfg, robot)
