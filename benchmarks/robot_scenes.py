@@ -1,0 +1,141 @@
+"""Scenes where the right answer depends on the robot, driven in MuJoCo by each robot file.
+
+    python benchmarks/robot_scenes.py [--json docs/bench/robot_scenes.json]
+
+Three robots: the Hunter SE (Ackermann: rear-wheel drive, free front wheels, wheels of 0.1375 m
+radius, track 0.52 m), the Scout Mini (skid: four driven wheels of 0.0875 m, track 0.49 m) and
+the Scout 2.0 (skid: four driven wheels of 0.1646 m, track 0.583 m), from
+``src/mtrmap/robots/``. Each drives a straight path across each scene at the labelling
+protocol's 0.2 m/s (``mtrmap drive``'s follower and judge). What geometry and statics say, and so
+what each robot is expected to do, was written down before the runs (EXPECTED):
+
+- **step_4cm / step_8cm**, a step up across the path. A wheel meets the edge at the angle phi,
+  cos phi = (r - h) / r. A free wheel pushed into it needs a push of tan phi times its load; a
+  driven wheel adds its own grip. Hunter: 4 cm (h/r 0.29: tan phi 0.84 x its front load 0.41 mg
+  = 0.34 mg, under its rear wheels' grip 0.8 x 0.59 mg = 0.47 mg) yes, 8 cm (h/r 0.58: 0.88 mg)
+  no; its spec sheet says 5 cm. Scout Mini: 4 cm (h/r 0.46) yes with four driven wheels, 8 cm
+  (h/r 0.91, the edge at 85 degrees) no. Scout 2.0: both (h/r 0.24 and 0.49) yes.
+- **trench_20cm**, 0.2 m wide and 0.3 m deep across the path. The Scout Mini's wheels (0.175 m
+  across) fall in and meet a 0.3 m wall: no. The Hunter's dip 4.3 cm and meet a 4.3 cm edge
+  (as the 4 cm step): yes. The Scout 2.0's dip 3.4 cm: yes.
+- **raised_path_55cm / raised_path_50cm**, a path 0.2 m above the ground on both sides, 3 m long,
+  from a wide platform at its height. A robot stays on it while its wheel centres do (half
+  track under half the path's width): 0.55 m: Hunter (0.26) and Scout Mini (0.245) yes, Scout
+  2.0 (0.29) no; 0.50 m: only the Scout Mini (0.245 < 0.25, by 5 mm) yes.
+- **slope_33deg**, a 33 degree ramp up to 1 m. Rear-wheel drive: the rear wheels' grip with
+  the load moving back on the slope falls short (the Hunter's spec: 30 degrees): no. Four
+  driven wheels: the grip limit is atan(0.8) = 38.7 degrees and both Scouts' torque exceeds
+  m g sin 33 (Mini 155 N against 117 N, Scout 2.0 365 N against 278 N): yes.
+
+A drive succeeds when the robot gets to the path's end (``mtrmap drive``: within 0.5 m, no
+tilt over 45 degrees, no stall of 5 cm in 3 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mtrmap.grid import ElevationMap
+from mtrmap.hardware import machine_summary
+from mtrmap.robots import load_robot
+from mtrmap.sim.drive import DriveConfig, drive_path
+
+RES = 0.04
+ROBOTS = {name: Path(__file__).parents[1] / "src/mtrmap/robots" / f"{name}.yaml"
+          for name in ("hunter_se", "scout_mini", "scout_v2")}  # fmt: skip
+EXPECTED = {  # scene: (hunter_se, scout_mini, scout_v2), written before the first run
+    "step_4cm": (True, True, True),
+    "step_8cm": (False, False, True),
+    "trench_20cm": (True, False, True),
+    "raised_path_55cm": (True, True, False),
+    "raised_path_50cm": (False, True, False),
+    "slope_33deg": (False, True, True),
+}
+START_X, END_X = -3.0, 3.0
+
+
+def _grid(length_m: float = 10.0, width_m: float = 3.0):
+    """(x, y) of cell centres of a map x -5..5 m, y -1.5..1.5 m, and its origin."""
+    cols, rows = int(round(length_m / RES)), int(round(width_m / RES))
+    origin = (-length_m / 2, -width_m / 2)
+    x = origin[0] + (np.arange(cols) + 0.5) * RES
+    y = origin[1] + (np.arange(rows) + 0.5) * RES
+    return *np.meshgrid(x, y), origin
+
+
+def scene(name: str) -> ElevationMap:
+    """The scene's map: the feature at x = 0 across the path along +x at y = 0."""
+    x, y, origin = _grid()
+    if name.startswith("step_"):
+        h = float(name[5:-2]) / 100 * (x >= 0)
+    elif name == "trench_20cm":
+        h = np.where((x >= 0) & (x < 0.2), -0.3, 0.0)
+    elif name.startswith("raised_path_"):
+        width = float(name[12:-2]) / 100
+        on = (x < -1.0) | (x > 2.0) | (np.abs(y) <= width / 2)
+        h = np.where(on, 0.2, 0.0)
+    elif name == "slope_33deg":
+        h = np.clip(x * math.tan(math.radians(33)), 0.0, 1.0)
+    else:
+        raise ValueError(name)
+    return ElevationMap.from_array(h.astype(np.float32), RES, origin)
+
+
+def run(scene_name: str, robot_name: str) -> dict:
+    robot = load_robot(ROBOTS[robot_name])
+    n = int(round((END_X - START_X) / 0.05)) + 1
+    path = np.column_stack([np.linspace(START_X, END_X, n), np.zeros(n), np.zeros(n)])
+    cfg = DriveConfig(speed_mps=0.2, min_speed_mps=0.2)
+    t0 = time.perf_counter()
+    result = drive_path(scene(scene_name), path, cfg, robot.robot, robot.steering)
+    return {
+        "success": result.success,
+        "reason": result.reason,
+        "progress_m": round(result.progress_m, 3),
+        "max_pitch_deg": round(result.max_pitch_deg, 1),
+        "max_roll_deg": round(result.max_roll_deg, 1),
+        "compute_s": round(time.perf_counter() - t0, 2),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", type=Path, help="write the results here")
+    args = parser.parse_args()
+    rows, agree = {}, 0
+    jobs = [(s, r) for s in EXPECTED for r in ROBOTS]
+    for scene_name, robot_name in tqdm(jobs, desc="drives"):
+        out = run(scene_name, robot_name)
+        out["expected"] = EXPECTED[scene_name][list(ROBOTS).index(robot_name)]
+        out["as_expected"] = out["success"] == out["expected"]
+        agree += out["as_expected"]
+        rows.setdefault(scene_name, {})[robot_name] = out
+    print(f"{'scene':<18}" + "".join(f"{r:>26}" for r in ROBOTS))
+    for scene_name, by_robot in rows.items():
+        cells = []
+        for r in ROBOTS:
+            o = by_robot[r]
+            mark = "" if o["as_expected"] else " (expected " + ("yes" if o["expected"] else "no") + ")"
+            cells.append(f"{('yes' if o['success'] else 'no') + mark:>26}")
+        print(f"{scene_name:<18}" + "".join(cells))
+    for scene_name, by_robot in rows.items():
+        for r, o in by_robot.items():
+            if not o["success"]:
+                print(f"  {scene_name} / {r}: {o['reason']}")
+    total = len(jobs)
+    print(f"as expected: {agree} of {total}; machine: {machine_summary()}")
+    if args.json:
+        summary = {"as_expected": agree, "drives": total}
+        record = {"machine": machine_summary(), "summary": summary, "scenes": rows}
+        args.json.write_text(json.dumps(record, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
