@@ -52,6 +52,7 @@ nav:
       - v0.3: experiments/v03.md
       - v0.4: experiments/v04.md
       - Simulation timestep: experiments/sim_fidelity.md
+      - Where the robots differ: experiments/robot_scenes.md
       - Relabelled at 4 ms: experiments/relabel.md
       - Label repeatability: experiments/label_noise.md
       - Passes during the hold: experiments/settle_passes.md

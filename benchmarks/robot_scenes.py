@@ -122,7 +122,9 @@ def main() -> None:
         cells = []
         for r in ROBOTS:
             o = by_robot[r]
-            mark = "" if o["as_expected"] else " (expected " + ("yes" if o["expected"] else "no") + ")"
+            mark = (
+                "" if o["as_expected"] else " (expected " + ("yes" if o["expected"] else "no") + ")"
+            )
             cells.append(f"{('yes' if o['success'] else 'no') + mark:>26}")
         print(f"{scene_name:<18}" + "".join(cells))
     for scene_name, by_robot in rows.items():

@@ -78,8 +78,9 @@ def main() -> None:
             "share_of_no_slip": round(rate / ASKED_RAD_S, 3),
             "coulomb_share": round(b * b / (a * a + b * b), 3),
         }
-        print(f"{name:<16} {rows[name]['yaw_rate_deg_s']:6.1f} deg/s: "
-              f"{rows[name]['share_of_no_slip']:.0%} of u/b (Coulomb {rows[name]['coulomb_share']:.0%})")  # fmt: skip
+        row = rows[name]
+        print(f"{name:<16} {row['yaw_rate_deg_s']:6.1f} deg/s: {row['share_of_no_slip']:.0%} "
+              f"of u/b (Coulomb {row['coulomb_share']:.0%})")  # fmt: skip
     out = {"machine": machine_summary(), "asked_rad_s": ASKED_RAD_S, "variants": rows}
     print(f"machine: {out['machine']}")
     if args.json:

@@ -270,3 +270,40 @@ def test_plan_refuses_a_robot_file_the_model_was_not_made_for(tmp_path, capsys):
     assert main(args) == 2
     assert "not 'other'" in capsys.readouterr().err
     assert not (tmp_path / "p.csv").exists()
+
+
+# --- robots that differ (docs/experiments/robot_scenes.md) ------------------------------------
+
+ROBOTS = HUNTER_SE_FILE.parent
+
+
+def crossing(heights_of_x, robot_name: str) -> bool:
+    """Whether the robot file ``robot_name`` drives a straight 6 m path (x -3 .. 3 m, at the
+    labelling speed) across a feature at x = 0 whose heights are ``heights_of_x(x)``."""
+    from mtrmap.grid import ElevationMap
+    from mtrmap.sim.drive import DriveConfig, drive_path
+
+    x = -5 + (np.arange(250) + 0.5) * 0.04
+    h = np.repeat(heights_of_x(x)[None, :], 75, axis=0).astype(np.float32)
+    emap = ElevationMap.from_array(h, 0.04, (-5.0, -1.5))
+    path = np.column_stack([np.linspace(-3, 3, 121), np.zeros(121), np.zeros(121)])
+    robot = load_robot(ROBOTS / f"{robot_name}.yaml")
+    cfg = DriveConfig(speed_mps=0.2, min_speed_mps=0.2)
+    return drive_path(emap, path, cfg, robot.robot, robot.steering).success
+
+
+def test_four_driven_small_wheels_climb_a_step_that_two_driven_big_ones_do_not():
+    """A 4 cm step (a 45 degree edge in 4 cm cells): the Hunter SE's free front wheels are
+    pushed up it, but its driven rear wheels then meet it alone (tan 45 > grip 0.8) and stall;
+    the Scout Mini, wheels of 0.0875 m but all four driven, gets over."""
+    step = lambda x: 0.04 * (x >= 0)  # noqa: E731
+    assert crossing(step, "scout_mini")
+    assert not crossing(step, "hunter_se")
+
+
+def test_a_trench_that_swallows_small_wheels_is_bridged_by_big_ones():
+    """0.2 m wide, 0.3 m deep: the Scout Mini's 0.175 m wheels drop in against a 0.3 m wall;
+    the Scout 2.0's 0.33 m wheels dip 3.4 cm and drive on."""
+    trench = lambda x: np.where((x >= 0) & (x < 0.2), -0.3, 0.0)  # noqa: E731
+    assert crossing(trench, "scout_v2")
+    assert not crossing(trench, "scout_mini")

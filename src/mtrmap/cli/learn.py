@@ -334,7 +334,11 @@ def add_parsers(sub) -> None:
         "and OUT/report.json. Presets: tiny (minutes), release (the shipped model, one 2-core "
         "machine), paper (the paper's sizes, for a GPU or a Ray cluster).",
     )
-    p.add_argument("--preset", default="tiny", help="tiny (default), release, robot (a new robot in one sitting on 2 cores) or paper")
+    p.add_argument(
+        "--preset",
+        default="tiny",
+        help="tiny (default), release, robot (a new robot in one sitting on 2 cores) or paper",
+    )
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument(
         "--config",
