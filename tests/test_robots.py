@@ -307,3 +307,25 @@ def test_a_trench_that_swallows_small_wheels_is_bridged_by_big_ones():
     trench = lambda x: np.where((x >= 0) & (x < 0.2), -0.3, 0.0)  # noqa: E731
     assert crossing(trench, "scout_v2")
     assert not crossing(trench, "scout_mini")
+
+
+def test_the_students_field_covers_each_robot_with_the_hunter_ses_margin():
+    """45 cells for the Hunter SE at 0.04 m (the shipped student's), more for the larger Scout
+    2.0, whose sweep reaches 0.95 m; the pipeline grows only the last dilation, and checks the
+    teacher's patch before anything is simulated."""
+    from mtrmap.robot import receptive_field_for, sweep_reach
+    from mtrmap.workflows.pipeline import pipeline_config, with_robot
+
+    assert receptive_field_for(RobotSpec(), 0.04) == 45
+    v2 = load_robot(ROBOTS / "scout_v2.yaml")
+    field = receptive_field_for(v2.robot, 0.04)
+    assert field == 51 and field / 2 * 0.04 >= sweep_reach(v2.robot, 0.04) + 0.05
+    cfg = with_robot(pipeline_config("robot"), v2)
+    assert cfg.student.model.hdc_dilations == (3, 5, 13)
+    assert cfg.simulate.sim.robot == v2.robot and cfg.simulate.labels.lateral_m > 0.06
+    mini = with_robot(pipeline_config("robot"), load_robot(ROBOTS / "scout_mini.yaml"))
+    assert mini.student.model == pipeline_config("robot").student.model  # 45 covers it
+    body = dataclasses.replace(RobotSpec(), length_m=1.3, wheelbase_m=0.9, drive="skid")
+    long = RobotFile(robot=body)
+    with pytest.raises(MtrmapError, match="uni-directional patch of 27 cells"):
+        with_robot(pipeline_config("robot"), long)

@@ -10,6 +10,7 @@ from mtrmap.models.multitcnn import (
     RECEPTIVE_FIELD,
     MultiTCNN,
     MultiTCNNConfig,
+    covering,
     macs_per_cell,
     macs_per_map,
     traversable_probability,
@@ -39,9 +40,15 @@ def test_receptive_field_is_exactly_45(name):
     assert (int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())) == (5, 49, 5, 49)
 
 
-def test_configs_that_miss_45_cells_or_split_width_badly_are_refused():
-    with pytest.raises(MtrmapError, match="receptive field"):
-        MultiTCNN(MultiTCNNConfig(hdc_dilations=(1, 2, 3)))
+def test_fields_too_small_for_the_robot_or_widths_split_badly_are_refused():
+    """Another field than 45 cells builds (a larger robot needs one), but distillation refuses
+    a student whose field does not cover its robot's sweep, and names the field that would."""
+    from mtrmap.robot import RobotSpec, check_patch_sizes
+
+    small = MultiTCNNConfig(hdc_dilations=(1, 2, 3))
+    assert MultiTCNN(small)(torch.zeros(1, 40, 40)).shape[-1] == 40 - small.receptive_field + 1
+    with pytest.raises(MtrmapError, match="receptive field of 45 cells covers"):
+        check_patch_sizes(RobotSpec(), 0.04, multi=small.receptive_field)
     with pytest.raises(MtrmapError, match="groups must divide width"):
         MultiTCNNConfig(width=16, groups=3)
 
@@ -273,3 +280,33 @@ def test_numpy_probabilities_match_the_sigmoid_also_far_in_the_tails():
     assert (np.abs(p - ref) / ref)[d < 0].max() < 1e-5
     torch_p = traversable_probability(torch.from_numpy(logits[None]))[0, 0, 0].double().numpy()
     assert np.abs(p - torch_p).max() < 1e-7
+
+
+def test_a_larger_robots_student_grows_its_last_dilation_and_reads_exactly_its_field():
+    """The release head (3, 5, 10) grown to cover a 51-cell field (the Scout 2.0's at 0.04 m,
+    mtrmap.robot.receptive_field_for): only the last dilation changes, to 13, and an output
+    reads exactly its 51 x 51 window, mapped by MTrMapper with a 25-cell margin."""
+    from mtrmap.grid import ElevationMap
+    from mtrmap.mapping.mtrmapper import MTrMapper
+
+    base = MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10), mask_input=True)
+    cfg = covering(base, 51)
+    assert cfg.hdc_dilations == (3, 5, 13) and cfg.receptive_field == 51
+    assert covering(base, 45) is base  # a robot the field covers keeps the preset's student
+    model = MultiTCNN(cfg)
+    torch.manual_seed(0)
+    x = (torch.randn(1, 66, 66) * 0.1).requires_grad_()
+    model(x)[0, :, 5, 5].sum().backward()
+    rows, cols = torch.nonzero(x.grad[0].abs() > 0, as_tuple=True)
+    assert (int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())) == (5, 55, 5, 55)
+    mapper = MTrMapper.from_model(model.eval(), 0.04, mask_input=True)
+    assert mapper.receptive_field == 51 and mapper.half == 25
+    heights = np.random.default_rng(0).normal(0, 0.05, (70, 80)).astype(np.float32)
+    trav = mapper.map(ElevationMap.from_array(heights, 0.04)).mtrmap.trav
+    with torch.no_grad():  # the map's centre cell is the network on its own 51 x 51 window
+        direct = traversable_probability(model(torch.from_numpy(heights[10:61, 15:66])[None]))
+    assert np.allclose(trav[:, 35, 40], direct[0, :, 0, 0].numpy(), atol=1e-5)
+    with pytest.raises(MtrmapError, match="at least 51 x 51"):
+        mapper.map(ElevationMap.from_array(heights[:50, :60], 0.04))
+    with pytest.raises(MtrmapError, match="without gaps"):
+        covering(base, 81)  # the last dilation would exceed the 25-cell field before it

@@ -140,8 +140,25 @@ def sweep_reach(robot: RobotSpec, resolution_m: float) -> float:
     )
 
 
-def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: int) -> None:
-    """Refuse patch sizes too small to hold the robot's sweep (docs/design.md §3).
+# The shipped student's receptive field (45 cells at 0.04 m: 0.9 m from a cell to its edge)
+# covers the Hunter SE's farthest sweep (0.848 m) with this to spare; another robot's student
+# gets at least the same (:func:`receptive_field_for`).
+RECEPTIVE_MARGIN_M = 45 / 2 * 0.04 - 0.8482842712474619
+
+
+def receptive_field_for(robot: RobotSpec, resolution_m: float) -> int:
+    """The smallest odd receptive field (cells) whose half side reaches the robot's farthest
+    sweep (:func:`sweep_reach`) plus :data:`RECEPTIVE_MARGIN_M`: 45 for the Hunter SE at 0.04 m."""
+    cells = 2 * (sweep_reach(robot, resolution_m) + RECEPTIVE_MARGIN_M) / resolution_m
+    n = math.ceil(cells - 1e-6)
+    return n if n % 2 else n + 1
+
+
+def check_patch_sizes(
+    robot: RobotSpec, resolution_m: float, uni: int | None = None, multi: int | None = None
+) -> None:
+    """Refuse patch sizes too small to hold the robot's sweep (docs/design.md §3); ``None``
+    skips that patch.
 
     The uni patch (``uni`` x ``uni`` cells, the teacher's ``patch_cells``, centred at
     :attr:`RobotSpec.uni_patch_centre_u_m`) must span the sweep's length
@@ -150,18 +167,21 @@ def check_patch_sizes(robot: RobotSpec, resolution_m: float, uni: int, multi: in
     point any of the 8 sweeps reaches behind the cell.
     """
     u0, u1, v0, v1 = uni_patch_extent(robot, resolution_m)
-    side = uni * resolution_m
+    side = math.inf if uni is None else uni * resolution_m
     if side < (u1 - u0) or side < (v1 - v0):
         raise MtrmapError(
             f"uni-directional patch of {uni} cells ({side:.2f} m) cannot hold the robot's "
             f"{u1 - u0:.2f} x {v1 - v0:.2f} m sweep at {resolution_m} m; use a larger patch"
         )
+    if multi is None:
+        return
     reach = sweep_reach(robot, resolution_m)
     half = (multi / 2) * resolution_m  # from the cell centre to the patch's outer edge
     if half < reach:
         raise MtrmapError(
             f"multi-directional patch of {multi} cells reaches {half:.2f} m but the sweeps "
-            f"reach {reach:.2f} m from the cell; use a larger patch"
+            f"reach {reach:.2f} m from the cell; use a larger patch (a student's receptive "
+            f"field of {receptive_field_for(robot, resolution_m)} cells covers this robot)"
         )
 
 

@@ -130,14 +130,15 @@ def _peak_for(backend: str, peak: dict) -> float:
     return peak.get("matmul_bf16", peak["matmul"]) if backend.endswith("bf16") else peak["matmul"]
 
 
-def _teacher_rates(teacher_path: Path, maps: dict, res: float) -> dict:
+def _teacher_rates(teacher_path: Path, maps: dict, res: float, rf: int) -> dict:
+    """The teacher's rate over the cells a student of receptive field ``rf`` classifies."""
     teacher = load_model(teacher_path)
     robot = from_dict(RobotSpec, read_meta(teacher_path)["robot"], where="teacher robot")
-    small = test_map(RECEPTIVE_FIELD - 1 + TEACHER_CELLS, res)
+    small = test_map(rf - 1 + TEACHER_CELLS, res)
     seconds = median_seconds(lambda: sliding_window_teacher(teacher, small, robot), 2)
     per_cell = seconds / TEACHER_CELLS**2
     classified = {
-        name: (clean.shape[0] - RECEPTIVE_FIELD + 1) * (clean.shape[1] - RECEPTIVE_FIELD + 1)
+        name: (clean.shape[0] - rf + 1) * (clean.shape[1] - rf + 1)
         for name, (clean, _) in maps.items()
     }
     return {
@@ -203,11 +204,11 @@ def run_bench(
     results["backend"] = best
     results["student_fps"] = {k: v["clean"][best]["fps"] for k, v in results["maps"].items()}
     results["student_cell_headings_per_s"] = _patch_rate(
-        load_model(student), (RECEPTIVE_FIELD, RECEPTIVE_FIELD), headings=NUM_DIRECTIONS
+        load_model(student), (cfg.receptive_field,) * 2, headings=NUM_DIRECTIONS
     )
     teacher_path = Path(teacher) if teacher else _teacher_of(student)
     if teacher_path is not None:
-        results["teacher"] = _teacher_rates(teacher_path, maps, res)
+        results["teacher"] = _teacher_rates(teacher_path, maps, res, cfg.receptive_field)
         name = next(iter(results["maps"]))
         results["speedup"] = {
             "map": name,

@@ -53,7 +53,7 @@ from mtrmap.pretrained import pretrained_student
 if TYPE_CHECKING:  # PyTorch is for the torch engine only: the runtime install maps without it
     import torch
 
-HALF = RECEPTIVE_FIELD // 2
+HALF = RECEPTIVE_FIELD // 2  # the shipped student's; a mapper's own is MTrMapper.half
 
 # A large map is run through the network in blocks of this many output cells a side (each with
 # its 22-cell halo), so the network's activations stay ~0.3 GB whatever the map's size; the
@@ -98,13 +98,20 @@ def fill_unknown(heights: np.ndarray) -> np.ndarray:
     return np.where(unknown, np.nanmean(heights), heights) if unknown.any() else heights
 
 
-def receptive_field_unknown(unknown: np.ndarray) -> np.ndarray:
-    """(H, W) bool: cells whose 45 x 45 window touches an unknown cell or the map edge."""
-    padded = np.pad(unknown.astype(np.float32), HALF, constant_values=1.0)
-    counts = ndimage.uniform_filter(padded, RECEPTIVE_FIELD, mode="constant")[
-        HALF:-HALF, HALF:-HALF
-    ]
-    return counts > 0.5 / RECEPTIVE_FIELD**2
+def receptive_field_unknown(unknown: np.ndarray, size: int = RECEPTIVE_FIELD) -> np.ndarray:
+    """(H, W) bool: cells whose ``size`` x ``size`` window (the student's receptive field)
+    touches an unknown cell or the map edge."""
+    half = size // 2
+    padded = np.pad(unknown.astype(np.float32), half, constant_values=1.0)
+    counts = ndimage.uniform_filter(padded, size, mode="constant")[half:-half, half:-half]
+    return counts > 0.5 / size**2
+
+
+def model_receptive_field(meta: dict) -> int:
+    """The receptive field (cells) of the student a checkpoint's ``meta`` describes: its
+    ``receptive_field`` (written by distillation), or 45 for students made before another
+    was possible."""
+    return int(meta.get("receptive_field", RECEPTIVE_FIELD))
 
 
 def check_memory(shape: tuple[int, int]) -> None:
@@ -145,7 +152,10 @@ class MTrMapper:
         footprint_m: tuple[float, float] = (0.82, 0.69),
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
         unseen_penalty: float = 0.0,
+        receptive_field: int = RECEPTIVE_FIELD,
     ):
+        if receptive_field < 3 or receptive_field % 2 == 0:
+            raise MtrmapError(f"receptive_field must be an odd number >= 3, got {receptive_field}")
         if not 0 <= observed_threshold <= 1:
             raise MtrmapError(f"observed_threshold must be in [0, 1], got {observed_threshold}")
         if not (np.isfinite(unseen_penalty) and unseen_penalty >= 0):
@@ -156,6 +166,8 @@ class MTrMapper:
         self._observed_threshold = float(observed_threshold)
         self._temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
         self._unseen_penalty = float(unseen_penalty)  # logits per unseen share of the footprint
+        self.receptive_field = int(receptive_field)  # cells: the square an output reads
+        self.half = self.receptive_field // 2  # cells an output is from the input's edge
 
     # --- what a mapper is (read-only) ----------------------------------------------------
 
@@ -246,6 +258,7 @@ class MTrMapper:
                 if unseen_penalty is None
                 else unseen_penalty
             ),
+            "receptive_field": model_receptive_field(meta),
         }
         if backend == "onnx":
             engine = OnnxEngine(onnx_session(path, threads=threads, providers=providers))
@@ -268,7 +281,11 @@ class MTrMapper:
         **policy,
     ) -> MTrMapper:
         """A mapper for a student network in memory (one being trained, or built in a test),
-        on the torch engine; ``policy``: the constructor's keywords (``mask_input``, ...)."""
+        on the torch engine; ``policy``: the constructor's keywords (``mask_input``, ...); the
+        receptive field is the network's own."""
+        cfg = getattr(model, "cfg", None)
+        if cfg is not None and hasattr(cfg, "receptive_field"):
+            policy.setdefault("receptive_field", cfg.receptive_field)
         return cls(TorchEngine(model, str(device), precision, threads), resolution, **policy)
 
     @classmethod
@@ -347,10 +364,11 @@ class MTrMapper:
                 f"{self._resolution:g} m: resample it first (ElevationMap.resample, --resample "
                 f"{self._resolution:g})"
             )
-        if min(emap.shape) < RECEPTIVE_FIELD:
+        rf = self.receptive_field
+        if min(emap.shape) < rf:
             raise MtrmapError(
                 f"the map is {emap.shape[1]} x {emap.shape[0]} cells; the model needs at least "
-                f"{RECEPTIVE_FIELD} x {RECEPTIVE_FIELD} (its receptive field)"
+                f"{rf} x {rf} (its receptive field)"
             )
         if not emap.valid.any():
             raise MtrmapError("the map has no known heights (all NaN)")
@@ -389,18 +407,20 @@ class MTrMapper:
         cells, so every cell has an output (``shift``: (8, H, W) logits taken off, or None); a
         clean-map student gets unknown heights filled (:func:`fill_unknown`) and leaves the
         22-cell edge NaN."""
+        h = self.half
         if self._mask_input:
-            padded = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
+            padded = np.pad(heights.astype(np.float32), h, constant_values=np.nan)
             return self._blocks(padded, shift)
         out = np.full((8, *heights.shape), np.nan, np.float32)
-        out[:, HALF:-HALF, HALF:-HALF] = self._blocks(fill_unknown(heights))
+        out[:, h:-h, h:-h] = self._blocks(fill_unknown(heights))
         return out
 
     def _blocks(self, heights: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
         """(8, H - 44, W - 44) network output of the cells 22 or more from the edge of (H, W)
         heights; ``shift`` (8, H - 44, W - 44) logits taken off, or None. A map of one block is
         one pass, written nowhere else."""
-        rows, cols = heights.shape[0] - 2 * HALF, heights.shape[1] - 2 * HALF
+        h = self.half
+        rows, cols = heights.shape[0] - 2 * h, heights.shape[1] - 2 * h
         if rows <= BLOCK_CELLS and cols <= BLOCK_CELLS:
             return self._probabilities_or_memory_error(heights, shift)
         out = np.empty((8, rows, cols), np.float32)
@@ -408,7 +428,7 @@ class MTrMapper:
             r1 = min(r0 + BLOCK_CELLS, rows)
             for c0 in range(0, cols, BLOCK_CELLS):
                 c1 = min(c0 + BLOCK_CELLS, cols)
-                block = heights[r0 : r1 + 2 * HALF, c0 : c1 + 2 * HALF]
+                block = heights[r0 : r1 + 2 * h, c0 : c1 + 2 * h]
                 part = None if shift is None else shift[:, r0:r1, c0:c1]
                 out[:, r0:r1, c0:c1] = self._probabilities_or_memory_error(block, part)
         return out
@@ -448,7 +468,9 @@ class MTrMapper:
                 penalise_unseen(trav, observed, self._unseen_penalty)
             trav[observed < self._observed_threshold] = np.nan
         elif unknown.any():
-            trav[:, receptive_field_unknown(unknown) if hidden is None else hidden] = np.nan
+            if hidden is None:
+                hidden = receptive_field_unknown(unknown, self.receptive_field)
+            trav[:, hidden] = np.nan
         mtr = MTrMap(
             resolution=emap.resolution,
             origin=emap.origin,

@@ -34,7 +34,6 @@ from scipy import ndimage
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.mapping.mtrmapper import (
-    HALF,
     MapResult,
     MTrMapper,
     fill_small_holes,
@@ -103,7 +102,9 @@ class RollingMTrMapper:
         shifted = self._shifted_last(emap)
         # a mask-input student's policy (the footprint's observed share) hides nothing here
         hidden = (
-            np.zeros_like(unknown) if self.mapper.mask_input else receptive_field_unknown(unknown)
+            np.zeros_like(unknown)
+            if self.mapper.mask_input
+            else receptive_field_unknown(unknown, self.mapper.receptive_field)
         )
         if shifted is None:
             raw = self.mapper._raw(heights)
@@ -116,7 +117,8 @@ class RollingMTrMapper:
             heights_ref = np.where(changed, heights, reference)
             # outputs that changed inputs reach or the last frame did not have, except those
             # the unknown policy hides anyway (they become visible only through a change)
-            reach = ndimage.maximum_filter(changed, size=2 * HALF + 1, mode="constant")
+            size = self.mapper.receptive_field
+            reach = ndimage.maximum_filter(changed, size=size, mode="constant")
             dirty = (reach | np.isnan(raw[0])) & ~hidden
             self.stats = dataclasses.replace(
                 self._recompute(raw, heights, unknown, dirty),
@@ -140,8 +142,8 @@ class RollingMTrMapper:
         dc, dr = (int(v) for v in np.round(offset))
         raw = _shift(raw, dr, dc)
         if not self.mapper.mask_input:  # a mask-input student maps the edge as well
-            edge = np.ones(emap.shape, bool)
-            edge[HALF:-HALF, HALF:-HALF] = False
+            edge, h = np.ones(emap.shape, bool), self.mapper.half
+            edge[h:-h, h:-h] = False
             raw[:, edge] = np.nan  # outputs the new window's edge cannot have
         return _shift(heights, dr, dc), raw
 
@@ -150,28 +152,30 @@ class RollingMTrMapper:
         rectangle of dirty tiles (:func:`_boxes`, grown to multiples of ``QUANTUM``), or one
         for the whole map when that is cheaper (``FULL_COST``)."""
         rows, cols = heights.shape
+        half = self.mapper.half
         if self.mapper.mask_input:  # outputs everywhere, from the map padded with unknown cells
             lo, out_r, out_c = 0, rows, cols
         else:  # outputs inside the 22-cell edge, from the map with unknown heights filled
-            lo, out_r, out_c = HALF, rows - 2 * HALF, cols - 2 * HALF
+            lo, out_r, out_c = half, rows - 2 * half, cols - 2 * half
         b = self.block
         tiles = _tile_any(dirty[lo : lo + out_r, lo : lo + out_c], b)
         cells = [
             (_quantised(r.start * b, r.stop * b, out_r), _quantised(c.start * b, c.stop * b, out_c))
             for r, c in _boxes(tiles)
         ]
-        if sum(_cost(r, c) for r, c in cells) > FULL_COST * _cost(slice(0, out_r), slice(0, out_c)):
+        whole = _cost(slice(0, out_r), slice(0, out_c), half)
+        if sum(_cost(r, c, half) for r, c in cells) > FULL_COST * whole:
             raw[:] = self.mapper._raw(heights)
             return UpdateStats(1.0, 1, True)
         if not cells:
             return UpdateStats(0.0, 0, False)
         if self.mapper.mask_input:
-            h_in = np.pad(heights.astype(np.float32), HALF, constant_values=np.nan)
+            h_in = np.pad(heights.astype(np.float32), half, constant_values=np.nan)
         else:
             h_in = fill_unknown(heights)
         done = np.zeros((out_r, out_c), bool)
         for r, c in cells:
-            window = h_in[r.start : r.stop + 2 * HALF, c.start : c.stop + 2 * HALF]
+            window = h_in[r.start : r.stop + 2 * half, c.start : c.stop + 2 * half]
             raw[:, lo + r.start : lo + r.stop, lo + c.start : lo + c.stop] = (
                 self.mapper.probabilities(window)
             )
@@ -186,9 +190,10 @@ def _quantised(start: int, stop: int, size: int) -> slice:
     return slice(start, start + length)
 
 
-def _cost(rows: slice, cols: slice) -> int:
-    """Cost of one network call on an output rectangle: its input area plus the overhead."""
-    h, w = rows.stop - rows.start + 2 * HALF, cols.stop - cols.start + 2 * HALF
+def _cost(rows: slice, cols: slice, half: int) -> int:
+    """Cost of one network call on an output rectangle: its input area (``half`` cells more
+    on every side) plus the overhead."""
+    h, w = rows.stop - rows.start + 2 * half, cols.stop - cols.start + 2 * half
     return h * w + CALL_OVERHEAD_CELLS
 
 

@@ -20,6 +20,8 @@ lanes on AVX-512, 8 on AVX2) are what oneDNN and ONNX Runtime run closest to pea
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import torch
@@ -28,7 +30,7 @@ from torch import nn
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import NUM_DIRECTIONS
 from mtrmap.models.encoding import DEFAULT_SIGMA_M, GradientEncoding, MaskedGradientEncoding
-from mtrmap.models.outputs import RECEPTIVE_FIELD
+from mtrmap.models.outputs import RECEPTIVE_FIELD  # noqa: F401 (re-exported: the shipped student's)
 from mtrmap.models.symmetry import SymmetricConv2d
 
 
@@ -62,7 +64,8 @@ class MultiTCNNConfig:
             :mod:`~mtrmap.models.symmetry`); the width must be a multiple of 8 (hidden
             channels are width / 8 fields of the group) and ``groups`` 1. Same cost per cell.
 
-    The receptive field, 3 + 2 * (sum of the dilations of all 3x3 convs), must be 45.
+    The receptive field is 3 + 2 * (sum of the dilations of all 3x3 convs): 45 for the
+    shipped student; a larger robot's student needs more (:func:`covering`).
     """
 
     width: int = 16
@@ -140,17 +143,12 @@ def input_channels(cfg: MultiTCNNConfig) -> int:
 
 
 class MultiTCNN(nn.Module):
-    """(B, H, W) heights (m) -> (B, 16, H - 44, W - 44) logits, H, W >= 45 (NaN = unknown
-    with ``mask_input``; otherwise the heights must be NaN-free)."""
+    """(B, H, W) heights (m) -> (B, 16, H - F + 1, W - F + 1) logits, H, W >= F, the receptive
+    field (45 for the shipped student; NaN = unknown with ``mask_input``; otherwise the heights
+    must be NaN-free)."""
 
     def __init__(self, cfg: MultiTCNNConfig = MultiTCNNConfig()):
         super().__init__()
-        if cfg.receptive_field != RECEPTIVE_FIELD:
-            raise MtrmapError(
-                f"MultiTCNN receptive field must be {RECEPTIVE_FIELD}, this config gives "
-                f"{cfg.receptive_field}: the dilations of all 3x3 convs (stem and blocks count "
-                f"1 each) must sum to {(RECEPTIVE_FIELD - 3) // 2}"
-            )
         self.cfg = cfg
         w, g, sym = cfg.width, cfg.groups, cfg.symmetric
         encoding = MaskedGradientEncoding if cfg.mask_input else GradientEncoding
@@ -180,6 +178,32 @@ class MultiTCNN(nn.Module):
         return self.out(self.hdc(self.blocks(self.stem(g))))
 
 
+def covering(cfg: MultiTCNNConfig, receptive_field: int) -> MultiTCNNConfig:
+    """``cfg``, or ``cfg`` with its last head dilation grown so that its receptive field is at
+    least ``receptive_field`` cells (a larger robot's, :func:`mtrmap.robot.receptive_field_for`).
+    Only the last layer changes: the rest of the head keeps its gap-free pattern, and the last
+    dilation may be at most the receptive field before it (no gaps) and must leave the
+    dilations without a common factor (hybrid dilated convolution).
+
+    Raises:
+        MtrmapError: no last dilation gives it; give ``hdc_dilations`` by hand.
+    """
+    if cfg.receptive_field >= receptive_field or not cfg.hdc_dilations:
+        if cfg.receptive_field >= receptive_field:
+            return cfg
+        raise MtrmapError("a MultiTCNN without a dilated head cannot grow its receptive field")
+    need = -(-(receptive_field - cfg.receptive_field) // 2)  # the last dilation grows by this
+    head = list(cfg.hdc_dilations)
+    before = 3 + 2 * (sum(cfg.dilations) - head[-1])
+    for last in range(head[-1] + need, before + 1):
+        if math.gcd(*head[:-1], last) == 1:
+            return dataclasses.replace(cfg, hdc_dilations=(*head[:-1], last))
+    raise MtrmapError(
+        f"no last dilation of {tuple(head)} reaches a {receptive_field}-cell receptive field "
+        f"without gaps; set student.model.hdc_dilations to a longer head"
+    )
+
+
 def macs_per_cell(cfg: MultiTCNNConfig) -> int:
     """Multiply-adds per output cell, counting every layer at one cell (an (H, W) map costs
     a little more per output cell, :func:`macs_per_map`, because early layers are larger)."""
@@ -188,9 +212,9 @@ def macs_per_cell(cfg: MultiTCNNConfig) -> int:
 
 def macs_per_map(cfg: MultiTCNNConfig, height: int, width: int) -> int:
     """Multiply-adds of one (height, width) map, every layer at its own (unpadded) size."""
-    total = 0
+    total, lost = 0, cfg.receptive_field - 1  # the output is this many cells smaller
     for macs, shrink in _layer_costs(cfg):  # shrink: cells the layer's input is larger by
-        total += macs * max(height - 44 + shrink, 0) * max(width - 44 + shrink, 0)
+        total += macs * max(height - lost + shrink, 0) * max(width - lost + shrink, 0)
     return total
 
 
@@ -199,7 +223,7 @@ def _layer_costs(cfg: MultiTCNNConfig) -> list[tuple[int, int]]:
     for every layer from the encoding to the 1x1 output."""
     w, g = cfg.width, cfg.groups
     hidden = 9 * w * w // g + (w * w if g > 1 else 0)
-    extra = RECEPTIVE_FIELD - 1 - 2  # the encoding's output is 42 cells larger than the final
+    extra = cfg.receptive_field - 1 - 2  # the encoding's output: this much larger than the final
     c = input_channels(cfg)
     encoding = 8 * 9 * (2 if cfg.mask_input else 1)  # differences (and which pairs are known)
     costs = [(encoding, extra)]  # the encoding: fixed 3x3 convs

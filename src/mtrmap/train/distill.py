@@ -43,7 +43,7 @@ from mtrmap.models.multitcnn import (
 )
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import predict_traversable
-from mtrmap.robot import RobotSpec
+from mtrmap.robot import RobotSpec, check_patch_sizes
 from mtrmap.robots import dataset_robot, robot_record
 from mtrmap.terrain.registry import check_kind_names
 from mtrmap.terrain.tile import kind_weight_table
@@ -121,7 +121,7 @@ class StudentConfig:
 
     @property
     def crop_cells(self) -> int:
-        return RECEPTIVE_FIELD + self.crop_outputs - 1
+        return self.model.receptive_field + self.crop_outputs - 1
 
 
 def teacher_sha256(teacher: Path) -> str:
@@ -178,7 +178,8 @@ def distillation_crops(
     """
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
     tiles = training_tiles(ds)
-    margin = _teacher_margin_cells(ds, teacher_patch_cells, robot) if cfg.exclude_kinds else 0
+    rf = cfg.model.receptive_field
+    margin = _teacher_margin_cells(ds, teacher_patch_cells, robot, rf) if cfg.exclude_kinds else 0
     out = {"tile_index": [], "row0": [], "col0": [], "view": [], "supervise": []}
     c, g = cfg.crop_cells, len(supervised_positions(cfg))
     n_sensor = int(round(cfg.crops_per_tile * cfg.sensor.fraction)) if views else 0
@@ -251,16 +252,18 @@ def excluded_centres(
     return out
 
 
-def _teacher_margin_cells(ds: Dataset, patch_cells: int, robot: RobotSpec | None) -> int:
+def _teacher_margin_cells(
+    ds: Dataset, patch_cells: int, robot: RobotSpec | None, receptive_field: int = RECEPTIVE_FIELD
+) -> int:
     """Cells by which a teacher patch of a supervised cell can reach past its crop: its reach
     less the receptive-field half side that every supervised cell keeps from the crop edge."""
     reach = uni_patch_reach_m(patch_cells, ds, robot or ds.robot())
-    return max(0, int(np.ceil(reach / ds.tile(0)[0].resolution)) - RECEPTIVE_FIELD // 2)
+    return max(0, int(np.ceil(reach / ds.tile(0)[0].resolution)) - receptive_field // 2)
 
 
 def _sensor_crops(views, tile, view, n, emap, robot, kind_w, cfg, rng):
     """(row0, col0, view, supervise) of ``n`` crops reading lidar view ``view`` of ``tile``."""
-    c, pos = cfg.crop_cells, supervised_positions(cfg) + RECEPTIVE_FIELD // 2
+    c, pos = cfg.crop_cells, supervised_positions(cfg) + cfg.model.receptive_field // 2
     rows, cols = emap.shape[0] - c + 1, emap.shape[1] - c + 1
     observed = views.observed(tile, view, emap.resolution, robot)  # (8, H, W)
     seen = observed.max(axis=0) >= cfg.sensor.min_observed
@@ -359,7 +362,7 @@ def _cached_chunk(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
 
 
 def _teacher_grid(ds, crops, teacher, robot, cfg, device) -> np.ndarray:
-    pos = supervised_positions(cfg) + RECEPTIVE_FIELD // 2  # output cell -> input cell
+    pos = supervised_positions(cfg) + cfg.model.receptive_field // 2  # output -> input cell
     g = len(pos)
     out = np.empty((len(crops["row0"]), NUM_DIRECTIONS, g, g), np.float32)
     for tile in np.unique(crops["tile_index"]):
@@ -531,24 +534,27 @@ def validation_scores(truth: np.ndarray, p: np.ndarray) -> dict:
     }
 
 
-def receptive_reach_m(resolution: float) -> float:
+def receptive_reach_m(resolution: float, receptive_field: int = RECEPTIVE_FIELD) -> float:
     """Farthest distance (m) from a cell that the student's output there reads: the receptive
     field's half diagonal."""
-    return RECEPTIVE_FIELD // 2 * resolution * float(np.sqrt(2))
+    return receptive_field // 2 * resolution * float(np.sqrt(2))
 
 
-def _val_set(ds: Dataset, limit: int, exclude_kinds: tuple[str, ...] = ()):
+def _val_set(
+    ds: Dataset, limit: int, exclude_kinds: tuple[str, ...] = (), size: int = RECEPTIVE_FIELD
+):
     s = ds.samples("val")
     valid = s["label"] >= 0
     if exclude_kinds:  # a held-out kind within the receptive field
-        valid &= ~near_kinds(ds, s, exclude_kinds, receptive_reach_m(ds.tile(0)[0].resolution))
+        reach = receptive_reach_m(ds.tile(0)[0].resolution, size)
+        valid &= ~near_kinds(ds, s, exclude_kinds, reach)
     keep = np.nonzero(valid)[0]
     if keep.size == 0:
         return None
     if keep.size > limit:
         keep = np.sort(np.random.default_rng(0).choice(keep, limit, replace=False))
     cols = {k: v[keep] for k, v in s.items()}
-    return crops_for(ds, cols), cols["direction"].astype(int), cols["label"] == 1
+    return crops_for(ds, cols, size), cols["direction"].astype(int), cols["label"] == 1
 
 
 def distill(
@@ -561,7 +567,8 @@ def distill(
     teacher = load_model(teacher_path, device)
     dataset_sha = manifest_sha256(data)
     # before the lidar views and the soft labels: a dataset without a val split fails now
-    val = _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds)
+    check_patch_sizes(robot, ds.tile(0)[0].resolution, multi=cfg.model.receptive_field)
+    val = _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds, cfg.model.receptive_field)
     views = None
     if cfg.sensor.enabled:
         views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha})
@@ -599,6 +606,7 @@ def distill(
         "dataset_sha256": key["dataset_sha256"],
         "teacher_sha256": key["teacher_sha256"],
         "robot": to_dict(robot),
+        "receptive_field": cfg.model.receptive_field,
         "robot_file": teacher_meta.get("robot_file")
         or robot_record(dataset_robot(ds.root, ds.robot())),
         "resolution": teacher_meta["resolution"],

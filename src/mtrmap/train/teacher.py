@@ -22,7 +22,6 @@ from mtrmap.config import require, to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
-from mtrmap.models.multitcnn import RECEPTIVE_FIELD
 from mtrmap.models.unitrat import (
     TRAVERSABLE_CLASS,
     UniTraT,
@@ -65,7 +64,7 @@ class TeacherTask:
     def __init__(self, ds: Dataset, cfg: TeacherConfig, robot: RobotSpec):
         size = cfg.model.patch_cells
         res = ds.tile(0)[0].resolution
-        check_patch_sizes(robot, res, uni=size, multi=RECEPTIVE_FIELD)
+        check_patch_sizes(robot, res, uni=size)  # the student checks its own field
         exclude = cfg.exclude_kinds
         patches, trav, _ = split_patches(ds, "train", size, robot, cfg.max_train_samples, exclude)
         if len(trav) == 0:

@@ -9,6 +9,8 @@ Run folder::
     DIR/teacher/best        the UniTraT teacher       (mtrmap train-teacher)
     DIR/student/best        the MultiTCNN student     (mtrmap distill)
     DIR/eval_{val,test}.json, DIR/bench.json, DIR/report.md, DIR/report.json, DIR/figures/
+    DIR/timings.json        wall-clock seconds of each stage (summed over resumed runs)
+    DIR/robot.yaml          the robot file of --robot, if one was given
 
 A killed run continues where it stopped: finished tiles and shards are kept, training resumes
 from its last checkpoint, and finished evaluations are not repeated.
@@ -31,8 +33,10 @@ from mtrmap.evaluation.bench import run_bench
 from mtrmap.evaluation.calibrate import attach_temperature, attach_unseen_penalty
 from mtrmap.evaluation.evaluate import evaluate
 from mtrmap.evaluation.report import write_report
+from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.presets import load_preset
+from mtrmap.robot import check_patch_sizes, receptive_field_for
 from mtrmap.robots import ROBOT_FILE, RobotFile, load_robot, save_robot, simulate_with_robot
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
@@ -84,12 +88,30 @@ def pipeline_config(
 
 
 STAGES = ("terrain", "simulate", "teacher", "distill", "evaluate", "bench", "report")
+TIMINGS = "timings.json"  # DIR/timings.json: wall-clock seconds of each stage
 
 
 def with_robot(cfg: PipelineConfig, robot: RobotFile) -> PipelineConfig:
-    """``cfg`` simulating, labelling and so training for ``robot`` (``--robot``)."""
+    """``cfg`` simulating, labelling and so training for ``robot`` (``--robot``): its body and
+    drive simulated, its size-scaled label limits, and a student whose receptive field covers
+    its sweep with the Hunter SE's margin (:func:`~mtrmap.models.multitcnn.covering`; the
+    preset's student where it already does).
+
+    Raises:
+        MtrmapError: a drive the simulation cannot drive, or a teacher patch too small for the
+            robot (before anything is simulated).
+    """
+    from mtrmap.models.multitcnn import covering
+
     robot.require_simulated()
-    return dataclasses.replace(cfg, simulate=simulate_with_robot(cfg.simulate, robot))
+    res = cfg.terrain.tile.resolution_m
+    check_patch_sizes(robot.robot, res, uni=cfg.teacher.model.patch_cells)
+    model = covering(cfg.student.model, receptive_field_for(robot.robot, res))
+    return dataclasses.replace(
+        cfg,
+        simulate=simulate_with_robot(cfg.simulate, robot),
+        student=dataclasses.replace(cfg.student, model=model),
+    )
 
 
 def run_pipeline(
@@ -116,12 +138,15 @@ def run_pipeline(
             raise MtrmapError("the pipeline config simulates another robot than --robot's")
         save_robot(robot, robot_path)
     save_config(cfg, cfg_path)
-    timings = {}
+    timings_path = out / TIMINGS
+    timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
     for i, stage in enumerate(STAGES, start=1):
         print(f"[{i}/{len(STAGES)}] {stage}", flush=True)
         start = time.perf_counter()
         _STAGE_FUNCS[stage](out, cfg, device, workers)
-        timings[stage] = time.perf_counter() - start
+        # seconds per stage, summed over the runs that resumed it (a skipped stage adds ~0)
+        timings[stage] = round(timings.get(stage, 0.0) + time.perf_counter() - start, 1)
+        atomic_write_bytes(timings_path, (json.dumps(timings, indent=1) + "\n").encode())
     report = json.loads((out / "report.json").read_text())
     print(f"report: {out / 'report.md'}")
     return report

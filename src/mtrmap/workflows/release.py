@@ -62,6 +62,7 @@ def ship(run: Path, target: Path | None = None) -> Path:
         provenance(target),
         student_meta.get("temperature"),
         student_meta.get("unseen_penalty"),
+        student_meta.get("robot_file"),
     )
     atomic_write_bytes(target / "MODEL_CARD.md", card.encode())
     shutil.copyfile(report_path, target / "report.json")
@@ -164,12 +165,15 @@ def baseline_section(entry: dict) -> list[str]:
     ]
 
 
-def robot_line(robot: dict) -> str:
-    """The robot a run was simulated with, from its resolved config's ``RobotSpec``."""
+def robot_line(robot: dict, robot_file: dict | None = None) -> str:
+    """The robot a run was simulated with, from its resolved config's ``RobotSpec`` and the
+    student's ``robot_file`` record (its content's SHA-256), when it has one."""
+    digest = f"; robot file sha256 {robot_file['sha256'][:16]}" if robot_file else ""
     return (
-        f"{robot['name']} ({robot['length_m']:g} x {robot['width_m']:g} x "
-        f"{robot['height_m']:g} m long x wide x high, {robot['mass_kg']:g} kg; its RobotSpec is "
-        "`simulate.sim.robot` in the recipe below)"
+        f"{robot['name']} ({robot.get('drive', 'ackermann')} drive, {robot['length_m']:g} x "
+        f"{robot['width_m']:g} x {robot['height_m']:g} m long x wide x high, "
+        f"{robot['mass_kg']:g} kg{digest}; its RobotSpec is `simulate.sim.robot` in the recipe "
+        "below)"
     )
 
 
@@ -285,6 +289,7 @@ def model_card(
     provenance: str = "",
     temperature: dict | None = None,
     unseen: dict | None = None,
+    robot_file: dict | None = None,
 ) -> str:
     """MODEL_CARD.md from a run's report and resolved config (robot, tiles and resolution
     included), with the shipped baseline thresholds (``geometric_baseline`` entry) when given,
@@ -297,7 +302,7 @@ def model_card(
     lines = [
         "# mtrmap shipped model: MultiTCNN student distilled from a UniTraT teacher",
         "",
-        f"Robot: {robot_line(robot)}. {io_line(cfg)}",
+        f"Robot: {robot_line(robot, robot_file)}. {io_line(cfg)}",
         "",
         "## Data",
         "",
@@ -341,7 +346,9 @@ def model_card(
         "",
         "- Trained on procedural terrain (and simulated lidar maps of it); vegetation, soft soil "
         "and the artefacts of real mapping pipelines beyond the simulated ones are not modelled.",
-        f"- One robot ({robot['name']}). Another robot needs its own RobotSpec and a retrain.",
+        f"- One robot ({robot['name']}): `mtrmap map`, `plan` and `navigate` refuse this model "
+        "for another robot file unless told `--any-robot`. Another robot needs its own robot "
+        "file and a retrain (`mtrmap pipeline --preset robot --robot robot.yaml`).",
         "- Downhill labels follow the paper's rules: a rear-braked robot that slides slowly down a "
         "steep slope counts as descending it (README, 'What makes downhill traversable').",
         f"- Resolution fixed at {res:g} m: resample other maps first.",
