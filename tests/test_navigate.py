@@ -260,3 +260,32 @@ def test_a_start_on_unknown_terrain_is_refused(tmp_path, capsys):
 def test_the_navigate_config_refuses_an_unknown_variant():
     with pytest.raises(MtrmapError, match="isotropic"):
         NavigateConfig(isotropic="median")
+
+
+def test_a_skid_robot_turns_round_on_the_spot_to_a_goal_behind_it(tmp_path):
+    """A goal 2 m behind the robot, facing back: an Ackermann robot would drive a loop of its
+    1.75 m radius; the Scout Mini (skid; here with the Hunter SE's model, --any-robot) turns on
+    the spot and drives straight there, so its track never strays more than 0.5 m sideways."""
+    from mtrmap.robots import HUNTER_SE_FILE
+
+    path, out = tmp_path / "flat.npz", tmp_path / "result.json"
+    save_elevation(flat(8.0), path)
+    mini = HUNTER_SE_FILE.parent / "scout_mini.yaml"
+    args = ["navigate", str(path), "--start=0,0,0", "--goal=-2,0,180", "--out", str(out)]
+    with pytest.warns(UserWarning, match="--any-robot"):
+        assert main([*args, "--robot", str(mini), "--any-robot"]) == 0
+    result = json.loads(out.read_text())
+    assert result["success"], result["detail"]
+    track = np.asarray(result["track"])
+    assert np.abs(track[:, 2]).max() < 0.5  # no loop: the turn was on the spot
+    assert abs(math.remainder(math.radians(result["final_yaw_deg"]) - math.pi, 2 * math.pi)) < 0.6
+    with pytest.raises(MtrmapError, match="not 'scout_mini'"):  # without --any-robot: refused
+        Navigator(flat(8.0), pretrained_student(), lidar_preset("vlp16"),
+                  robot=robot_for_model_of(pretrained_student(), mini))  # fmt: skip
+
+
+def robot_for_model_of(model, robot_path):
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import load_robot, robot_for_model
+
+    return robot_for_model(read_meta(model), str(model), load_robot(robot_path))

@@ -122,10 +122,13 @@ class Replanner:
             return None
         window = self.path[:LOOKAHEAD_POSES]
         distance = np.hypot(window[:, 0] - pose[0], window[:, 1] - pose[1])
-        i = int(np.argmin(distance))
+        off = np.abs((window[:, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        # of poses at one place (a turn on the spot) the one nearest the robot's heading
+        near = distance <= distance.min() + 1e-3
+        i = int(np.flatnonzero(near)[np.argmin(off[near])])
         if len(self.path) - i < 2:
             return None
-        turned = abs((self.path[i, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        turned = float(off[i])
         if distance[i] > MAX_DEVIATION_M or turned > MAX_HEADING_DEVIATION_RAD:
             return None  # no longer followable from here: plan afresh
         return self.path[i:], self.directions[i:]

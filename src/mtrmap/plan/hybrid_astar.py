@@ -197,8 +197,8 @@ def resample_directed(samples: np.ndarray, spacing: float) -> tuple[np.ndarray, 
     for run, direction in direction_runs(samples[:, 3].astype(np.int8)):
         if run.stop - run.start >= 2:
             part = samples[run, :3]
-            # a turn on the spot: where it starts and ends; a drive: every `spacing` metres
-            part = part[[0, -1]] if direction == TURN else resample(part, spacing)
+            # a turn on the spot keeps its poses (every 5 degrees); a drive: every `spacing` m
+            part = part if direction == TURN else resample(part, spacing)
             poses.append(part)
             dirs.append(np.full(len(part), direction, np.int8))
     return np.concatenate(poses), np.concatenate(dirs)
@@ -269,14 +269,49 @@ class _Search:
         x, y, yaw = pose
         out = []
         for sign in (1.0, -1.0):
-            yaws = yaw + sign * np.radians(np.arange(5.0, 45.1, 5.0))
-            xs, ys = np.full(len(yaws), x), np.full(len(yaws), y)
-            per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, yaws))
-            if np.isfinite(per_metre).all():
-                samples = np.stack([xs, ys, yaws, np.full(len(yaws), TURN)], axis=1)
-                cost = self.cfg.point_turn_cost_m * (math.pi / 4) * float(per_metre.mean())
-                out.append(((x, y, float(yaws[-1])), samples, cost, TURN))
+            turn = self._turn(x, y, yaw, yaw + sign * math.pi / 4)
+            if turn is not None:
+                out.append(((x, y, float(turn[0][-1, 2])), *turn, TURN))
         return out
+
+    def _turn(self, x: float, y: float, yaw0: float, yaw1: float):
+        """((n, 4) samples, cost) of a turn on the spot at (x, y) from ``yaw0`` to ``yaw1`` the
+        short way, a sample every 5 degrees, or None where a yaw on the way is not allowed."""
+        delta = _wrap(yaw1 - yaw0)
+        n = max(int(math.ceil(abs(delta) / math.radians(5.0) - 1e-9)), 1)
+        yaws = yaw0 + delta * np.arange(1, n + 1) / n
+        xs, ys = np.full(n, x), np.full(n, y)
+        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, yaws))
+        if not np.isfinite(per_metre).all():
+            return None
+        samples = np.stack([xs, ys, yaws, np.full(n, TURN)], axis=1)
+        return samples, self.cfg.point_turn_cost_m * abs(delta) * float(per_metre.mean())
+
+    def _turn_drive_turn(self, pose):
+        """(tail samples, cost) of the analytic tail of a robot that turns on the spot: turn to
+        face the goal, drive straight to it, turn to its yaw; None where a pose is not allowed."""
+        (x, y, yaw), (gx, gy, gyaw) = pose, self.goal
+        bearing = math.atan2(gy - y, gx - x)
+        first = self._turn(x, y, yaw, bearing) if abs(_wrap(bearing - yaw)) > 1e-9 else None
+        parts, cost = ([first[0]], first[1]) if first else ([], 0.0)
+        if first is None and abs(_wrap(bearing - yaw)) > 1e-9:
+            return None
+        distance = math.hypot(gx - x, gy - y)
+        n = max(int(math.ceil(distance / (0.9 * self.map.resolution))), 1)
+        t = np.arange(1, n + 1) / n
+        line = np.column_stack([x + t * (gx - x), y + t * (gy - y), np.full(n, bearing)])
+        per_metre = self.map.cost_per_metre(self.map.probability(*line.T))
+        if not np.isfinite(per_metre).all():
+            return None
+        parts.append(np.column_stack([line, np.ones(n)]))
+        cost += distance * float(per_metre.mean())
+        if gyaw is not None and abs(_wrap(gyaw - bearing)) > math.radians(1.0):
+            last = self._turn(gx, gy, bearing, gyaw)
+            if last is None:
+                return None
+            parts.append(last[0])
+            cost += last[1]
+        return np.concatenate(parts), cost
 
     def _arcs(self, pose, move: int, gear: int):
         x, y, yaw = pose
@@ -324,6 +359,16 @@ class _Search:
             return np.empty((0, 4)), 0.0
         if distance > cfg.dubins_within_m:
             return None
+        tails = [self._dubins(pose)]
+        if cfg.point_turns:  # the cheaper of a Dubins curve and turn, drive straight, turn
+            tails.append(self._turn_drive_turn(pose))
+        tails = [t for t in tails if t is not None]
+        return min(tails, key=lambda t: t[1]) if tails else None
+
+    def _dubins(self, pose):
+        """(tail samples, cost) of the Dubins curve from ``pose`` to the goal, or None where a
+        pose on it is not allowed."""
+        cfg, (gx, gy, gyaw) = self.cfg, self.goal
         end_yaw = gyaw if gyaw is not None else math.atan2(gy - pose[1], gx - pose[0])
         found = dubins.shortest(tuple(pose), (gx, gy, end_yaw), cfg.turning_radius_m)
         if found is None:

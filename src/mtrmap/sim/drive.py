@@ -94,6 +94,9 @@ class DriveConfig:
             Coulomb friction predicts half (docs/guide/robots.md).
         turn_tolerance_deg, turn_time_s: a turn on the spot ends within this of its yaw; one
             that takes longer than ``turn_time_s`` fails ("could not turn on the spot").
+        turn_min_yaw_rate_deg_s: turning on the spot, the asked yaw rate falls with the error
+            left (3/s) but not below this (at 50 Hz, 1.2 degrees a control step; the simulated
+            skid robots turn at about a tenth of it, benchmarks/skid_turn.py).
     """
 
     speed_mps: float = 0.5
@@ -117,6 +120,7 @@ class DriveConfig:
     curve_radius_m: float = 1.75
     curve_preview_m: float = 0.5
     max_yaw_rate_deg_s: float = 120.0
+    turn_min_yaw_rate_deg_s: float = 60.0
     turn_tolerance_deg: float = 3.0
     turn_time_s: float = 20.0
 
@@ -143,6 +147,7 @@ class DriveConfig:
             curve_radius_m="(0, inf)",
             curve_preview_m="[0, inf)",
             max_yaw_rate_deg_s="(0, 360]",
+            turn_min_yaw_rate_deg_s="(0, 360]",
             turn_tolerance_deg="(0, 45]",
             turn_time_s="(0, inf)",
         )
@@ -601,8 +606,10 @@ class _Drive:
                     f"could not turn on the spot at ({xy[0]:.2f}, {xy[1]:.2f}): "
                     f"{math.degrees(abs(error)):.0f}° short after {cfg.turn_time_s:g} s"
                 )
-            # slow down over the last 20 degrees so that the robot does not overshoot
-            self._step(0.0, self._yaw_rate(3.0 * error))
+            # slow down over the last 20 degrees so that the robot does not overshoot, but
+            # not below the floor: a skid robot's slip makes small asked rates crawl
+            floor = math.radians(cfg.turn_min_yaw_rate_deg_s)
+            self._step(0.0, self._yaw_rate(math.copysign(max(3.0 * abs(error), floor), error)))
 
     def _stop_and_judge(self) -> str:
         """Brake to rest (up to 2 s), then "" for success or why the goal was missed."""
