@@ -329,3 +329,18 @@ def test_the_students_field_covers_each_robot_with_the_hunter_ses_margin():
     long = RobotFile(robot=body)
     with pytest.raises(MtrmapError, match="uni-directional patch of 27 cells"):
         with_robot(pipeline_config("robot"), long)
+
+
+def test_a_run_folder_made_for_one_robot_is_refused_for_another(tmp_path):
+    from mtrmap.robots import ROBOT_FILE
+    from mtrmap.workflows.pipeline import pipeline_config, run_pipeline, with_robot
+
+    mini = load_robot(ROBOTS / "scout_mini.yaml")
+    save_robot(mini, tmp_path / ROBOT_FILE)
+    with pytest.raises(MtrmapError, match="was made for the robot in"):
+        run_pipeline(tmp_path, pipeline_config("tiny"))  # the Hunter SE, in Scout Mini's run
+    cfg = pipeline_config("tiny")
+    with pytest.raises(MtrmapError, match="simulates another robot than --robot's"):
+        run_pipeline(tmp_path, cfg, robot=mini)  # a config not made with with_robot
+    assert not (tmp_path / "pipeline.yaml").exists()  # nothing written
+    assert with_robot(cfg, mini).simulate.sim.robot == mini.robot
