@@ -363,3 +363,34 @@ def test_a_skid_robot_turns_on_the_spot_where_a_car_has_no_room():
     assert abs(math.remainder(plan.poses[-1, 2] - math.pi, 2 * math.pi)) <= math.radians(10)
     assert np.abs(plan.poses[:, 1] - 8.0).max() < 0.6  # it never left the corridor
     assert_allowed(cm, plan.poses[~turns])
+
+
+def test_a_skid_robot_turns_round_far_from_the_goal_and_only_as_far_as_it_must():
+    """In the 1.2 m corridor with the goal 7 m behind (beyond the analytic tail's 5 m) the
+    search itself turns on the spot, 45 degrees at a time, through 180; at the goal's place
+    with its yaw 90 degrees off it turns 90 degrees, not round to face the goal first."""
+    trav = blank(0.05)
+    trav[:, 185:215, 22:-22] = 0.9
+    cm = costmap(trav)
+    cfg = PlannerConfig(1.9, point_turns=True)
+    plan = plan_path(cm, (9.0, 8.0, 0.0), (2.0, 8.0, math.pi), cfg)
+    assert abs(math.remainder(plan.poses[-1, 2] - math.pi, 2 * math.pi)) <= math.radians(10)
+    assert np.abs(plan.poses[:, 1] - 8.0).max() < 0.6
+    on_spot = plan_path(costmap(blank()), (8.0, 8.0, 0.0), (7.95, 8.0, math.pi / 2), cfg)
+    turned = np.abs(np.diff(np.unwrap(on_spot.poses[:, 2]))).sum()
+    assert math.radians(80) <= turned <= math.radians(100)
+
+
+def test_a_plans_cost_counts_its_turns_and_a_forbidden_turn_makes_it_infinite():
+    cm = costmap(blank())
+    poses = np.array([[8.0, 8.0, 0.0], [8.0, 8.0, math.pi / 4], [8.0, 8.0, math.pi / 2]])
+    turns = np.array([1, TURN, TURN])
+    assert cm.path_cost(poses, turns) == 0.0  # no metre driven
+    per_metre = float(cm.cost_per_metre(cm.probability(8.0, 8.0, math.pi / 2)))
+    assert cm.path_cost(poses, turns, turn_cost_m=1.0) == pytest.approx(
+        math.pi / 2 * per_metre, rel=0.05
+    )
+    trav = blank()
+    trav[2, 195:215, 200:220] = 0.05  # north is forbidden where the robot turns (front centre)
+    assert cm.path_cost(poses, turns, 1.0) < math.inf
+    assert costmap(trav).path_cost(poses, turns, 1.0) == math.inf

@@ -344,3 +344,14 @@ def test_a_run_folder_made_for_one_robot_is_refused_for_another(tmp_path):
         run_pipeline(tmp_path, cfg, robot=mini)  # a config not made with with_robot
     assert not (tmp_path / "pipeline.yaml").exists()  # nothing written
     assert with_robot(cfg, mini).simulate.sim.robot == mini.robot
+
+
+def test_a_bare_robotspec_file_of_another_body_reads_with_its_own_turning_radius(tmp_path):
+    """Files of `mtrmap simulate --robot` before robot files: RobotSpec fields at the top, with
+    or without a drive. The Hunter SE's steering angle is kept and its radius follows the
+    body (0.4 m / tan 22 deg), rather than refusing a radius made for another wheelbase."""
+    path = tmp_path / "spec.yaml"
+    path.write_text("name: small\nwheelbase_m: 0.4\nlength_m: 0.6\ndrive: ackermann\n")
+    robot = load_robot(path)
+    assert robot.robot.wheelbase_m == 0.4 and robot.robot.name == "small"
+    assert robot.steering.min_turning_radius_m == pytest.approx(0.4 / math.tan(math.radians(22)))

@@ -15,6 +15,7 @@ import numpy as np
 
 FORWARD, TURN, BACKWARD = 1, 0, -1
 SAME_PLACE_M = 1e-3  # consecutive poses closer than this are at one place
+TURNED_RAD = 0.01  # and a yaw that differs by more than this there is a turn on the spot
 
 
 def direction_runs(directions: np.ndarray) -> Iterator[tuple[slice, int]]:
@@ -35,6 +36,6 @@ def with_spot_turns(poses: np.ndarray, directions: np.ndarray | None = None) -> 
     poses = np.asarray(poses, np.float64)
     out = np.ones(len(poses), np.int8) if directions is None else np.array(directions, np.int8)
     step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
-    turn = np.abs(np.angle(np.exp(1j * np.diff(poses[:, 2])))) > 1e-6
+    turn = np.abs(np.angle(np.exp(1j * np.diff(poses[:, 2])))) > TURNED_RAD
     out[1:][(step < SAME_PLACE_M) & turn] = TURN
     return out

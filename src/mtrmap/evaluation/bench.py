@@ -135,7 +135,10 @@ def _teacher_rates(teacher_path: Path, maps: dict, res: float, rf: int) -> dict:
     teacher = load_model(teacher_path)
     robot = from_dict(RobotSpec, read_meta(teacher_path)["robot"], where="teacher robot")
     small = test_map(rf - 1 + TEACHER_CELLS, res)
-    seconds = median_seconds(lambda: sliding_window_teacher(teacher, small, robot), 2)
+    margin = rf // 2  # the cells the student classifies in the same map
+    seconds = median_seconds(
+        lambda: sliding_window_teacher(teacher, small, robot, margin=margin), 2
+    )
     per_cell = seconds / TEACHER_CELLS**2
     classified = {
         name: (clean.shape[0] - rf + 1) * (clean.shape[1] - rf + 1)

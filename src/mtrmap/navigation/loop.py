@@ -388,7 +388,8 @@ class Navigator:
             return "reached", "reached the goal"
         if t >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
-        stall = _stalled(log.history, t, (x, y, self.vehicle.pose()[2]), self.cfg)
+        turns = self.robot.drive == "skid"  # turning on the spot counts as moving
+        stall = _stalled(log.history, t, (x, y, self.vehicle.pose()[2]), self.cfg, turns)
         return ("stall", stall) if stall else ("", "")
 
     def _cycle(self, index: int, goal, log: _Log) -> Cycle:
@@ -445,8 +446,8 @@ class Navigator:
             failure = self.vehicle.follow(cycle.path, period, cycle.directions)
             after = self.vehicle.pose()
             log.moved_m = math.hypot(after[0] - before[0], after[1] - before[1])
-            # a turn on the spot moves the robot too: a radian counts as a metre here
-            log.moved_m += abs(math.remainder(after[2] - before[2], 2 * math.pi))
+            if self.robot.drive == "skid":  # a turn on the spot moves it too: a radian a metre
+                log.moved_m += abs(math.remainder(after[2] - before[2], 2 * math.pi))
         return (_reason_of(failure), failure) if failure else ("", "")
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
@@ -546,16 +547,16 @@ def _reason_of(failure: str) -> str:
 STALL_TURN_RAD = math.radians(30.0)
 
 
-def _stalled(history, t: float, pose, cfg: NavigateConfig) -> str:
-    """Why the robot counts as stalled, or "": it moved less than ``stall_distance_m`` and
-    turned less than :data:`STALL_TURN_RAD` in the last ``stall_time_s``. ``history``
-    (t, x, y, yaw) is appended to and trimmed here."""
+def _stalled(history, t: float, pose, cfg: NavigateConfig, turns: bool = False) -> str:
+    """Why the robot counts as stalled, or "": it moved less than ``stall_distance_m`` (and,
+    where it ``turns`` on the spot, turned less than :data:`STALL_TURN_RAD`) in the last
+    ``stall_time_s``. ``history`` (t, x, y, yaw) is appended to and trimmed here."""
     history.append((t, *pose))
     while len(history) > 1 and history[1][0] <= t - cfg.stall_time_s:
         history.pop(0)
     t0, x0, y0, yaw0 = history[0]
     moved = math.hypot(pose[0] - x0, pose[1] - y0)
-    turned = abs(math.remainder(pose[2] - yaw0, 2 * math.pi))
+    turned = abs(math.remainder(pose[2] - yaw0, 2 * math.pi)) if turns else 0.0
     if t - t0 >= cfg.stall_time_s and moved < cfg.stall_distance_m and turned < STALL_TURN_RAD:
         moved = f"under {100 * cfg.stall_distance_m:.0f} cm in {cfg.stall_time_s:g} s"
         return f"stalled at ({pose[0]:.2f}, {pose[1]:.2f}): {moved}"

@@ -85,10 +85,11 @@ class Replanner:
         heading: its own plus the costmap's margin), count as unknown (at their cost): the
         robot stands there, and a start that the map forbids would leave it no plan."""
         remaining = None if stuck else self._remaining(pose)
-        if committed and remaining is not None and (remaining[1] > 0).all():
+        if committed and remaining is not None and (remaining[1] >= 0).all():  # none backward
             return self._keep(remaining, math.nan)
         costmap = costmap.without_footprint(*pose, *self.stand_m)
-        current = math.inf if remaining is None else costmap.path_cost(*remaining)
+        turn_cost = self.cfg.point_turn_cost_m if self.cfg.point_turns else 0.0
+        current = math.inf if remaining is None else costmap.path_cost(*remaining, turn_cost)
         try:
             budget = min(self.cfg.max_expansions * budget_scale, MAX_EXPANSIONS)
             cfg = dataclasses.replace(self.cfg, max_expansions=budget)

@@ -15,6 +15,7 @@ largest step and the roughness over a robot-sized window, as a scalar costmap wo
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,21 +187,34 @@ class DirectionalCostmap:
         out.known[r0 : r1 + 1, c0 : c1 + 1][under] = False
         return out
 
-    def path_cost(self, poses: np.ndarray, directions: np.ndarray | None = None) -> float:
+    def path_cost(
+        self,
+        poses: np.ndarray,
+        directions: np.ndarray | None = None,
+        turn_cost_m: float = 0.0,
+    ) -> float:
         """Cost of driving the (N, 3) poses (x, y, yaw) in order: each segment's length times
         the cost per metre at its end pose, read at the heading of travel (yaw + pi where
-        ``directions`` (N,) is -1: backward); inf if any pose is forbidden."""
+        ``directions`` (N,) is -1: backward), and each turn on the spot (direction 0) its
+        angle times ``turn_cost_m`` times the cost per metre there, as the planner counts it;
+        inf if any pose is forbidden."""
         poses = np.asarray(poses, np.float64)
         if len(poses) < 2:
             return 0.0
         step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+        if directions is not None and turn_cost_m and (np.asarray(directions)[1:] == 0).any():
+            turned = np.abs(np.angle(np.exp(1j * np.diff(poses[:, 2]))))
+            step = np.where(np.asarray(directions)[1:] == 0, turn_cost_m * turned, step)
         heading = poses[1:, 2]
         p = self.probability(poses[1:, 0], poses[1:, 1], heading)
         if directions is not None and (np.asarray(directions)[1:] < 0).any():
             back = np.asarray(directions)[1:] < 0
             p_back = self.probability(poses[1:, 0], poses[1:, 1], heading + np.pi, backward=True)
             p = np.where(back, p_back, p)
-        return float((step * self.cost_per_metre(p)).sum())
+        per_metre = self.cost_per_metre(p)
+        if not np.isfinite(per_metre).all():  # a forbidden pose, also where the step is 0
+            return math.inf
+        return float((step * per_metre).sum())
 
     def heading_probabilities(self) -> np.ndarray:
         """(8, H, W) P per bin, NaN unknown (the heuristic's graph uses it)."""

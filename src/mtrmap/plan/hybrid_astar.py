@@ -255,23 +255,24 @@ class _Search:
 
     def _expand(self, pose, gear: int):
         """(end pose, (n, 4) samples, cost, gear) of each allowed primitive from ``pose``,
-        reached by a move in ``gear`` (+1 forward, -1 backward, 0 a turn on the spot, or
-        ``_START``)."""
+        reached in ``gear``: +1 forward, -1 backward, ``_START``, or a turn on the spot after
+        either (:func:`_after_turn`: a turn keeps the gear before it, so that forward, a turn
+        and backward still pay the switch)."""
         out = []
         for move in self.gears:
             out += self._arcs(pose, move, gear)
-        if self.cfg.point_turns and gear != TURN:  # two turns in a row are one longer turn
-            out += self._spot_turns(pose)
+        if self.cfg.point_turns:  # turns chain: 45 degrees per expansion, any number of them
+            out += self._spot_turns(pose, gear)
         return out
 
-    def _spot_turns(self, pose):
+    def _spot_turns(self, pose, gear: int):
         """Turns on the spot by +-45 degrees from ``pose`` where every yaw passed is allowed."""
         x, y, yaw = pose
         out = []
         for sign in (1.0, -1.0):
             turn = self._turn(x, y, yaw, yaw + sign * math.pi / 4)
             if turn is not None:
-                out.append(((x, y, float(turn[0][-1, 2])), *turn, TURN))
+                out.append(((x, y, float(turn[0][-1, 2])), *turn, _after_turn(gear)))
         return out
 
     def _turn(self, x: float, y: float, yaw0: float, yaw1: float):
@@ -291,6 +292,8 @@ class _Search:
         """(tail samples, cost) of the analytic tail of a robot that turns on the spot: turn to
         face the goal, drive straight to it, turn to its yaw; None where a pose is not allowed."""
         (x, y, yaw), (gx, gy, gyaw) = pose, self.goal
+        if math.hypot(gx - x, gy - y) <= self.cfg.goal_tolerance_m:  # there: turn to its yaw
+            return None if gyaw is None else self._turn(x, y, yaw, gyaw)
         bearing = math.atan2(gy - y, gx - x)
         first = self._turn(x, y, yaw, bearing) if abs(_wrap(bearing - yaw)) > 1e-9 else None
         parts, cost = ([first[0]], first[1]) if first else ([], 0.0)
@@ -327,7 +330,8 @@ class _Search:
         per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving, move < 0))
         cfg = self.cfg
         scale = 1.0 if move > 0 else cfg.reverse_cost
-        switch = cfg.switch_cost_m if gear in (1, -1) and gear != move else 0.0
+        last = _last_move(gear)
+        switch = cfg.switch_cost_m if last and last != move else 0.0
         out = []
         for i in range(len(self.curvatures)):
             if np.isfinite(per_metre[i]).all():
@@ -397,6 +401,18 @@ class _Search:
 
 
 _START = 2  # the gear of the start pose, reached by no move
+_TURNED = {1: 3, 3: 3, -1: -3, -3: -3}  # the gear of a turn on the spot after a move (or turn)
+_AFTER_START = 4  # the gear of a turn on the spot before any move
+
+
+def _after_turn(gear: int) -> int:
+    """The search gear of a turn on the spot made in ``gear``: it remembers the last move."""
+    return _TURNED.get(gear, _AFTER_START)
+
+
+def _last_move(gear: int) -> int:
+    """+1 or -1: the direction of the last move before a state of ``gear``; 0: none yet."""
+    return {1: 1, 3: 1, -1: -1, -3: -1}.get(gear, 0)
 
 
 def _wrap(a: float) -> float:

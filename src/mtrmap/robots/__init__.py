@@ -20,8 +20,10 @@ used.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +36,7 @@ from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.robot import RobotSpec, SteeringSpec
 
 HUNTER_SE_FILE = Path(__file__).with_name("hunter_se.yaml")
+_HUNTER_WHEELBASE = RobotSpec().wheelbase_m
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,11 @@ class RobotFile:
 
     def __post_init__(self) -> None:
         if self.drive == "ackermann":
+            if self.steering == SteeringSpec() and self.robot.wheelbase_m != _HUNTER_WHEELBASE:
+                # steering left at the Hunter SE's: its angle, the turning radius of this body
+                radius = self.robot.wheelbase_m / math.tan(self.steering.max_steer_rad)
+                steering = dataclasses.replace(self.steering, min_turning_radius_m=radius)
+                object.__setattr__(self, "steering", steering)
             self.steering.check(self.robot)
 
     @property
@@ -74,7 +82,7 @@ def robot_from_dict(values: dict, where: str) -> RobotFile:
     return from_dict(RobotFile, values, where=where)
 
 
-SECTIONS = ("robot", "steering", "source", "drive")
+SECTIONS = ("robot", "steering", "source")  # a file without any is a bare RobotSpec
 
 
 def load_robot(path: str | Path) -> RobotFile:

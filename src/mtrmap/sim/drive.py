@@ -547,7 +547,7 @@ class _Drive:
             self.progress = max(self.progress, self.done_m + s)
             self.offsets.append(abs(offset))
             if tick % self.record_every == 0:
-                self._record(xy, yaw, s, offset)
+                self._record(xy, yaw, self.done_m + s, offset)
             failure = self._failure(xy, s, history)
             if failure:
                 return failure
@@ -622,7 +622,9 @@ class _Drive:
             if failure:
                 return failure
         xy, yaw = self._centre()
-        s, offset = self.track.project(xy)
+        # after parts, the whole path's projection never moved: search all of it
+        window = 1.5 if self.parts is None else self.track.length_m + 1.0
+        s, offset = self.track.project(xy, window)
         self._record(xy, yaw, s, offset)
         miss = float(np.hypot(*(xy - self.track.end)))
         if miss > cfg.goal_tolerance_m:
