@@ -53,6 +53,7 @@ nav:
       - v0.4: experiments/v04.md
       - Simulation timestep: experiments/sim_fidelity.md
       - Where the robots differ: experiments/robot_scenes.md
+      - The robot preset: experiments/robot_preset.md
       - Relabelled at 4 ms: experiments/relabel.md
       - Label repeatability: experiments/label_noise.md
       - Passes during the hold: experiments/settle_passes.md
