@@ -54,6 +54,7 @@ nav:
       - Simulation timestep: experiments/sim_fidelity.md
       - Where the robots differ: experiments/robot_scenes.md
       - The robot preset: experiments/robot_preset.md
+      - Another simulator's labels: experiments/peer_labels.md
       - Relabelled at 4 ms: experiments/relabel.md
       - Label repeatability: experiments/label_noise.md
       - Passes during the hold: experiments/settle_passes.md

@@ -355,3 +355,15 @@ def test_a_bare_robotspec_file_of_another_body_reads_with_its_own_turning_radius
     robot = load_robot(path)
     assert robot.robot.wheelbase_m == 0.4 and robot.robot.name == "small"
     assert robot.steering.min_turning_radius_m == pytest.approx(0.4 / math.tan(math.radians(22)))
+
+
+@pytest.mark.parametrize(
+    ("name", "drive"),
+    [("hunter_se", "ackermann"), ("scout_mini", "skid"), ("scout_v2", "skid"),
+     ("pioneer3at", "skid")],
+)  # fmt: skip
+def test_every_shipped_robot_file_loads_is_simulated_and_names_its_source(name, drive):
+    robot = load_robot(ROBOTS / f"{name}.yaml")
+    assert robot.drive == drive and robot.robot.name.replace("_", "") in name.replace("_", "")
+    robot.require_simulated()
+    assert robot.source and robot.robot.mass_kg > 10
