@@ -5,6 +5,7 @@ numbers; bad URDFs and bad files are refused by name, and nothing is written."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import struct
@@ -367,3 +368,42 @@ def test_every_shipped_robot_file_loads_is_simulated_and_names_its_source(name, 
     assert robot.drive == drive and robot.robot.name.replace("_", "") in name.replace("_", "")
     robot.require_simulated()
     assert robot.source and robot.robot.mass_kg > 10
+
+
+@pytest.fixture(scope="module")
+def scout_v2_run(tmp_path_factory):
+    """The tiny pipeline for the Scout 2.0 (a skid robot whose sweep needs a 51-cell field)."""
+    from mtrmap.workflows.pipeline import pipeline_config, run_pipeline, with_robot
+
+    out = tmp_path_factory.mktemp("scout_v2") / "run"
+    robot = load_robot(ROBOTS / "scout_v2.yaml")
+    run_pipeline(out, with_robot(pipeline_config("tiny"), robot), workers=2, robot=robot)
+    return out, robot
+
+
+def test_a_pipeline_for_another_robot_records_it_and_its_models_refuse_the_hunter_se(
+    scout_v2_run, tmp_path, capsys
+):
+    from mtrmap.grid import ElevationMap
+    from mtrmap.io import save_elevation
+    from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import ROBOT_FILE
+    from mtrmap.workflows.pipeline import STAGES, TIMINGS
+
+    run, robot = scout_v2_run
+    assert load_robot(run / ROBOT_FILE).same_robot(robot)
+    assert load_robot(run / "data" / ROBOT_FILE).same_robot(robot)
+    assert set(json.loads((run / TIMINGS).read_text())) == set(STAGES)
+    student = run / "student" / "best"
+    meta = read_meta(student)
+    assert meta["robot_file"]["sha256"] == robot_record(robot)["sha256"]
+    assert meta["receptive_field"] == 51 and meta["model"]["hdc_dilations"][-1] == 8
+    assert MTrMapper.from_checkpoint(student).receptive_field == 51
+    save_elevation(ElevationMap.from_array(np.zeros((80, 80)), 0.04), tmp_path / "m.npz")
+    args = ["map", str(tmp_path / "m.npz"), "--model", str(student), "--out"]
+    assert main([*args, str(tmp_path / "own.npz")]) == 0  # its own robot by default
+    hunter = ["--robot", str(HUNTER_SE_FILE)]
+    assert main([*args, str(tmp_path / "other.npz"), *hunter]) == 2
+    assert "made for the robot 'scout_v2'" in capsys.readouterr().err
+    assert not (tmp_path / "other.npz").exists()
