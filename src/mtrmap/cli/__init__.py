@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from mtrmap.cli import data, learn, maps, planning, robots, sensing
 from mtrmap.errors import EXTRAS, MtrmapError, missing_extra
@@ -65,6 +66,7 @@ def require_layer(command: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    warnings.formatwarning = _warning_line(args.command)
     try:
         require_layer(args.command)
         if getattr(args, "device", None):
@@ -95,6 +97,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mtrmap {args.command}: interrupted; finished outputs are kept", file=sys.stderr)
         return 130
     return 0
+
+
+def _warning_line(command: str):
+    """Warnings as one line a user reads, not a source line: ``mtrmap CMD: warning: ...``."""
+
+    def line(message, category, filename, lineno, line=None) -> str:
+        return f"mtrmap {command}: warning: {message}\n"
+
+    return line
 
 
 if __name__ == "__main__":

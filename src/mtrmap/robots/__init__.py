@@ -174,7 +174,8 @@ def robot_for_model(
     if any_robot:
         warnings.warn(
             f"{where} was made for {own.robot.name!r}, used for {given.robot.name!r} "
-            "(--any-robot): its maps say what the other robot can cross",
+            f"(--any-robot): its maps say what {own.robot.name} can cross, not "
+            f"{given.robot.name}",
             stacklevel=2,
         )
         return given

@@ -93,7 +93,8 @@ class DriveConfig:
             Hunter SE turned on the spot at about a tenth of the asked rate in MuJoCo, where
             Coulomb friction predicts half (docs/guide/robots.md).
         turn_tolerance_deg, turn_time_s: a turn on the spot ends within this of its yaw; one
-            that takes longer than ``turn_time_s`` fails ("could not turn on the spot").
+            that takes longer than ``turn_time_s`` fails ("could not turn on the spot"): 60 s,
+            as the simulated skid robots turn at 5-15 deg/s (benchmarks/skid_turn.py).
         turn_min_yaw_rate_deg_s: turning on the spot, the asked yaw rate falls with the error
             left (3/s) but not below this (at 50 Hz, 1.2 degrees a control step; the simulated
             skid robots turn at about a tenth of it, benchmarks/skid_turn.py).
@@ -122,7 +123,7 @@ class DriveConfig:
     max_yaw_rate_deg_s: float = 120.0
     turn_min_yaw_rate_deg_s: float = 60.0
     turn_tolerance_deg: float = 3.0
-    turn_time_s: float = 20.0
+    turn_time_s: float = 60.0
 
     def __post_init__(self) -> None:
         require(
