@@ -63,10 +63,11 @@ def cmd_map(args: argparse.Namespace) -> None:
 def _load_mapper(args: argparse.Namespace):
     from mtrmap.mapping.mtrmapper import MTrMapper
 
-    robot_from_args(args, resolve_model(args.model))  # refuses a model for another robot
+    model = resolve_model(args.model)
+    robot_from_args(args, model)  # refuses a model for another robot
     backend = "onnx" if args.providers and args.backend == "auto" else args.backend
     return MTrMapper.from_checkpoint(
-        resolve_model(args.model),
+        model,
         args.device,
         backend,
         args.threads,

@@ -167,9 +167,13 @@ class MTrMapper:
         self._temperature = float(temperature)  # P = sigmoid(logit difference / temperature)
         self._unseen_penalty = float(unseen_penalty)  # logits per unseen share of the footprint
         self.receptive_field = int(receptive_field)  # cells: the square an output reads
-        self.half = self.receptive_field // 2  # cells an output is from the input's edge
 
     # --- what a mapper is (read-only) ----------------------------------------------------
+
+    @property
+    def half(self) -> int:
+        """Cells an output is from its input's edge: half the receptive field."""
+        return self.receptive_field // 2
 
     @property
     def backend(self) -> str:

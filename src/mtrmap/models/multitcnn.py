@@ -188,9 +188,9 @@ def covering(cfg: MultiTCNNConfig, receptive_field: int) -> MultiTCNNConfig:
     Raises:
         MtrmapError: no last dilation gives it; give ``hdc_dilations`` by hand.
     """
-    if cfg.receptive_field >= receptive_field or not cfg.hdc_dilations:
-        if cfg.receptive_field >= receptive_field:
-            return cfg
+    if cfg.receptive_field >= receptive_field:
+        return cfg
+    if not cfg.hdc_dilations:
         raise MtrmapError("a MultiTCNN without a dilated head cannot grow its receptive field")
     need = -(-(receptive_field - cfg.receptive_field) // 2)  # the last dilation grows by this
     head = list(cfg.hdc_dilations)

@@ -295,10 +295,12 @@ class _Search:
         if math.hypot(gx - x, gy - y) <= self.cfg.goal_tolerance_m:  # there: turn to its yaw
             return None if gyaw is None else self._turn(x, y, yaw, gyaw)
         bearing = math.atan2(gy - y, gx - x)
-        first = self._turn(x, y, yaw, bearing) if abs(_wrap(bearing - yaw)) > 1e-9 else None
-        parts, cost = ([first[0]], first[1]) if first else ([], 0.0)
-        if first is None and abs(_wrap(bearing - yaw)) > 1e-9:
-            return None
+        parts, cost = [], 0.0
+        if abs(_wrap(bearing - yaw)) > 1e-9:  # face the goal first
+            first = self._turn(x, y, yaw, bearing)
+            if first is None:
+                return None
+            parts, cost = [first[0]], first[1]
         distance = math.hypot(gx - x, gy - y)
         n = max(int(math.ceil(distance / (0.9 * self.map.resolution))), 1)
         t = np.arange(1, n + 1) / n
@@ -412,7 +414,7 @@ def _after_turn(gear: int) -> int:
 
 def _last_move(gear: int) -> int:
     """+1 or -1: the direction of the last move before a state of ``gear``; 0: none yet."""
-    return {1: 1, 3: 1, -1: -1, -3: -1}.get(gear, 0)
+    return (gear > 0) - (gear < 0) if gear in _TURNED else 0
 
 
 def _wrap(a: float) -> float:
