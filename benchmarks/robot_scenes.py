@@ -2,9 +2,11 @@
 
     python benchmarks/robot_scenes.py [--json docs/bench/robot_scenes.json]
 
-Three robots: the Hunter SE (Ackermann: rear-wheel drive, free front wheels, wheels of 0.1375 m
-radius, track 0.52 m), the Scout Mini (skid: four driven wheels of 0.0875 m, track 0.49 m) and
-the Scout 2.0 (skid: four driven wheels of 0.1646 m, track 0.583 m), from
+Four robots: the Hunter SE (Ackermann: rear-wheel drive, free front wheels, wheels of 0.1375 m
+radius, track 0.52 m), the Scout Mini (skid: four driven wheels of 0.0875 m, track 0.49 m),
+the Scout 2.0 (skid: four driven wheels of 0.1646 m, track 0.583 m) and MRover (skid: six
+driven wheels of 0.13 m on a 0.83 m wheelbase, the front and middle pair of each side on a
+bogie, track 0.91 m, 0.32 m under its chassis, 50 kg, 7.6 N m a wheel), from
 ``src/mtrmap/robots/``. Each drives a straight path across each scene at the labelling
 protocol's 0.2 m/s (``mtrmap drive``'s follower and judge). What geometry and statics say, and so
 what each robot is expected to do, was written down before the runs (EXPECTED):
@@ -22,6 +24,19 @@ what each robot is expected to do, was written down before the runs (EXPECTED):
   from a wide platform at its height. A robot stays on it while its wheel centres do (half
   track under half the path's width): 0.55 m: Hunter (0.26) and Scout Mini (0.245) yes, Scout
   2.0 (0.29) no; 0.50 m: only the Scout Mini (0.245 < 0.25, by 5 mm) yes.
+- **ridge_15cm**, a ridge 0.25 m wide and 0.15 m high along the path (a log the robot would
+  straddle; the hump between two ruts), 2 m long, its end a vertical face. It fits between
+  every robot's wheels (their inner gap 0.37 m or more), so only the chassis meets it: a robot
+  passes when its clearance exceeds 0.15 m. Hunter (0.12), Scout Mini (0.121), Scout 2.0
+  (0.138): no. MRover (0.322): yes.
+- **MRover** (written with the ridge, before its runs). A third of its weight on each axle,
+  six motors of 7.6 N m at 0.13 m: 351 N = 0.72 mg of drive in all. step_4cm: the front
+  wheels meet the edge at phi = 46 degrees, tan phi x mg / 3 = 0.35 mg, under both the drive
+  and the other four wheels' grip (0.53 mg): yes. step_8cm: phi = 67 degrees, 0.79 mg, more
+  than its motors give: no. trench_20cm: its wheels dip 4.7 cm, an edge as the 4 cm step:
+  yes. Both raised paths: half track 0.455 m: no. slope_33deg: m g sin 33 = 267 N; with its
+  centre of mass 0.31 m up the front axle keeps 37 N, the rear 237 N, so the front wheels
+  grip 30 N, the middle 110 N, the rear their torque, 117 N: 257 N, 4 % short: no.
 - **slope_33deg**, a 33 degree ramp up to 1 m. Rear-wheel drive: the rear wheels' grip with
   the load moving back on the slope falls short (the Hunter's spec: 30 degrees): no. Four
   driven wheels: the grip limit is atan(0.8) = 38.7 degrees and both Scouts' torque exceeds
@@ -49,14 +64,15 @@ from mtrmap.sim.drive import DriveConfig, drive_path
 
 RES = 0.04
 ROBOTS = {name: Path(__file__).parents[1] / "src/mtrmap/robots" / f"{name}.yaml"
-          for name in ("hunter_se", "scout_mini", "scout_v2")}  # fmt: skip
-EXPECTED = {  # scene: (hunter_se, scout_mini, scout_v2), written before the first run
-    "step_4cm": (True, True, True),
-    "step_8cm": (False, False, True),
-    "trench_20cm": (True, False, True),
-    "raised_path_55cm": (True, True, False),
-    "raised_path_50cm": (False, True, False),
-    "slope_33deg": (False, True, True),
+          for name in ("hunter_se", "scout_mini", "scout_v2", "mrover")}  # fmt: skip
+EXPECTED = {  # scene: (hunter_se, scout_mini, scout_v2, mrover), written before its first run
+    "step_4cm": (True, True, True, True),
+    "step_8cm": (False, False, True, False),
+    "trench_20cm": (True, False, True, True),
+    "raised_path_55cm": (True, True, False, False),
+    "raised_path_50cm": (False, True, False, False),
+    "ridge_15cm": (False, False, False, True),
+    "slope_33deg": (False, True, True, False),
 }
 START_X, END_X = -3.0, 3.0
 
@@ -81,6 +97,8 @@ def scene(name: str) -> ElevationMap:
         width = float(name[12:-2]) / 100
         on = (x < -1.0) | (x > 2.0) | (np.abs(y) <= width / 2)
         h = np.where(on, 0.2, 0.0)
+    elif name == "ridge_15cm":
+        h = np.where((x >= 0) & (x < 2.0) & (np.abs(y) <= 0.125), 0.15, 0.0)
     elif name == "slope_33deg":
         h = np.clip(x * math.tan(math.radians(33)), 0.0, 1.0)
     else:

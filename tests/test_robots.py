@@ -226,6 +226,160 @@ def test_robot_import_then_show_writes_the_file_and_draws_it(tmp_path, capsys):
     assert main(["robot", "show", str(HUNTER_SE_FILE)]) == 0
 
 
+# --- six wheels ------------------------------------------------------------------------------
+
+
+def six_wheeler(bogies: bool = True, axles=(0.45, 0.0, -0.45)) -> str:
+    """A URDF of a six-wheeled rover: wheels of radius 0.13 m on a 0.9 m base and a 0.9 m
+    track, its chassis box from 0.30 to 0.50 m. With ``bogies`` each side's front and middle
+    wheels hang from a beam pivoted midway between them, its rear wheel from a rocker that
+    carries the bogie (a rocker-bogie); an arm reaches 1 m ahead of the chassis."""
+    front, middle, rear = axles
+    parts = []
+    for side, y in (("left", 0.45), ("right", -0.45)):
+        if not bogies:
+            names = (f"f_{side}", f"m_{side}", f"r_{side}")
+            parts += [wheel(n, "base_link", x, y, 0.0, 0.13, 0.08, 3.0) for n, x in
+                      zip(names, axles, strict=True)]  # fmt: skip
+            continue
+        pivot = (front + middle) / 2
+        parts.append(f"""
+  <link name="rocker_{side}"><collision><geometry><box size="0.6 0.02 0.02"/></geometry>
+    </collision><inertial><mass value="2"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0"
+    ixz="0" iyz="0"/></inertial></link>
+  <joint name="rocker_{side}" type="revolute"><parent link="base_link"/>
+    <child link="rocker_{side}"/><origin xyz="0 {y} 0.1"/><axis xyz="0 1 0"/>
+    <limit lower="-0.3" upper="0.3" effort="0" velocity="0"/></joint>
+  <link name="bogie_{side}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1"
+    ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="bogie_{side}" type="revolute"><parent link="rocker_{side}"/>
+    <child link="bogie_{side}"/><origin xyz="{pivot} 0 -0.1"/><axis xyz="0 1 0"/>
+    <limit lower="-0.35" upper="0.35" effort="0" velocity="0"/></joint>""")
+        parts += [
+            wheel(f"f_{side}", f"bogie_{side}", front - pivot, 0, 0, 0.13, 0.08, 3.0),
+            wheel(f"m_{side}", f"bogie_{side}", middle - pivot, 0, 0, 0.13, 0.08, 3.0),
+            wheel(f"r_{side}", f"rocker_{side}", rear, 0, -0.1, 0.13, 0.08, 3.0),
+        ]
+    return f"""<?xml version="1.0"?>
+<robot name="six">
+  <link name="base_link">
+    <inertial><origin xyz="0 0 0.27"/><mass value="30"/>
+      <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.27"/><geometry><box size="0.6 0.6 0.2"/></geometry></collision>
+  </link>
+  <link name="arm"><collision><origin xyz="0.8 0 0"/><geometry><box size="0.6 0.05 0.05"/>
+    </geometry></collision></link>
+  <joint name="arm" type="revolute"><parent link="base_link"/><child link="arm"/>
+    <origin xyz="0.3 0 0.4"/><axis xyz="0 1 0"/><limit lower="0" upper="1" effort="0"
+    velocity="0"/></joint>{"".join(parts)}
+</robot>
+"""
+
+
+def test_a_six_wheeled_rocker_bogie_imports_as_three_axles_with_bogies(tmp_path):
+    path = write(tmp_path, six_wheeler())
+    leave_out = ("rocker_left", "rocker_right", "arm")
+    robot = import_urdf(path, exclude_links=leave_out).robot
+    assert robot.drive == "skid" and robot.wheels_per_side == 3 and robot.bogie
+    assert len(robot.wheels) == 6 and robot.driven_wheels == robot.wheels
+    assert robot.wheelbase_m == pytest.approx(0.9) and robot.track_m == pytest.approx(0.9)
+    assert robot.ground_clearance_m == pytest.approx(0.30, abs=1e-3)  # the chassis box's floor
+    assert robot.length_m == pytest.approx(0.9 + 0.26)  # wheel to wheel: the arm is left out
+    assert robot.mass_kg == pytest.approx(30 + 6 * 3 + 2 * 2 + 2 * 1)  # left-out links weigh
+    assert robot.body_mass_kg == pytest.approx(robot.mass_kg - 18)
+    kept = import_urdf(path).robot  # the rocker links hang lower than the chassis
+    assert kept.ground_clearance_m < 0.25 and kept.length_m > 1.5  # and the arm reaches ahead
+    rigid = import_urdf(write(tmp_path, six_wheeler(bogies=False), "rigid.urdf")).robot
+    assert rigid.wheels_per_side == 3 and not rigid.bogie
+    offset = import_urdf(write(tmp_path, six_wheeler(axles=(0.45, 0.05, -0.45)), "o.urdf"))
+    assert "middle axle +0.050 m from midway" in offset.source
+
+
+@pytest.mark.parametrize(
+    ("text", "args", "message"),
+    [
+        (six_wheeler(), ["--exclude-link", "nowhere"], "no link named 'nowhere'"),
+        (six_wheeler(bogies=False, axles=(0.6, 0.2, -0.2)).replace(
+            "</robot>", wheel("x", "base_link", -0.6, 0.45, 0, 0.13, 0.08, 3) + "\n</robot>"),
+         [], r"4 axles \(2 \+ 2 \+ 2 \+ 1 wheels"),
+    ],
+)  # fmt: skip
+def test_an_unknown_link_or_a_fourth_axle_is_refused_by_name(tmp_path, capsys, text, args, message):
+    out = tmp_path / "robot.yaml"
+    assert main(["robot", "import", str(write(tmp_path, text)), "--out", str(out), *args]) == 2
+    assert not out.exists()
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_a_robot_file_refuses_a_drive_its_wheels_cannot_have():
+    with pytest.raises(MtrmapError, match="wheels_per_side must be 2 or 3"):
+        RobotSpec(wheels_per_side=4)
+    with pytest.raises(MtrmapError, match="needs drive skid"):
+        RobotSpec(wheels_per_side=3)  # the Hunter SE's Ackermann drive
+    with pytest.raises(MtrmapError, match="bogie needs wheels_per_side 3"):
+        RobotSpec(drive="skid", bogie=True)
+
+
+def test_the_six_wheeled_scene_has_its_bogies_six_motors_and_the_robots_mass():
+    from mtrmap.grid import ElevationMap
+    from mtrmap.sim.config import PhysicsConfig
+    from mtrmap.sim.mujoco_scene import TerrainScene
+
+    robot = load_robot(ROBOTS / "mrover.yaml").robot
+    flat = ElevationMap.from_array(np.zeros((100, 100), np.float32), 0.04, (-2.0, -2.0))
+    scene = TerrainScene(flat, robot, PhysicsConfig())
+    model = scene.model
+    assert model.nu == 6 and [model.actuator(i).name for i in range(6)] == list(robot.wheels)
+    assert model.joint("bogie_left").type == 3 and model.joint("bogie_right").type == 3
+    assert model.body("front_left").parentid == model.body("bogie_left").id
+    assert model.body("rear_left").parentid == model.body("base").id
+    assert sum(model.body_mass) == pytest.approx(robot.mass_kg)
+
+
+def test_a_ridge_between_the_wheels_stops_a_low_chassis_not_a_high_one():
+    """A ridge 0.15 m high and 0.25 m wide along the path fits between every robot's wheels:
+    the Hunter SE's chassis (0.12 m up) runs into it, MRover's (0.32 m) passes over it."""
+    from mtrmap.grid import ElevationMap
+    from mtrmap.sim.drive import DriveConfig, drive_path
+
+    x = -5 + (np.arange(250) + 0.5) * 0.04
+    y = -1.5 + (np.arange(75) + 0.5) * 0.04
+    ridge = (x[None, :] >= 0) & (x[None, :] < 2) & (np.abs(y[:, None]) <= 0.125)
+    emap = ElevationMap.from_array(np.where(ridge, 0.15, 0.0).astype(np.float32), 0.04, (-5, -1.5))
+    path = np.column_stack([np.linspace(-3, 3, 121), np.zeros(121), np.zeros(121)])
+    cfg = DriveConfig(speed_mps=0.2, min_speed_mps=0.2)
+    for name, passes in (("mrover", True), ("hunter_se", False)):
+        robot = load_robot(ROBOTS / f"{name}.yaml")
+        assert drive_path(emap, path, cfg, robot.robot, robot.steering).success is passes, name
+
+
+def test_bogies_carry_six_wheels_over_a_step_where_a_rigid_chassis_teeters():
+    """A 4 cm step: rigid, MRover's middle wheels reach the edge with the front ones already
+    up and the chassis balances on them (their load near the whole weight), short of torque;
+    on bogies the front and middle wheels share the load and it drives on."""
+    step = lambda x: 0.04 * (x >= 0)  # noqa: E731
+    assert crossing(step, "mrover")
+    assert not crossing(step, "mrover", rigid=True)
+
+
+def test_a_larger_robot_gets_a_larger_teacher_patch_and_samples_farther_from_the_edge():
+    from mtrmap.robot import teacher_patch_for, uni_patch_reach
+    from mtrmap.workflows.pipeline import pipeline_config, with_robot
+
+    assert teacher_patch_for(RobotSpec(), 0.04) == 27 == teacher_patch_for(RobotSpec(), 0.04, 5)
+    rover = load_robot(ROBOTS / "mrover.yaml")
+    cfg = with_robot(pipeline_config("robot"), rover)
+    patch = cfg.teacher.model.patch_cells
+    assert patch == 37 and (patch - 2) % cfg.teacher.model.token_patch == 0
+    assert cfg.simulate.plan.edge_margin_m >= uni_patch_reach(rover.robot, patch, 0.04) > 1.2
+    assert cfg.student.model.receptive_field == 61
+    hunter = with_robot(pipeline_config("robot"), load_robot(HUNTER_SE_FILE))
+    assert (
+        hunter == dataclasses.replace(pipeline_config("robot"), simulate=hunter.simulate)
+        and hunter.simulate.plan == pipeline_config("robot").simulate.plan
+    )
+
+
 # --- the robot a model was made for ---------------------------------------------------------
 
 
@@ -278,9 +432,10 @@ def test_plan_refuses_a_robot_file_the_model_was_not_made_for(tmp_path, capsys):
 ROBOTS = HUNTER_SE_FILE.parent
 
 
-def crossing(heights_of_x, robot_name: str) -> bool:
-    """Whether the robot file ``robot_name`` drives a straight 6 m path (x -3 .. 3 m, at the
-    labelling speed) across a feature at x = 0 whose heights are ``heights_of_x(x)``."""
+def crossing(heights_of_x, robot_name: str, rigid: bool = False) -> bool:
+    """Whether the robot file ``robot_name`` (``rigid``: without its bogies) drives a straight
+    6 m path (x -3 .. 3 m, at the labelling speed) across a feature at x = 0 whose heights are
+    ``heights_of_x(x)``."""
     from mtrmap.grid import ElevationMap
     from mtrmap.sim.drive import DriveConfig, drive_path
 
@@ -289,8 +444,9 @@ def crossing(heights_of_x, robot_name: str) -> bool:
     emap = ElevationMap.from_array(h, 0.04, (-5.0, -1.5))
     path = np.column_stack([np.linspace(-3, 3, 121), np.zeros(121), np.zeros(121)])
     robot = load_robot(ROBOTS / f"{robot_name}.yaml")
+    body = dataclasses.replace(robot.robot, bogie=False) if rigid else robot.robot
     cfg = DriveConfig(speed_mps=0.2, min_speed_mps=0.2)
-    return drive_path(emap, path, cfg, robot.robot, robot.steering).success
+    return drive_path(emap, path, cfg, body, robot.steering).success
 
 
 def test_four_driven_small_wheels_climb_a_step_that_two_driven_big_ones_do_not():
@@ -361,7 +517,7 @@ def test_a_bare_robotspec_file_of_another_body_reads_with_its_own_turning_radius
 @pytest.mark.parametrize(
     ("name", "drive"),
     [("hunter_se", "ackermann"), ("scout_mini", "skid"), ("scout_v2", "skid"),
-     ("pioneer3at", "skid")],
+     ("pioneer3at", "skid"), ("mrover", "skid")],
 )  # fmt: skip
 def test_every_shipped_robot_file_loads_is_simulated_and_names_its_source(name, drive):
     robot = load_robot(ROBOTS / f"{name}.yaml")

@@ -35,8 +35,8 @@ SIMULATED_DRIVES = ("ackermann", "skid")
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """A four-wheeled ground robot: rear-wheel drive with front steering (``drive`` ackermann,
-    held straight while labelling) or every wheel driven (skid).
+    """A four- or six-wheeled ground robot: rear-wheel drive with front steering (``drive``
+    ackermann, held straight while labelling) or every wheel driven (skid).
 
     Body frame: x forward, y left, z up, origin at the chassis centre at axle height.
     """
@@ -76,10 +76,26 @@ class RobotSpec:
     drive_stiffness_nm_per_rad: float = 300.0
     drive_damping_nm_s: float = 5.0
     drive: str = "ackermann"  # one of DRIVES (above); the Hunter SE steers its front wheels
+    # 2: a front and a rear axle. 3: a middle axle too, midway between them, its wheels as
+    # heavy as the rear ones (six-wheeled skid robots).
+    wheels_per_side: int = 2
+    # Three wheels a side only: each side's front and middle wheels ride on a bogie, a beam
+    # pivoted midway between them (within +-20 deg), so both keep their load over an edge; a
+    # rocker-bogie's rocker is held rigid. False: all six wheels on the rigid chassis.
+    bogie: bool = False
 
     def __post_init__(self) -> None:
         if self.drive not in DRIVES:
             raise MtrmapError(f"robot drive must be one of {', '.join(DRIVES)}, got {self.drive!r}")
+        if self.wheels_per_side not in (2, 3):
+            raise MtrmapError(f"robot wheels_per_side must be 2 or 3, got {self.wheels_per_side}")
+        if self.bogie and self.wheels_per_side != 3:
+            raise MtrmapError("robot bogie needs wheels_per_side 3 (front and middle on it)")
+        if self.wheels_per_side == 3 and self.drive == "ackermann":
+            raise MtrmapError(
+                "robot wheels_per_side 3 needs drive skid (or differential): an Ackermann "
+                "robot has a steered front axle and a driven rear one"
+            )
         positive = ("length_m", "width_m", "wheelbase_m", "track_m", "wheel_radius_m", "mass_kg")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -90,11 +106,22 @@ class RobotSpec:
             raise MtrmapError("robot track + wheel width must fit in its overall width")
 
     @property
+    def wheels(self) -> tuple[str, ...]:
+        """Every wheel's name, front to rear, left before right (the MJCF's body order)."""
+        axles = ("front", "middle", "rear") if self.wheels_per_side == 3 else ("front", "rear")
+        return tuple(f"{axle}_{side}" for axle in axles for side in ("left", "right"))
+
+    @property
     def driven_wheels(self) -> tuple[str, ...]:
-        """The wheels with a motor (names of :data:`mtrmap.sim.mujoco_scene.WHEELS`)."""
+        """The wheels with a motor (of :attr:`wheels`): all of a skid robot's, else the rear."""
         if self.drive == "skid":
-            return ("front_left", "front_right", "rear_left", "rear_right")
+            return self.wheels
         return ("rear_left", "rear_right")
+
+    def axle_x_m(self, wheel: str) -> float:
+        """The body-frame x (m) of ``wheel``'s axle: +-wheelbase / 2, 0 for a middle one."""
+        axle = wheel.split("_")[0]
+        return {"front": 1.0, "middle": 0.0, "rear": -1.0}[axle] * self.wheelbase_m / 2
 
     def require_simulated(self) -> None:
         """Refuse a drive type the simulation cannot drive yet."""
@@ -113,7 +140,8 @@ class RobotSpec:
     @property
     def body_mass_kg(self) -> float:
         """Chassis mass without wheels (kg)."""
-        return self.mass_kg - 2 * (self.rear_wheel_mass_kg + self.front_wheel_mass_kg)
+        rear = (self.wheels_per_side - 1) * self.rear_wheel_mass_kg  # a middle pair weighs as much
+        return self.mass_kg - 2 * (rear + self.front_wheel_mass_kg)
 
 
 def circumcircle_radius(resolution_m: float) -> float:
@@ -152,6 +180,29 @@ def receptive_field_for(robot: RobotSpec, resolution_m: float) -> int:
     cells = 2 * (sweep_reach(robot, resolution_m) + RECEPTIVE_MARGIN_M) / resolution_m
     n = math.ceil(cells - 1e-6)
     return n if n % 2 else n + 1
+
+
+# The paper's teacher patch (27 cells at 0.04 m: 1.08 m) holds the Hunter SE's sweep (0.877 m
+# along the heading) with this to spare; another robot's teacher gets the same
+# (:func:`teacher_patch_for`).
+TEACHER_MARGIN_M = 27 * 0.04 - (0.82 + 0.04 * math.sqrt(2))
+
+
+def teacher_patch_for(robot: RobotSpec, resolution_m: float, token_patch: int = 1) -> int:
+    """The smallest teacher patch (cells) that holds the robot's sweep (:func:`uni_patch_extent`)
+    plus :data:`TEACHER_MARGIN_M` and whose encoding (``patch - 2`` cells) ``token_patch``
+    divides: 27 for the Hunter SE at 0.04 m."""
+    u0, u1, v0, v1 = uni_patch_extent(robot, resolution_m)
+    n = math.ceil((max(u1 - u0, v1 - v0) + TEACHER_MARGIN_M) / resolution_m - 1e-6)
+    while (n - 2) % token_patch:
+        n += 1
+    return n
+
+
+def uni_patch_reach(robot: RobotSpec, size: int, resolution_m: float) -> float:
+    """Farthest distance (m) from a sample's cell centre that its uni-directional patch of
+    ``size`` cells reaches, at any heading: the patch centre's offset plus its half diagonal."""
+    return abs(robot.uni_patch_centre_u_m) + (size - 1) / 2 * resolution_m * math.sqrt(2)
 
 
 def check_patch_sizes(

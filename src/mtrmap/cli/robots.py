@@ -19,7 +19,9 @@ def cmd_robot(args: argparse.Namespace) -> None:
         if not args.out:
             raise MtrmapError("mtrmap robot import needs --out robot.yaml (the file to write)")
         check_output_file(Path(args.out), "--out")
-        robot = import_urdf(args.file, tuple(Path(p) for p in args.package_path))
+        robot = import_urdf(
+            args.file, tuple(Path(p) for p in args.package_path), tuple(args.exclude_link)
+        )
         save_robot(robot, args.out)  # written only once the whole import succeeded
         print(f"wrote {args.out} ({robot.robot.name}, {robot.drive}); check it with "
               f"`mtrmap robot show {args.out} --png robot.png`")  # fmt: skip
@@ -48,7 +50,8 @@ def add_parsers(sub) -> None:
         "robot",
         help="import a robot file from a URDF, or show one (figures and a drawing)",
         description="`mtrmap robot import ROBOT.urdf --out robot.yaml [--package-path DIR]` "
-        "reads the wheels (continuous joints with a cylinder or STL/OBJ/DAE mesh collision), the "
+        "reads the wheels (continuous joints with a cylinder or STL/OBJ/DAE mesh collision, on "
+        "two or three axles), the "
         "steering joints, the chassis collisions and the masses, and writes a robot file: "
         "sizes, masses, wheels and steering, with the Hunter SE's values for what a URDF does "
         "not hold (torque, friction, label limits), named in its source field. "
@@ -67,6 +70,15 @@ def add_parsers(sub) -> None:
         default=[],
         metavar="DIR",
         help="import: a folder holding ROS packages, for package:// mesh URIs (repeatable)",
+    )
+    p.add_argument(
+        "--exclude-link",
+        action="append",
+        default=[],
+        metavar="LINK",
+        help="import: leave this link's collisions, and those of the links below it, out of "
+        "the chassis (an arm, a rocker-bogie's links beside the wheels); their masses still "
+        "count (repeatable)",
     )
     p.add_argument("--png", help="show: draw the robot's top and side views here")
     p.set_defaults(func=cmd_robot, parser=p)

@@ -20,7 +20,7 @@ import numpy as np
 from mtrmap.data.dataset import Dataset, cells_near_kinds
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
-from mtrmap.robot import RobotSpec
+from mtrmap.robot import RobotSpec, uni_patch_reach
 
 _CHUNK = 4096  # samples per vectorised block (bounds temporary memory)
 
@@ -101,8 +101,7 @@ def split_patches(
 def uni_patch_reach_m(size: int, ds: Dataset, robot: RobotSpec) -> float:
     """Farthest distance (m) from a sample's cell centre that its uni-directional patch reaches,
     at any heading: the patch centre's offset plus its half diagonal."""
-    resolution = ds.tile(0)[0].resolution
-    return abs(robot.uni_patch_centre_u_m) + (size - 1) / 2 * resolution * np.sqrt(2)
+    return uni_patch_reach(robot, size, ds.tile(0)[0].resolution)
 
 
 def near_kinds(

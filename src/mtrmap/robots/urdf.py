@@ -6,11 +6,14 @@ joints' origins from the root link):
 - **wheels**: continuous joints whose child link has a cylinder or mesh collision (STL, OBJ
   or COLLADA; ``package://`` resolved through ``package_paths``); radius and width from the
   cylinder, or from the mesh's extent across and along the joint's axis;
-- **steering**: revolute joints about z whose child link carries a wheel joint; the steering
-  limit is the smallest of their upper limits;
+- **steering**: revolute joints about the root frame's z whose child link carries a wheel
+  joint; the steering limit is the smallest of their upper limits;
 - **chassis**: the collision geometry (box, cylinder, sphere, mesh) of every other link, as
   its bounding box in the root frame;
-- **masses**: every link's inertial mass and centre of mass.
+- **masses**: every link's inertial mass and centre of mass;
+- **axles**: wheels within half a radius of each other along x share one; two or three axles.
+  With three, a revolute joint about the lateral axis that carries one side's front and middle
+  wheels (and no others) is a bogie; both sides having one sets ``bogie``.
 
 What the URDF does not hold (wheel torque, top speed, steering rate, tyre friction, the label
 rules' limits) keeps the Hunter SE's value, and the file's ``source`` says which were taken
@@ -38,7 +41,7 @@ FROM_URDF = (
     "name", "length_m", "width_m", "height_m", "chassis_width_m", "chassis_height_m",
     "ground_clearance_m", "wheelbase_m", "track_m", "wheel_radius_m", "wheel_width_m",
     "mass_kg", "rear_wheel_mass_kg", "front_wheel_mass_kg", "sensor_mass_kg",
-    "com_offset_x_m", "com_height_m", "drive",
+    "com_offset_x_m", "com_height_m", "drive", "wheels_per_side", "bogie",
 )  # fmt: skip
 
 
@@ -53,20 +56,28 @@ class Wheel:
     mass_kg: float
 
 
-def import_urdf(path: str | Path, package_paths: tuple[Path, ...] = ()) -> RobotFile:
-    """The :class:`RobotFile` of the URDF at ``path`` (module docstring).
+def import_urdf(
+    path: str | Path, package_paths: tuple[Path, ...] = (), exclude_links: tuple[str, ...] = ()
+) -> RobotFile:
+    """The :class:`RobotFile` of the URDF at ``path`` (module docstring). The collisions of
+    ``exclude_links`` and of every link below them are left out of the chassis (an arm, a
+    suspension's links beside the wheels); their masses count.
 
     Raises:
-        MtrmapError: an unreadable URDF; no wheels; a wheel of zero radius or width; a mesh
-            that cannot be found or read; a mass <= 0; naming the link or joint.
+        MtrmapError: an unreadable URDF; no wheels; a wheel of zero radius or width; wheels
+            on one axle or on more than three; a mesh that cannot be found or read; a mass
+            <= 0; an excluded link that does not exist; naming the link or joint.
     """
     path = Path(path)
     urdf = _Urdf(path, tuple(Path(p) for p in package_paths))
     wheels = urdf.wheels()
+    axles = _axles(urdf, wheels)
     steer_deg = urdf.steering_limit_deg(wheels)
-    boxes = urdf.chassis_boxes({w.joint for w in wheels})
+    boxes = urdf.chassis_boxes({w.joint for w in wheels}, exclude_links)
     drive = "ackermann" if steer_deg is not None else "skid"
-    robot = dataclasses.replace(_robot_spec(urdf, wheels, boxes), drive=drive)
+    robot = _robot_spec(urdf, wheels, axles, boxes, drive)
+    if len(axles) == 3 and urdf.has_bogies(axles):
+        robot = dataclasses.replace(robot, bogie=True)
     steering = SteeringSpec()
     if steer_deg is not None:
         steer_deg = min(steer_deg, 59.0)
@@ -75,30 +86,35 @@ def import_urdf(path: str | Path, package_paths: tuple[Path, ...] = ()) -> Robot
             steering, max_steer_deg=round(steer_deg, 3), min_turning_radius_m=round(radius, 4)
         )
     kept = [f.name for f in dataclasses.fields(RobotSpec) if f.name not in FROM_URDF]
+    notes = [] if steer_deg is not None else ["no steering joints: skid"]
+    if len(axles) == 3:
+        x = [float(np.mean([w.centre[0] for w in axle])) for axle in axles]
+        notes.append(f"middle axle {x[1] - (x[0] + x[2]) / 2:+.3f} m from midway, simulated midway")
+    if exclude_links:
+        notes.append(f"collisions of {', '.join(exclude_links)} and below left out")
     source = (
         f"imported from {path.name} by mtrmap robot import; defaults (the Hunter SE's) for "
-        f"{', '.join(kept)}" + ("" if steer_deg is not None else "; no steering joints: skid")
+        f"{', '.join(kept)}" + "".join(f"; {n}" for n in notes)
     )
     return RobotFile(robot=robot, steering=steering, source=source)
 
 
-def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> RobotSpec:
-    """The RobotSpec of the wheels and chassis boxes ((2, 3) min / max corners, root frame)."""
+def _robot_spec(
+    urdf: _Urdf,
+    wheels: list[Wheel],
+    axles: list[list[Wheel]],
+    boxes: list[np.ndarray],
+    drive: str,
+) -> RobotSpec:
+    """The RobotSpec of the wheels, grouped by axle (:func:`_axles`), the chassis boxes
+    ((2, 3) min / max corners, root frame) and the drive."""
     centres = np.array([w.centre for w in wheels])
     radius = float(np.median([w.radius_m for w in wheels]))
     width = float(np.median([w.width_m for w in wheels]))
-    xs = centres[:, 0]
-    mid = (xs.max() + xs.min()) / 2
-    front = [w for w in wheels if w.centre[0] > mid + 1e-6] or wheels
-    rear = [w for w in wheels if w.centre[0] < mid - 1e-6] or wheels
+    front, rear = axles[0], axles[-1]
     front_x = float(np.mean([w.centre[0] for w in front]))
     rear_x = float(np.mean([w.centre[0] for w in rear]))
     wheelbase = front_x - rear_x
-    if wheelbase <= 0:
-        raise MtrmapError(
-            f"{urdf.path}: the wheels ({', '.join(w.joint for w in wheels)}) all sit on one "
-            "axle; mtrmap needs wheels ahead of and behind the centre"
-        )
     track = float(np.mean([abs(w.centre[1]) for w in wheels]) * 2)
     axle_z = float(np.mean(centres[:, 2]))
     ground = axle_z - radius
@@ -129,12 +145,39 @@ def _robot_spec(urdf: _Urdf, wheels: list[Wheel], boxes: list[np.ndarray]) -> Ro
         "sensor_mass_kg": 0.0,  # the URDF's links carry every mass
         "com_offset_x_m": float(com[0] - origin[0]),
         "com_height_m": float(com[2] - ground),
+        "wheels_per_side": len(axles),
+        "drive": drive,
     }
     values = {k: round(v, 4) if isinstance(v, float) else v for k, v in values.items()}
     try:
         return dataclasses.replace(RobotSpec(), **values)
     except MtrmapError as err:
         raise MtrmapError(f"{urdf.path}: the imported robot is not valid: {err}") from None
+
+
+def _axles(urdf: _Urdf, wheels: list[Wheel]) -> list[list[Wheel]]:
+    """The wheels grouped by axle, front first: wheels whose centres lie within half a
+    radius of each other along x share one. Two or three axles of two wheels each."""
+    radius = float(np.median([w.radius_m for w in wheels]))
+    order = sorted(wheels, key=lambda w: -w.centre[0])
+    axles = [[order[0]]]
+    for wheel in order[1:]:
+        if axles[-1][-1].centre[0] - wheel.centre[0] > radius / 2:
+            axles.append([])
+        axles[-1].append(wheel)
+    names = ", ".join(w.joint for w in wheels)
+    if len(axles) == 1:
+        raise MtrmapError(
+            f"{urdf.path}: the wheels ({names}) all sit on one axle; mtrmap needs wheels "
+            "ahead of and behind the centre"
+        )
+    if len(axles) > 3 or any(len(axle) != 2 for axle in axles):
+        counts = " + ".join(str(len(axle)) for axle in axles)
+        raise MtrmapError(
+            f"{urdf.path}: the wheels ({names}) sit on {len(axles)} axles ({counts} wheels, "
+            "front to rear); mtrmap simulates two or three axles of two wheels each"
+        )
+    return axles
 
 
 class _Urdf:
@@ -221,15 +264,16 @@ class _Urdf:
         return None
 
     def steering_limit_deg(self, wheels: list[Wheel]) -> float | None:
-        """The smallest upper limit (deg) of the revolute z joints that carry a wheel, or None."""
+        """The smallest upper limit (deg) of the revolute joints about the vertical (in the root
+        frame) that carry a wheel, or None."""
         wheel_parents = {self.joints[w.joint].find("parent").get("link") for w in wheels}
         limits = []
         for name, joint in self.joints.items():
             child = joint.find("child").get("link")
             if joint.get("type") != "revolute" or child not in wheel_parents:
                 continue
-            if abs(abs(_axis(joint)[2]) - 1) > 1e-3:
-                continue
+            if abs(abs((self.poses[child][:3, :3] @ _axis(joint))[2]) - 1) > 1e-3:
+                continue  # not about the vertical: a suspension's or bogie's pivot
             limit = joint.find("limit")
             upper = float(limit.get("upper", "nan")) if limit is not None else math.nan
             if not math.isfinite(upper) or upper <= 0:
@@ -239,12 +283,42 @@ class _Urdf:
             limits.append(math.degrees(upper))
         return min(limits) if limits else None
 
-    def chassis_boxes(self, wheel_joints: set[str]) -> list[np.ndarray]:
-        """(2, 3) min / max corners in the root frame of every non-wheel collision."""
-        wheel_links = {self.joints[j].find("child").get("link") for j in wheel_joints}
+    def has_bogies(self, axles: list[list[Wheel]]) -> bool:
+        """Whether each side's front and middle wheels ride on a bogie: a revolute joint about
+        the lateral axis (in the root frame) with those two wheels, and no other, below it."""
+        pairs = {
+            frozenset(w.joint for w in (front, middle))
+            for front, middle in zip(
+                sorted(axles[0], key=lambda w: w.centre[1]),
+                sorted(axles[1], key=lambda w: w.centre[1]),
+                strict=True,
+            )
+        }
+        found = set()
+        for joint in self.joints.values():
+            child = joint.find("child").get("link")
+            lateral = self.poses[child][:3, :3] @ _axis(joint)
+            if joint.get("type") != "revolute" or abs(abs(lateral[1]) - 1) > 1e-3:
+                continue
+            below = self._subtrees((child,))
+            carried = frozenset(
+                j for j, jt in self.joints.items()
+                if jt.get("type") == "continuous" and jt.find("child").get("link") in below
+            )  # fmt: skip
+            if carried in pairs:
+                found.add(carried)
+        return found == pairs
+
+    def chassis_boxes(
+        self, wheel_joints: set[str], exclude_links: tuple[str, ...] = ()
+    ) -> list[np.ndarray]:
+        """(2, 3) min / max corners in the root frame of every collision but the wheels' and
+        those of ``exclude_links`` and their descendants."""
+        skip = {self.joints[j].find("child").get("link") for j in wheel_joints}
+        skip |= self._subtrees(exclude_links)
         boxes = []
         for name, link in self.links.items():
-            if name in wheel_links or name not in self.poses:
+            if name in skip or name not in self.poses:
                 continue
             for collision in link.findall("collision"):
                 corners = self._corners(collision, name)
@@ -252,6 +326,25 @@ class _Urdf:
                 world = (pose @ np.c_[corners, np.ones(len(corners))].T).T[:, :3]
                 boxes.append(np.array([world.min(axis=0), world.max(axis=0)]))
         return boxes
+
+    def _subtrees(self, links: tuple[str, ...]) -> set[str]:
+        """``links`` and every link below them."""
+        unknown = [name for name in links if name not in self.links]
+        if unknown:
+            raise MtrmapError(
+                f"{self.path}: no link named {', '.join(map(repr, unknown))} to leave out "
+                f"(links: {', '.join(sorted(self.links))})"
+            )
+        out, todo = set(), list(links)
+        while todo:
+            name = todo.pop()
+            out.add(name)
+            todo += [
+                j.find("child").get("link")
+                for j in self.joints.values()
+                if j.find("parent").get("link") == name
+            ]
+        return out
 
     def _corners(self, collision, link: str) -> np.ndarray:
         """(N, 3) points bounding one collision geometry in its own frame."""

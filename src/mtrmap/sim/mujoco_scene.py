@@ -33,13 +33,16 @@ from mtrmap.grid import ElevationMap
 from mtrmap.robot import RobotSpec, SteeringSpec
 from mtrmap.sim.config import PhysicsConfig
 
-WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 STEER_JOINTS = ("front_left_steer", "front_right_steer")
 # [est] drive scene only: each steering knuckle weighs 0.1 kg (added to the 46 kg; MuJoCo wants
 # mass on a jointed body), and the steering joint carries the steering motor's inertia seen
 # through its reduction, which also keeps the stiff servo stable at the 8 ms step.
 _KNUCKLE_MASS_KG = 0.1
 _STEER_ARMATURE_KG_M2 = 0.05
+# [est] each bogie beam weighs 0.5 kg (MuJoCo wants mass on a jointed body; taken from the
+# chassis mass); it tilts within +-20 deg, MRover's bogie limit.
+_BOGIE_MASS_KG = 0.5
+_BOGIE_RANGE_RAD = math.radians(20)
 
 
 def import_mujoco():
@@ -102,7 +105,8 @@ def body_inertial(robot: RobotSpec) -> tuple[np.ndarray, float, np.ndarray]:
     Body frame origin is at axle height, so heights above ground are shifted by the wheel radius.
     """
     r = robot.wheel_radius_m
-    m_body, m_sensor = robot.body_mass_kg, robot.sensor_mass_kg
+    m_body = robot.body_mass_kg - (2 * _BOGIE_MASS_KG if robot.bogie else 0.0)
+    m_sensor = robot.sensor_mass_kg
     body_com = np.array([robot.com_offset_x_m, 0.0, robot.com_height_m - r])
     sensor_com = np.array([0.0, 0.0, robot.sensor_height_m - r])
     mass = m_body + m_sensor
@@ -122,7 +126,7 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str, pos: str | N
     front = name.startswith("front")
     left = name.endswith("left")
     damping = 0.0 if name in robot.driven_wheels else 0.02  # free wheels roll with a little drag
-    x = (1 if front else -1) * robot.wheelbase_m / 2
+    x = robot.axle_x_m(name)
     y = (1 if left else -1) * robot.track_m / 2
     r, w = robot.wheel_radius_m, robot.wheel_width_m
     mass = robot.front_wheel_mass_kg if front else robot.rear_wheel_mass_kg
@@ -158,6 +162,23 @@ def _steered_wheel_xml(
         <joint name="{name}_steer" type="hinge" axis="0 0 1" range="{-limit} {limit}"
                armature="{_STEER_ARMATURE_KG_M2}"/>
         <inertial pos="0 0 0" mass="{_KNUCKLE_MASS_KG}" diaginertia="{i} {i} {i}"/>{wheel}
+      </body>"""
+
+
+def _bogie_xml(robot: RobotSpec, physics: PhysicsConfig, side: str) -> str:
+    """One side's bogie: a beam pivoted about y midway between the front and middle axles,
+    at axle height, carrying those two wheels."""
+    x, y = robot.wheelbase_m / 4, (1 if side == "left" else -1) * robot.track_m / 2
+    wheels = "".join(
+        _wheel_xml(robot, physics, f"{axle}_{side}", pos=f"{sign * x} 0 0")
+        for axle, sign in (("front", 1), ("middle", -1))
+    ).replace("\n      ", "\n        ")
+    i = _BOGIE_MASS_KG * (robot.wheelbase_m / 2) ** 2 / 12  # a thin beam, kg m^2
+    return f"""
+      <body name="bogie_{side}" pos="{x} {y} 0">
+        <joint name="bogie_{side}" type="hinge" axis="0 1 0"
+               range="{-_BOGIE_RANGE_RAD} {_BOGIE_RANGE_RAD}" damping="1"/>
+        <inertial pos="0 0 0" mass="{_BOGIE_MASS_KG}" diaginertia="{i} {i} {i}"/>{wheels}
       </body>"""
 
 
@@ -224,8 +245,11 @@ def scene_xml(
         _steered_wheel_xml(robot, physics, steering, n)
         if steering is not None and n.startswith("front")
         else _wheel_xml(robot, physics, n)
-        for n in WHEELS
+        for n in robot.wheels
+        if not (robot.bogie and n.startswith(("front", "middle")))
     )
+    if robot.bogie:
+        wheels += _bogie_xml(robot, physics, "left") + _bogie_xml(robot, physics, "right")
     # A PI wheel-speed loop: the actuator state integrates the speed command into a reference
     # angle, and the torque is kp (reference - angle) - kd speed, clipped to the motor limit.
     # With zero command it holds the wheel where it is (a brake, up to the torque limit).
@@ -234,7 +258,7 @@ def scene_xml(
         f'<general name="{n}" joint="{n}" dyntype="integrator" gainprm="{kp}" '
         f'biastype="affine" biasprm="0 {-kp} {-kd}" '
         f'forcerange="{-robot.max_wheel_torque_nm} {robot.max_wheel_torque_nm}"/>'
-        for n in WHEELS
+        for n in robot.wheels
         if n in robot.driven_wheels
     )
     if steering is not None:
@@ -327,7 +351,7 @@ class TerrainScene:
             side = turn * self.robot.track_m / 2
             left = (speed_mps - side) / self.robot.wheel_radius_m
             right = (speed_mps + side) / self.robot.wheel_radius_m
-            self.data.ctrl[:] = (left, right, left, right)  # front_left, front_right, rear_...
+            self.data.ctrl[:] = [left, right] * self.robot.wheels_per_side  # wheel order
             return
         self._ackermann_command(speed_mps, turn, dt_s)
 

@@ -48,9 +48,13 @@ def rotation(yaw: float, pitch_up: float, roll: float) -> np.ndarray:
 
 
 def wheel_positions(robot: RobotSpec) -> np.ndarray:
-    """(4, 3) wheel centres in the body frame: FL, FR, RL, RR."""
-    a, b = robot.wheelbase_m / 2, robot.track_m / 2
-    return np.array([[a, b, 0], [a, -b, 0], [-a, b, 0], [-a, -b, 0]], dtype=np.float64)
+    """(n, 3) wheel centres in the body frame, in the order of :attr:`RobotSpec.wheels`
+    (FL, FR, RL, RR for four wheels)."""
+    b = robot.track_m / 2
+    return np.array(
+        [[robot.axle_x_m(n), b if n.endswith("left") else -b, 0] for n in robot.wheels],
+        dtype=np.float64,
+    )
 
 
 def chassis_floor_points(robot: RobotSpec, n_x: int = 7, n_y: int = 5) -> np.ndarray:
@@ -85,8 +89,8 @@ def place(
     ground = _wheel_ground(fine, robot, base_xy, level, wheels)
     if not np.isfinite(ground).all():
         return Placement(np.zeros(7), near, far, centre, d, _why_not(fine, base_xy, robot))
-    front, rear = ground[:2].mean(), ground[2:].mean()
-    left, right = ground[[0, 2]].mean(), ground[[1, 3]].mean()
+    front, rear = ground[:2].mean(), ground[-2:].mean()
+    left, right = ground[0::2].mean(), ground[1::2].mean()
     pitch = math.atan2(front - rear, robot.wheelbase_m)
     roll = math.atan2(left - right, robot.track_m)
     rot = rotation(heading_rad, pitch, roll)
@@ -98,7 +102,7 @@ def place(
 
 
 def _wheel_ground(fine, robot, base_xy, rot, wheels) -> np.ndarray:
-    """(4,) ground height under each wheel centre (m), NaN off the map or over unknown cells."""
+    """(n,) ground height under each wheel centre (m), NaN off the map or over unknown cells."""
     pts = base_xy + (wheels @ rot.T)[:, :2]
     return fine.sample_bilinear(pts[:, 0], pts[:, 1]).astype(np.float64)
 

@@ -24,6 +24,7 @@ def derived_figures(robot: RobotSpec, steering: SteeringSpec, drive: str, res: f
         "wheel_diameter_m": 2 * robot.wheel_radius_m,
         "body_mass_kg": round(robot.body_mass_kg, 3),
         "drive": drive,
+        "wheels": len(robot.wheels),
         "teacher_patch_cells_needed": math.ceil(sweep / res),
         "sweep_reach_m": round(sweep_reach(robot, res), 3),
     }
@@ -38,7 +39,7 @@ def draw_robot(robot: RobotSpec, steering: SteeringSpec, drive: str, out) -> Non
     to ``out``."""
     fig, (top, side) = plt.subplots(1, 2, figsize=(10, 4.2), dpi=110)
     half_l, half_w, r = robot.length_m / 2, robot.width_m / 2, robot.wheel_radius_m
-    axles = (robot.wheelbase_m / 2, -robot.wheelbase_m / 2)
+    axles = sorted({robot.axle_x_m(n) for n in robot.wheels}, reverse=True)
     top.add_patch(Rectangle((-half_l, -half_w), robot.length_m, robot.width_m, fill=False,
                             ls="--", ec="tab:gray", label="footprint"))  # fmt: skip
     cw = robot.chassis_width_m
@@ -67,7 +68,7 @@ def draw_robot(robot: RobotSpec, steering: SteeringSpec, drive: str, out) -> Non
     turn = ""
     if drive == "ackermann":
         turn = f", turns on {steering.centre_turning_radius_m(robot):.2f} m"
-    fig.suptitle(f"{robot.name}: {robot.length_m:.2f} x {robot.width_m:.2f} m, "
-                 f"{robot.mass_kg:g} kg, {drive}{turn}", fontsize="medium")  # fmt: skip
+    fig.suptitle(f"{robot.name}: {robot.length_m:.2f} x {robot.width_m:.2f} m, {robot.mass_kg:g} "
+                 f"kg, {len(robot.wheels)} wheels, {drive}{turn}", fontsize="medium")  # fmt: skip
     fig.tight_layout()
     save_figure(fig, out)

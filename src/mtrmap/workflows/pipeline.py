@@ -36,7 +36,12 @@ from mtrmap.evaluation.report import write_report
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.presets import load_preset
-from mtrmap.robot import check_patch_sizes, receptive_field_for
+from mtrmap.robot import (
+    check_patch_sizes,
+    receptive_field_for,
+    teacher_patch_for,
+    uni_patch_reach,
+)
 from mtrmap.robots import ROBOT_FILE, RobotFile, load_robot, save_robot, simulate_with_robot
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
@@ -93,23 +98,33 @@ TIMINGS = "timings.json"  # DIR/timings.json: wall-clock seconds of each stage
 
 def with_robot(cfg: PipelineConfig, robot: RobotFile) -> PipelineConfig:
     """``cfg`` simulating, labelling and so training for ``robot`` (``--robot``): its body and
-    drive simulated, its size-scaled label limits, and a student whose receptive field covers
-    its sweep with the Hunter SE's margin (:func:`~mtrmap.models.multitcnn.covering`; the
-    preset's student where it already does).
+    drive simulated, its size-scaled label limits, a teacher patch and a student receptive
+    field that hold its sweep with the Hunter SE's margins (:func:`~mtrmap.robot.teacher_patch_for`,
+    :func:`~mtrmap.models.multitcnn.covering`; the preset's where they already do).
 
     Raises:
-        MtrmapError: a drive the simulation cannot drive, or a teacher patch too small for the
-            robot (before anything is simulated).
+        MtrmapError: a drive the simulation cannot drive (before anything is simulated).
     """
     from mtrmap.models.multitcnn import covering
 
     robot.require_simulated()
     res = cfg.terrain.tile.resolution_m
-    check_patch_sizes(robot.robot, res, uni=cfg.teacher.model.patch_cells)
+    teacher = cfg.teacher.model
+    patch = teacher_patch_for(robot.robot, res, teacher.token_patch)
+    teacher = dataclasses.replace(teacher, patch_cells=max(teacher.patch_cells, patch))
+    check_patch_sizes(robot.robot, res, uni=teacher.patch_cells)
     model = covering(cfg.student.model, receptive_field_for(robot.robot, res))
+    # Samples keep far enough from a tile's edge that the teacher's patch, at any heading, and
+    # the student's field stay on the tile.
+    reach = uni_patch_reach(robot.robot, teacher.patch_cells, res)
+    reach = max(reach, model.receptive_field * res / 2)
+    plan = cfg.simulate.plan
+    plan = dataclasses.replace(plan, edge_margin_m=max(plan.edge_margin_m, round(reach, 3)))
+    simulate = dataclasses.replace(simulate_with_robot(cfg.simulate, robot), plan=plan)
     return dataclasses.replace(
         cfg,
-        simulate=simulate_with_robot(cfg.simulate, robot),
+        simulate=simulate,
+        teacher=dataclasses.replace(cfg.teacher, model=teacher),
         student=dataclasses.replace(cfg.student, model=model),
     )
 
