@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mtrmap.config import from_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.hardware import machine_line
 from mtrmap.mapping.geometric import GeometricThresholds
@@ -38,7 +37,7 @@ from mtrmap.plan.costmap import CostConfig, DirectionalCostmap, geometric_costma
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 from mtrmap.plan.run import planning_radius
 from mtrmap.pretrained import pretrained_student
-from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+from mtrmap.robots import robot_for_model
 from mtrmap.sim.drive import DriveConfig, drive_path
 from mtrmap.terrain.batch import write_tiles
 from mtrmap.terrain.planning_scenes import SCENES
@@ -48,18 +47,23 @@ VARIANTS = ["directional", "min", "max", "geometric"]
 
 
 class Bench:
-    """The shipped student, the robot, and how each variant's costmap is made."""
+    """A student (the shipped one by default), its robot, and how each variant's costmap is
+    made. A skid robot's plans may turn on the spot."""
 
-    def __init__(self, cost: CostConfig | None = None):
+    def __init__(self, cost: CostConfig | None = None, student: Path | None = None):
         self.cost = cost or CostConfig()
-        student = pretrained_student()
+        student = student or pretrained_student()
         meta = read_meta(student)
-        self.robot = from_dict(RobotSpec, meta["robot"], where="robot")
+        robot = robot_for_model(meta, str(student))
+        self.robot, self.steering = robot.robot, robot.steering
         entry = meta["geometric_baseline"]
         self.thresholds = GeometricThresholds(**entry["thresholds"])
         self.window_m = entry["patch_cells"] * meta["resolution"]
         self.mapper = MTrMapper.from_checkpoint(student, backend="torch", precision="fp32")
-        self.planner = PlannerConfig(turning_radius_m=planning_radius(self.robot))
+        self.planner = PlannerConfig(
+            turning_radius_m=planning_radius(self.robot, self.steering),
+            point_turns=self.robot.drive == "skid",
+        )
         self.front = self.robot.length_m / 2
 
     def costmaps(self, emap) -> dict[str, DirectionalCostmap]:
@@ -81,7 +85,7 @@ class Bench:
             return {"planned": False, "plan_s": time.perf_counter() - t0, "refused": "no path"}
         except MtrmapError as err:  # this variant forbids the start or the goal
             return {"planned": False, "plan_s": time.perf_counter() - t0, "refused": str(err)}
-        drive = drive_path(emap, plan.poses, DriveConfig(), self.robot, HUNTER_SE_STEERING)
+        drive = drive_path(emap, plan.poses, DriveConfig(), self.robot, self.steering)
         return {
             "planned": True,
             "plan_s": plan.seconds,
@@ -89,9 +93,16 @@ class Bench:
             "success": drive.success,
             "reason": drive.reason,
             "max_pitch_deg": drive.max_pitch_deg,
+            "spot_turns": _spot_turns(plan.poses),
             "track": drive.track[:, 1:3].round(3).tolist(),
             "path": plan.poses[:, :2].round(3).tolist(),
         }
+
+
+def _spot_turns(poses: np.ndarray) -> int:
+    """How many steps of a plan ((N, 3) x, y, yaw) turn on the spot."""
+    still = np.all(np.abs(np.diff(poses[:, :2], axis=0)) < 1e-6, axis=1)
+    return int(np.sum(still & (np.abs(np.diff(poses[:, 2])) > 1e-6)))
 
 
 def run_scenes(bench: Bench) -> list[dict]:
@@ -215,7 +226,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", type=Path, help="write the results here")
     p.add_argument("--plot", type=Path, help="draw the scenes' paths here")
-    p.add_argument("--tiles", type=int, default=5, help="procedural tiles (default 5)")
+    p.add_argument("--tiles", type=int, default=5, help="procedural tiles (default 5; 0: none)")
     p.add_argument("--pairs-per-tile", type=int, default=20, help="default 20")
     p.add_argument("--seed", type=int, default=20261216, help="tiles and pairs")
     p.add_argument("--min-probability", type=float, default=CostConfig.min_probability)
@@ -223,14 +234,23 @@ def main() -> None:
     p.add_argument("--margin-cells", type=int, default=CostConfig.margin_cells)
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset")
     p.add_argument("--no-scenes", action="store_true", help="tiles only")
+    p.add_argument(
+        "--model",
+        type=Path,
+        help="a student checkpoint (default: the shipped one); its robot plans and drives",
+    )
     args = p.parse_args()
     VARIANTS[:] = [v for v in args.variants.split(",") if v]
-    bench = Bench(CostConfig(args.min_probability, args.weight, margin_cells=args.margin_cells))
+    cost = CostConfig(args.min_probability, args.weight, margin_cells=args.margin_cells)
+    bench = Bench(cost, args.model)
     scenes = [] if args.no_scenes else run_scenes(bench)
-    tiles = run_tiles(bench, args.tiles, args.pairs_per_tile, args.seed)
+    tiles = run_tiles(bench, args.tiles, args.pairs_per_tile, args.seed) if args.tiles else []
     result = {
         "machine": machine_line(),
+        "model": str(args.model or "shipped"),
+        "robot": bench.robot.name,
         "planner": {
+            "point_turns": bench.planner.point_turns,
             "turning_radius_m": bench.planner.turning_radius_m,
             "min_probability": bench.cost.min_probability,
             "weight": bench.cost.weight,
@@ -244,14 +264,14 @@ def main() -> None:
     print(f"machine: {result['machine']}")
     print(f"scenes ({result['scene_tasks']} tasks): successes per variant {result['scenes']}")
     for r in result["scene_rows"]:
-        state = (
-            ("path " + ("driven" if r["success"] else f"FAILED ({r['reason']})"))
-            if r["planned"]
-            else "no path"
-        )
+        state = "no path"
+        if r["planned"]:
+            state = "path " + ("driven" if r["success"] else f"FAILED ({r['reason']})")
+            state += f", {r['spot_turns']} turns on the spot" if r["spot_turns"] else ""
         print(f"  {r['task']:<38} {r['variant']:<12} {'ok  ' if r['ok'] else 'FAIL'} {state}")
-    print(f"tiles ({args.tiles} x {args.pairs_per_tile} start/goal pairs):")
-    for v, s in result["tiles"].items():
+    if tiles:
+        print(f"tiles ({args.tiles} x {args.pairs_per_tile} start/goal pairs):")
+    for v, s in result["tiles"].items() if tiles else ():
         rate = f"{s['success_of_planned']:.1%}" if s["success_of_planned"] is not None else "-"
         print(
             f"  {v:<12} planned {s['planned']}/{s['attempts']}, driven to the goal "

@@ -44,6 +44,10 @@ what each robot is expected to do, was written down before the runs (EXPECTED):
 
 A drive succeeds when the robot gets to the path's end (``mtrmap drive``: within 0.5 m, no
 tilt over 45 degrees, no stall of 5 cm in 3 s).
+
+With ``--model ROBOT=STUDENT`` (repeatable) the robot's own student maps each scene too, and
+its verdict is set beside the drive's: the path is crossable by the map when every cell on it
+between x = -2.5 and 2.5 m is traversable heading east (P >= 0.5).
 """
 
 from __future__ import annotations
@@ -123,14 +127,47 @@ def run(scene_name: str, robot_name: str) -> dict:
     }
 
 
+def model_verdict(scene_name: str, robot_name: str, student: Path) -> dict:
+    """What ``student`` (made for ``robot_name``) says of the scene's path heading east: the
+    lowest P(traversable) of its cells from x = -2.5 to 2.5 m at y = 0."""
+    from mtrmap.mapping.mtrmapper import MTrMapper
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import robot_for_model
+
+    robot_for_model(read_meta(student), str(student), load_robot(ROBOTS[robot_name]))
+    emap = scene(scene_name)
+    trav = MTrMapper.from_checkpoint(student)(emap).trav[0]  # heading east
+    row, cols = emap.world_to_index(np.array([-2.5, 2.5]), np.zeros(2))
+    lowest = float(np.nanmin(trav[row[0], cols[0] : cols[1] + 1]))
+    return {"model_min_p": round(lowest, 3), "model_crossable": lowest >= 0.5}
+
+
+def _models(pairs: list[str]) -> dict[str, Path]:
+    out = {}
+    for pair in pairs:
+        name, _, path = pair.partition("=")
+        if name not in ROBOTS or not path:
+            raise SystemExit(f"--model wants ROBOT=STUDENT, ROBOT one of {', '.join(ROBOTS)}")
+        out[name] = Path(path)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument(
+        "--model", action="append", default=[], metavar="ROBOT=STUDENT",
+        help="also map each scene with this robot's student (repeatable)",
+    )  # fmt: skip
     args = parser.parse_args()
+    models = _models(args.model)
     rows, agree = {}, 0
     jobs = [(s, r) for s in EXPECTED for r in ROBOTS]
     for scene_name, robot_name in tqdm(jobs, desc="drives"):
         out = run(scene_name, robot_name)
+        if robot_name in models:
+            out.update(model_verdict(scene_name, robot_name, models[robot_name]))
+            out["model_agrees"] = out["model_crossable"] == out["success"]
         out["expected"] = EXPECTED[scene_name][list(ROBOTS).index(robot_name)]
         out["as_expected"] = out["success"] == out["expected"]
         agree += out["as_expected"]
@@ -151,8 +188,18 @@ def main() -> None:
                 print(f"  {scene_name} / {r}: {o['reason']}")
     total = len(jobs)
     print(f"as expected: {agree} of {total}; machine: {machine_summary()}")
+    summary = {"as_expected": agree, "drives": total}
+    for name, student in models.items():
+        mine = [by_robot[name] for by_robot in rows.values()]
+        summary[f"model_agrees/{name}"] = sum(o["model_agrees"] for o in mine)
+        verdicts = ", ".join(
+            f"{s} {'yes' if rows[s][name]['model_crossable'] else 'no'} "
+            f"({rows[s][name]['model_min_p']:.2f})"
+            for s in rows
+        )
+        print(f"{name}'s student ({student}): agrees with the drive on "
+              f"{summary[f'model_agrees/{name}']} of {len(mine)}: {verdicts}")  # fmt: skip
     if args.json:
-        summary = {"as_expected": agree, "drives": total}
         record = {"machine": machine_summary(), "summary": summary, "scenes": rows}
         args.json.write_text(json.dumps(record, indent=1) + "\n")
 

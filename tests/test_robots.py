@@ -556,6 +556,7 @@ def test_a_pipeline_for_another_robot_records_it_and_its_models_refuse_the_hunte
     assert meta["robot_file"]["sha256"] == robot_record(robot)["sha256"]
     assert meta["receptive_field"] == 51 and meta["model"]["hdc_dilations"][-1] == 8
     assert MTrMapper.from_checkpoint(student).receptive_field == 51
+    assert read_meta(run / "teacher" / "best")["model"]["patch_cells"] == 32  # its sweep + 20 cm
     save_elevation(ElevationMap.from_array(np.zeros((80, 80)), 0.04), tmp_path / "m.npz")
     args = ["map", str(tmp_path / "m.npz"), "--model", str(student), "--out"]
     assert main([*args, str(tmp_path / "own.npz")]) == 0  # its own robot by default
