@@ -53,6 +53,7 @@ nav:
       - v0.4: experiments/v04.md
       - Simulation timestep: experiments/sim_fidelity.md
       - Where the robots differ: experiments/robot_scenes.md
+      - Planning with each robot: experiments/robot_planning.md
       - The robot preset: experiments/robot_preset.md
       - Another simulator's labels: experiments/peer_labels.md
       - Relabelled at 4 ms: experiments/relabel.md

@@ -18,6 +18,7 @@ Everything runs on one core after another; the JSON records the machine.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import tempfile
@@ -239,10 +240,18 @@ def main() -> None:
         type=Path,
         help="a student checkpoint (default: the shipped one); its robot plans and drives",
     )
+    p.add_argument(
+        "--turning-radius",
+        type=float,
+        help="plan arcs on this radius (m) instead of the robot file's; a large one leaves a "
+        "skid robot straight lines and turns on the spot",
+    )
     args = p.parse_args()
     VARIANTS[:] = [v for v in args.variants.split(",") if v]
     cost = CostConfig(args.min_probability, args.weight, margin_cells=args.margin_cells)
     bench = Bench(cost, args.model)
+    if args.turning_radius:
+        bench.planner = dataclasses.replace(bench.planner, turning_radius_m=args.turning_radius)
     scenes = [] if args.no_scenes else run_scenes(bench)
     tiles = run_tiles(bench, args.tiles, args.pairs_per_tile, args.seed) if args.tiles else []
     result = {
