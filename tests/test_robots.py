@@ -289,7 +289,13 @@ def test_a_six_wheeled_rocker_bogie_imports_as_three_axles_with_bogies(tmp_path)
     assert robot.body_mass_kg == pytest.approx(robot.mass_kg - 18)
     kept = import_urdf(path).robot  # the rocker links hang lower than the chassis
     assert kept.ground_clearance_m < 0.25 and kept.length_m > 1.5  # and the arm reaches ahead
-    rigid = import_urdf(write(tmp_path, six_wheeler(bogies=False), "rigid.urdf")).robot
+    camera = """
+  <link name="camera"/>
+  <joint name="camera_mount" type="fixed"><parent link="base_link"/><child link="camera"/>
+    <origin xyz="0.3 0 0.5"/><axis xyz="0 0 0"/></joint>
+</robot>"""  # exporters write a zero axis on fixed joints
+    text = six_wheeler(bogies=False).replace("</robot>", camera)
+    rigid = import_urdf(write(tmp_path, text, "rigid.urdf")).robot
     assert rigid.wheels_per_side == 3 and not rigid.bogie
     offset = import_urdf(write(tmp_path, six_wheeler(axles=(0.45, 0.05, -0.45)), "o.urdf"))
     assert "middle axle +0.050 m from midway" in offset.source
@@ -302,6 +308,7 @@ def test_a_six_wheeled_rocker_bogie_imports_as_three_axles_with_bogies(tmp_path)
         (six_wheeler(bogies=False, axles=(0.6, 0.2, -0.2)).replace(
             "</robot>", wheel("x", "base_link", -0.6, 0.45, 0, 0.13, 0.08, 3) + "\n</robot>"),
          [], r"4 axles \(2 \+ 2 \+ 2 \+ 1 wheels"),
+        (six_wheeler(axles=(0.45, -0.3, -0.45)), [], r"middle axle sits -0.300 m from midway"),
     ],
 )  # fmt: skip
 def test_an_unknown_link_or_a_fourth_axle_is_refused_by_name(tmp_path, capsys, text, args, message):
@@ -318,6 +325,28 @@ def test_a_robot_file_refuses_a_drive_its_wheels_cannot_have():
         RobotSpec(wheels_per_side=3)  # the Hunter SE's Ackermann drive
     with pytest.raises(MtrmapError, match="bogie needs wheels_per_side 3"):
         RobotSpec(drive="skid", bogie=True)
+    light = {"drive": "skid", "wheels_per_side": 3, "mass_kg": 6.0}
+    wheels = {"front_wheel_mass_kg": 0.9, "rear_wheel_mass_kg": 0.9}
+    assert RobotSpec(**light, **wheels).body_mass_kg == pytest.approx(0.6)
+    with pytest.raises(MtrmapError, match="mass_kg 6.0 leaves no mass.*two 0.5 kg bogies"):
+        RobotSpec(**light, **wheels, bogie=True)
+
+
+def test_records_of_four_wheeled_robots_read_as_before_six_wheels_existed():
+    """A dataset's plan and a model's robot record leave the six-wheel fields out at their
+    defaults, so the datasets and models made before them resume and match."""
+    from mtrmap.robot import robot_record_dict
+    from mtrmap.sim.shard import SimulateConfig, plan_record
+
+    mini, rover = load_robot(ROBOTS / "scout_mini.yaml"), load_robot(ROBOTS / "mrover.yaml")
+    for old in (RobotSpec(), mini.robot):
+        sim = dataclasses.replace(SimulateConfig().sim, robot=old)
+        record = plan_record(SimulateConfig(sim=sim))
+        assert not {"wheels_per_side", "bogie"} & set(record["sim"]["robot"])
+        assert "wheels_per_side" not in robot_record(RobotFile(robot=old))["file"]["robot"]
+    assert robot_record(mini)["sha256"].startswith("98aa467646811cf2")  # models/scout_mini's
+    assert robot_record_dict(rover.robot)["wheels_per_side"] == 3
+    assert robot_record_dict(rover.robot)["bogie"] is True
 
 
 def test_the_six_wheeled_scene_has_its_bogies_six_motors_and_the_robots_mass():

@@ -30,6 +30,9 @@ from mtrmap.errors import MtrmapError
 # Scout, Jackal, Pioneer 3-AT; ROS's diff_drive_controller drives these too). differential:
 # one driven axle and castors: recorded by the importer, not simulated yet.
 DRIVES = ("ackermann", "skid", "differential")
+# [est] each bogie beam of a six-wheeled robot weighs 0.5 kg, taken from its chassis mass
+# (MuJoCo wants mass on a jointed body).
+BOGIE_MASS_KG = 0.5
 SIMULATED_DRIVES = ("ackermann", "skid")
 
 
@@ -100,6 +103,14 @@ class RobotSpec:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise MtrmapError(f"robot {name} must be positive, got {getattr(self, name)}")
+        if not self.body_mass_kg - (2 * BOGIE_MASS_KG if self.bogie else 0.0) > 0:
+            raise MtrmapError(
+                f"robot mass_kg {self.mass_kg} leaves no mass for the chassis once its wheels "
+                f"({len(self.wheels)}: front_wheel_mass_kg {self.front_wheel_mass_kg}, "
+                f"rear_wheel_mass_kg {self.rear_wheel_mass_kg}"
+                + (f", and two {BOGIE_MASS_KG} kg bogies" if self.bogie else "")
+                + ") are taken out; give the whole robot's mass"
+            )
         if self.wheelbase_m >= self.length_m:
             raise MtrmapError("robot wheelbase must be shorter than its length")
         if self.track_m + self.wheel_width_m > self.width_m + 1e-9:
@@ -107,7 +118,8 @@ class RobotSpec:
 
     @property
     def wheels(self) -> tuple[str, ...]:
-        """Every wheel's name, front to rear, left before right (the MJCF's body order)."""
+        """Every wheel's name, front to rear, left before right: the order of the MJCF's wheel
+        actuators and so of ``data.ctrl``."""
         axles = ("front", "middle", "rear") if self.wheels_per_side == 3 else ("front", "rear")
         return tuple(f"{axle}_{side}" for axle in axles for side in ("left", "right"))
 
@@ -142,6 +154,24 @@ class RobotSpec:
         """Chassis mass without wheels (kg)."""
         rear = (self.wheels_per_side - 1) * self.rear_wheel_mass_kg  # a middle pair weighs as much
         return self.mass_kg - 2 * (rear + self.front_wheel_mass_kg)
+
+
+# Fields added after datasets and checkpoints were first made; at these values a record leaves
+# them out (:func:`robot_record_dict`), so the records and checksums of older ones still match.
+_LATER_FIELDS = {"wheels_per_side": 2, "bogie": False}
+
+
+def robot_record_dict(robot: RobotSpec) -> dict:
+    """``robot`` as a dict for a record that is compared or hashed (a dataset's plan, a model's
+    robot file, a cache key): its fields, less those of :data:`_LATER_FIELDS` at their
+    defaults. Reading it back (``from_dict``) gives ``robot`` again."""
+    from mtrmap.config import to_dict
+
+    record = to_dict(robot)
+    for name, default in _LATER_FIELDS.items():
+        if record.get(name) == default:
+            del record[name]
+    return record
 
 
 def circumcircle_radius(resolution_m: float) -> float:

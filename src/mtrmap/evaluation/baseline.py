@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mtrmap.config import to_dict
 from mtrmap.data.dataset import Dataset
 from mtrmap.data.patches import split_patches
 from mtrmap.errors import MtrmapError
@@ -31,6 +30,7 @@ from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
 from mtrmap.mapping.geometric import GeometricThresholds, features, fit_thresholds
 from mtrmap.models.checkpoint import read_meta, write_meta
 from mtrmap.models.unitrat import UniTraTConfig
+from mtrmap.robot import robot_record_dict
 from mtrmap.train.teacher import manifest_sha256
 
 BASELINE_KEY = "geometric_baseline"
@@ -87,7 +87,7 @@ def fit_baseline(
     key = {
         "dataset_sha256": manifest_sha256(ds.root),
         "patch_cells": patch_cells,
-        "robot": to_dict(robot),
+        "robot": robot_record_dict(robot),
         "sample_limit": limit,
         "fit_version": FIT_VERSION,
     }

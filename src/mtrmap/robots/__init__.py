@@ -33,7 +33,7 @@ import yaml
 from mtrmap.config import from_dict, read_config_file, save_config, to_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
-from mtrmap.robot import RobotSpec, SteeringSpec
+from mtrmap.robot import RobotSpec, SteeringSpec, robot_record_dict
 
 HUNTER_SE_FILE = Path(__file__).with_name("hunter_se.yaml")
 _HUNTER_WHEELBASE = RobotSpec().wheelbase_m
@@ -143,7 +143,7 @@ def save_robot(robot: RobotFile, path: str | Path) -> None:
 def robot_record(robot: RobotFile) -> dict:
     """What a dataset or checkpoint records of its robot: the file's content as a dict and
     the SHA-256 of its canonical JSON (``source`` left out: two imports of one robot match)."""
-    content = to_dict(robot)
+    content = {**to_dict(robot), "robot": robot_record_dict(robot.robot)}
     body = {k: v for k, v in content.items() if k != "source"}
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     return {"file": content, "sha256": digest}

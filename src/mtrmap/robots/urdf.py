@@ -89,7 +89,14 @@ def import_urdf(
     notes = [] if steer_deg is not None else ["no steering joints: skid"]
     if len(axles) == 3:
         x = [float(np.mean([w.centre[0] for w in axle])) for axle in axles]
-        notes.append(f"middle axle {x[1] - (x[0] + x[2]) / 2:+.3f} m from midway, simulated midway")
+        offset = x[1] - (x[0] + x[2]) / 2
+        if abs(offset) > robot.wheel_radius_m:
+            raise MtrmapError(
+                f"{path}: the middle axle sits {offset:+.3f} m from midway between the front "
+                f"and rear ones, more than a wheel radius ({robot.wheel_radius_m:.3f} m); "
+                "mtrmap simulates a six-wheeler's middle axle midway"
+            )
+        notes.append(f"middle axle {offset:+.3f} m from midway, simulated midway")
     if exclude_links:
         notes.append(f"collisions of {', '.join(exclude_links)} and below left out")
     source = (
@@ -296,9 +303,11 @@ class _Urdf:
         }
         found = set()
         for joint in self.joints.values():
+            if joint.get("type") != "revolute":
+                continue
             child = joint.find("child").get("link")
             lateral = self.poses[child][:3, :3] @ _axis(joint)
-            if joint.get("type") != "revolute" or abs(abs(lateral[1]) - 1) > 1e-3:
+            if abs(abs(lateral[1]) - 1) > 1e-3:
                 continue
             below = self._subtrees((child,))
             carried = frozenset(

@@ -30,7 +30,7 @@ from scipy.ndimage import maximum_filter
 
 from mtrmap.errors import missing_extra
 from mtrmap.grid import ElevationMap
-from mtrmap.robot import RobotSpec, SteeringSpec
+from mtrmap.robot import BOGIE_MASS_KG, RobotSpec, SteeringSpec
 from mtrmap.sim.config import PhysicsConfig
 
 STEER_JOINTS = ("front_left_steer", "front_right_steer")
@@ -39,9 +39,7 @@ STEER_JOINTS = ("front_left_steer", "front_right_steer")
 # through its reduction, which also keeps the stiff servo stable at the 8 ms step.
 _KNUCKLE_MASS_KG = 0.1
 _STEER_ARMATURE_KG_M2 = 0.05
-# [est] each bogie beam weighs 0.5 kg (MuJoCo wants mass on a jointed body; taken from the
-# chassis mass); it tilts within +-20 deg, MRover's bogie limit.
-_BOGIE_MASS_KG = 0.5
+# A bogie (its mass: mtrmap.robot.BOGIE_MASS_KG) tilts within +-20 deg, MRover's bogie limit.
 _BOGIE_RANGE_RAD = math.radians(20)
 
 
@@ -105,7 +103,7 @@ def body_inertial(robot: RobotSpec) -> tuple[np.ndarray, float, np.ndarray]:
     Body frame origin is at axle height, so heights above ground are shifted by the wheel radius.
     """
     r = robot.wheel_radius_m
-    m_body = robot.body_mass_kg - (2 * _BOGIE_MASS_KG if robot.bogie else 0.0)
+    m_body = robot.body_mass_kg - (2 * BOGIE_MASS_KG if robot.bogie else 0.0)
     m_sensor = robot.sensor_mass_kg
     body_com = np.array([robot.com_offset_x_m, 0.0, robot.com_height_m - r])
     sensor_com = np.array([0.0, 0.0, robot.sensor_height_m - r])
@@ -173,12 +171,12 @@ def _bogie_xml(robot: RobotSpec, physics: PhysicsConfig, side: str) -> str:
         _wheel_xml(robot, physics, f"{axle}_{side}", pos=f"{sign * x} 0 0")
         for axle, sign in (("front", 1), ("middle", -1))
     ).replace("\n      ", "\n        ")
-    i = _BOGIE_MASS_KG * (robot.wheelbase_m / 2) ** 2 / 12  # a thin beam, kg m^2
+    i = BOGIE_MASS_KG * (robot.wheelbase_m / 2) ** 2 / 12  # a thin beam, kg m^2
     return f"""
       <body name="bogie_{side}" pos="{x} {y} 0">
         <joint name="bogie_{side}" type="hinge" axis="0 1 0"
                range="{-_BOGIE_RANGE_RAD} {_BOGIE_RANGE_RAD}" damping="1"/>
-        <inertial pos="0 0 0" mass="{_BOGIE_MASS_KG}" diaginertia="{i} {i} {i}"/>{wheels}
+        <inertial pos="0 0 0" mass="{BOGIE_MASS_KG}" diaginertia="{i} {i} {i}"/>{wheels}
       </body>"""
 
 

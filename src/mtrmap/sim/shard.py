@@ -14,6 +14,7 @@ import numpy as np
 from mtrmap.config import require, to_dict
 from mtrmap.data.dataset import cells_near_kinds, load_dataset_tile, write_table
 from mtrmap.labels import LabelThresholds, label_arrays
+from mtrmap.robot import robot_record_dict
 from mtrmap.sim.config import SimConfig
 from mtrmap.sim.rollout import OUTCOME_FIELDS, Rollout
 from mtrmap.sim.sampling import PlanConfig, tile_plan
@@ -57,11 +58,13 @@ class SimulateConfig:
 
 def plan_record(cfg: SimulateConfig) -> dict:
     """The config as plan.json and the manifest record it: without ``refine`` when it refines
-    nothing and without the robot's ``drive`` when it is ackermann, so datasets made before
-    either existed still resume and keep their checksums."""
+    nothing, without the robot's ``drive`` when it is ackermann and without its later fields at
+    their defaults (:func:`~mtrmap.robot.robot_record_dict`), so datasets made before they
+    existed still resume and keep their checksums."""
     record = to_dict(cfg)
     if not cfg.refine.kinds:
         del record["refine"]
+    record["sim"]["robot"] = robot_record_dict(cfg.sim.robot)
     if cfg.sim.robot.drive == "ackermann":
         del record["sim"]["robot"]["drive"]
     return record

@@ -8,7 +8,14 @@ import math
 import matplotlib.pyplot as plt
 from matplotlib.patches import Rectangle
 
-from mtrmap.robot import RobotSpec, SteeringSpec, sweep_reach, uni_patch_extent
+from mtrmap.robot import (
+    RobotSpec,
+    SteeringSpec,
+    receptive_field_for,
+    sweep_reach,
+    teacher_patch_for,
+    uni_patch_extent,
+)
 from mtrmap.viz import save_figure
 
 
@@ -25,7 +32,10 @@ def derived_figures(robot: RobotSpec, steering: SteeringSpec, drive: str, res: f
         "body_mass_kg": round(robot.body_mass_kg, 3),
         "drive": drive,
         "wheels": len(robot.wheels),
-        "teacher_patch_cells_needed": math.ceil(sweep / res),
+        "sweep_cells": math.ceil(sweep / res),
+        # the teacher patch the pipeline gives it (the presets' 5 x 5 token patches)
+        "teacher_patch_cells": teacher_patch_for(robot, res, token_patch=5),
+        "student_field_cells_needed": receptive_field_for(robot, res),
         "sweep_reach_m": round(sweep_reach(robot, res), 3),
     }
     if drive == "ackermann":

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -119,7 +120,8 @@ def with_robot(cfg: PipelineConfig, robot: RobotFile) -> PipelineConfig:
     reach = uni_patch_reach(robot.robot, teacher.patch_cells, res)
     reach = max(reach, model.receptive_field * res / 2)
     plan = cfg.simulate.plan
-    plan = dataclasses.replace(plan, edge_margin_m=max(plan.edge_margin_m, round(reach, 3)))
+    margin = max(plan.edge_margin_m, math.ceil(reach * 1000) / 1000)  # mm, never short
+    plan = dataclasses.replace(plan, edge_margin_m=margin)
     simulate = dataclasses.replace(simulate_with_robot(cfg.simulate, robot), plan=plan)
     return dataclasses.replace(
         cfg,
