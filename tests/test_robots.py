@@ -497,9 +497,9 @@ def test_a_trench_that_swallows_small_wheels_is_bridged_by_big_ones():
 
 def test_the_students_field_covers_each_robot_with_the_hunter_ses_margin():
     """45 cells for the Hunter SE at 0.04 m (the shipped student's), more for the larger Scout
-    2.0, whose sweep reaches 0.95 m; the pipeline grows only the last dilation, and checks the
-    teacher's patch before anything is simulated."""
-    from mtrmap.robot import receptive_field_for, sweep_reach
+    2.0, whose sweep reaches 0.95 m; the pipeline grows only the last dilation, and grows the
+    teacher's patch for a robot whose sweep the preset's does not hold."""
+    from mtrmap.robot import check_patch_sizes, receptive_field_for, sweep_reach, teacher_patch_for
     from mtrmap.workflows.pipeline import pipeline_config, with_robot
 
     assert receptive_field_for(RobotSpec(), 0.04) == 45
@@ -513,8 +513,10 @@ def test_the_students_field_covers_each_robot_with_the_hunter_ses_margin():
     assert mini.student.model == pipeline_config("robot").student.model  # 45 covers it
     body = dataclasses.replace(RobotSpec(), length_m=1.3, wheelbase_m=0.9, drive="skid")
     long = RobotFile(robot=body)
+    grown = with_robot(pipeline_config("robot"), long).teacher.model.patch_cells
+    assert grown == teacher_patch_for(body, 0.04, 5) > 27  # the preset's 27 cannot hold it
     with pytest.raises(MtrmapError, match="uni-directional patch of 27 cells"):
-        with_robot(pipeline_config("robot"), long)
+        check_patch_sizes(body, 0.04, uni=27)  # what training checks again
 
 
 def test_a_run_folder_made_for_one_robot_is_refused_for_another(tmp_path):
