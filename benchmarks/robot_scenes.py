@@ -191,14 +191,15 @@ def main() -> None:
     summary = {"as_expected": agree, "drives": total}
     for name, student in models.items():
         mine = [by_robot[name] for by_robot in rows.values()]
-        summary[f"model_agrees/{name}"] = sum(o["model_agrees"] for o in mine)
+        agrees = summary.setdefault("model_agrees", {})
+        agrees[name] = sum(o["model_agrees"] for o in mine)
         verdicts = ", ".join(
             f"{s} {'yes' if rows[s][name]['model_crossable'] else 'no'} "
             f"({rows[s][name]['model_min_p']:.2f})"
             for s in rows
         )
         print(f"{name}'s student ({student}): agrees with the drive on "
-              f"{summary[f'model_agrees/{name}']} of {len(mine)}: {verdicts}")  # fmt: skip
+              f"{agrees[name]} of {len(mine)}: {verdicts}")  # fmt: skip
     if args.json:
         record = {"machine": machine_summary(), "summary": summary, "scenes": rows}
         args.json.write_text(json.dumps(record, indent=1) + "\n")
