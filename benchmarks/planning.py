@@ -34,6 +34,7 @@ from mtrmap.hardware import machine_line
 from mtrmap.mapping.geometric import GeometricThresholds
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.models.checkpoint import read_meta
+from mtrmap.paths import TURN, with_spot_turns
 from mtrmap.plan.costmap import CostConfig, DirectionalCostmap, geometric_costmap, isotropic
 from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 from mtrmap.plan.run import planning_radius
@@ -94,16 +95,10 @@ class Bench:
             "success": drive.success,
             "reason": drive.reason,
             "max_pitch_deg": drive.max_pitch_deg,
-            "spot_turns": _spot_turns(plan.poses),
+            "spot_turns": int((with_spot_turns(plan.poses) == TURN).sum()),
             "track": drive.track[:, 1:3].round(3).tolist(),
             "path": plan.poses[:, :2].round(3).tolist(),
         }
-
-
-def _spot_turns(poses: np.ndarray) -> int:
-    """How many steps of a plan ((N, 3) x, y, yaw) turn on the spot."""
-    still = np.all(np.abs(np.diff(poses[:, :2], axis=0)) < 1e-6, axis=1)
-    return int(np.sum(still & (np.abs(np.diff(poses[:, 2])) > 1e-6)))
 
 
 def run_scenes(bench: Bench) -> list[dict]:

@@ -103,7 +103,7 @@ class RobotSpec:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise MtrmapError(f"robot {name} must be positive, got {getattr(self, name)}")
-        if not self.body_mass_kg - (2 * BOGIE_MASS_KG if self.bogie else 0.0) > 0:
+        if not self.body_mass_kg - self.bogie_mass_kg > 0:
             raise MtrmapError(
                 f"robot mass_kg {self.mass_kg} leaves no mass for the chassis once its wheels "
                 f"({len(self.wheels)}: front_wheel_mass_kg {self.front_wheel_mass_kg}, "
@@ -154,6 +154,11 @@ class RobotSpec:
         """Chassis mass without wheels (kg)."""
         rear = (self.wheels_per_side - 1) * self.rear_wheel_mass_kg  # a middle pair weighs as much
         return self.mass_kg - 2 * (rear + self.front_wheel_mass_kg)
+
+    @property
+    def bogie_mass_kg(self) -> float:
+        """The two bogie beams' mass (kg), part of :attr:`body_mass_kg`; 0 without bogies."""
+        return 2 * BOGIE_MASS_KG if self.bogie else 0.0
 
 
 # Fields added after datasets and checkpoints were first made; at these values a record leaves

@@ -88,7 +88,7 @@ def import_urdf(
     kept = [f.name for f in dataclasses.fields(RobotSpec) if f.name not in FROM_URDF]
     notes = [] if steer_deg is not None else ["no steering joints: skid"]
     if len(axles) == 3:
-        x = [float(np.mean([w.centre[0] for w in axle])) for axle in axles]
+        x = [_axle_x(axle) for axle in axles]
         offset = x[1] - (x[0] + x[2]) / 2
         if abs(offset) > robot.wheel_radius_m:
             raise MtrmapError(
@@ -119,8 +119,7 @@ def _robot_spec(
     radius = float(np.median([w.radius_m for w in wheels]))
     width = float(np.median([w.width_m for w in wheels]))
     front, rear = axles[0], axles[-1]
-    front_x = float(np.mean([w.centre[0] for w in front]))
-    rear_x = float(np.mean([w.centre[0] for w in rear]))
+    front_x, rear_x = _axle_x(front), _axle_x(rear)
     wheelbase = front_x - rear_x
     track = float(np.mean([abs(w.centre[1]) for w in wheels]) * 2)
     axle_z = float(np.mean(centres[:, 2]))
@@ -160,6 +159,11 @@ def _robot_spec(
         return dataclasses.replace(RobotSpec(), **values)
     except MtrmapError as err:
         raise MtrmapError(f"{urdf.path}: the imported robot is not valid: {err}") from None
+
+
+def _axle_x(axle: list[Wheel]) -> float:
+    """The root-frame x (m) of an axle: its wheels' mean."""
+    return float(np.mean([w.centre[0] for w in axle]))
 
 
 def _axles(urdf: _Urdf, wheels: list[Wheel]) -> list[list[Wheel]]:
@@ -208,19 +212,19 @@ class _Urdf:
         if len(roots) != 1:
             raise MtrmapError(f"{path}: expected one root link, found {roots or 'none'}")
         self.root = roots[0]
+        self.joints_below: dict[str, list] = {}  # {link: the joints whose parent it is}
+        for joint in self.joints.values():
+            self.joints_below.setdefault(joint.find("parent").get("link"), []).append(joint)
         self.poses = self._link_poses()
 
     # -- geometry --
 
     def _link_poses(self) -> dict[str, np.ndarray]:
         """{link: (4, 4) pose in the root frame}, chaining joint origins from the root."""
-        by_parent: dict[str, list] = {}
-        for joint in self.joints.values():
-            by_parent.setdefault(joint.find("parent").get("link"), []).append(joint)
         poses, todo = {self.root: np.eye(4)}, [self.root]
         while todo:
             parent = todo.pop()
-            for joint in by_parent.get(parent, []):
+            for joint in self.joints_below.get(parent, []):
                 child = joint.find("child").get("link")
                 poses[child] = poses[parent] @ _origin(joint)
                 todo.append(child)
@@ -279,7 +283,7 @@ class _Urdf:
             child = joint.find("child").get("link")
             if joint.get("type") != "revolute" or child not in wheel_parents:
                 continue
-            if abs(abs((self.poses[child][:3, :3] @ _axis(joint))[2]) - 1) > 1e-3:
+            if abs(abs(self._root_axis(joint)[2]) - 1) > 1e-3:
                 continue  # not about the vertical: a suspension's or bogie's pivot
             limit = joint.find("limit")
             upper = float(limit.get("upper", "nan")) if limit is not None else math.nan
@@ -289,6 +293,10 @@ class _Urdf:
                 )
             limits.append(math.degrees(upper))
         return min(limits) if limits else None
+
+    def _root_axis(self, joint) -> np.ndarray:
+        """(3,) a joint's axis in the root frame."""
+        return self.poses[joint.find("child").get("link")][:3, :3] @ _axis(joint)
 
     def has_bogies(self, axles: list[list[Wheel]]) -> bool:
         """Whether each side's front and middle wheels ride on a bogie: a revolute joint about
@@ -305,11 +313,9 @@ class _Urdf:
         for joint in self.joints.values():
             if joint.get("type") != "revolute":
                 continue
-            child = joint.find("child").get("link")
-            lateral = self.poses[child][:3, :3] @ _axis(joint)
-            if abs(abs(lateral[1]) - 1) > 1e-3:
+            if abs(abs(self._root_axis(joint)[1]) - 1) > 1e-3:
                 continue
-            below = self._subtrees((child,))
+            below = self._subtrees((joint.find("child").get("link"),))
             carried = frozenset(
                 j for j, jt in self.joints.items()
                 if jt.get("type") == "continuous" and jt.find("child").get("link") in below
@@ -348,11 +354,7 @@ class _Urdf:
         while todo:
             name = todo.pop()
             out.add(name)
-            todo += [
-                j.find("child").get("link")
-                for j in self.joints.values()
-                if j.find("parent").get("link") == name
-            ]
+            todo += [j.find("child").get("link") for j in self.joints_below.get(name, [])]
         return out
 
     def _corners(self, collision, link: str) -> np.ndarray:

@@ -103,7 +103,7 @@ def body_inertial(robot: RobotSpec) -> tuple[np.ndarray, float, np.ndarray]:
     Body frame origin is at axle height, so heights above ground are shifted by the wheel radius.
     """
     r = robot.wheel_radius_m
-    m_body = robot.body_mass_kg - (2 * BOGIE_MASS_KG if robot.bogie else 0.0)
+    m_body = robot.body_mass_kg - robot.bogie_mass_kg  # the bogies are bodies of their own
     m_sensor = robot.sensor_mass_kg
     body_com = np.array([robot.com_offset_x_m, 0.0, robot.com_height_m - r])
     sensor_com = np.array([0.0, 0.0, robot.sensor_height_m - r])

@@ -37,12 +37,7 @@ from mtrmap.evaluation.report import write_report
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.presets import load_preset
-from mtrmap.robot import (
-    check_patch_sizes,
-    receptive_field_for,
-    teacher_patch_for,
-    uni_patch_reach,
-)
+from mtrmap.robot import receptive_field_for, teacher_patch_for, uni_patch_reach
 from mtrmap.robots import ROBOT_FILE, RobotFile, load_robot, save_robot, simulate_with_robot
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.terrain.batch import write_tiles
@@ -113,7 +108,6 @@ def with_robot(cfg: PipelineConfig, robot: RobotFile) -> PipelineConfig:
     teacher = cfg.teacher.model
     patch = teacher_patch_for(robot.robot, res, teacher.token_patch)
     teacher = dataclasses.replace(teacher, patch_cells=max(teacher.patch_cells, patch))
-    check_patch_sizes(robot.robot, res, uni=teacher.patch_cells)
     model = covering(cfg.student.model, receptive_field_for(robot.robot, res))
     # Samples keep far enough from a tile's edge that the teacher's patch, at any heading, and
     # the student's field stay on the tile.
