@@ -3,6 +3,7 @@ writer per folder, a failed run leaves nothing that blocks its retry, damaged ti
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -73,6 +74,31 @@ def wait_until(condition, timeout_s: float, step_s: float = 0.05) -> bool:
     return condition()
 
 
+def wait_or_dump(proc: subprocess.Popen, timeout_s: float, stderr: Path) -> int:
+    """``proc``'s exit status; if it has not exited within ``timeout_s``, fail with the stack of
+    each of its threads (faulthandler's dump on SIGABRT) and the states of its process group."""
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        members = {pid: _proc_state(pid) for pid in group_members(proc.pid)}
+        os.kill(proc.pid, signal.SIGABRT)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(10)
+        pytest.fail(
+            f"the parent had not exited {timeout_s:.0f} s after the signal; its group "
+            f"{members}; its stderr, with its threads' stacks:\n{stderr.read_text()[-6000:]}"
+        )
+
+
+def _proc_state(pid: int) -> str:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:80]
+    except OSError:
+        return "gone"
+    return f"{stat} {cmd}"
+
+
 def simulate_command(tiles: Path, out: Path, workers: int = 2) -> list[str]:
     return [
         sys.executable,
@@ -102,6 +128,7 @@ def test_no_worker_outlives_a_killed_or_interrupted_simulate(tiles, tmp_path, si
             stdout=subprocess.DEVNULL,
             stderr=stderr,
             start_new_session=True,
+            env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT dumps every thread's stack
         )
     try:
         assert wait_until(lambda: len(group_members(proc.pid) - {proc.pid}) >= 2, 60)
@@ -110,7 +137,7 @@ def test_no_worker_outlives_a_killed_or_interrupted_simulate(tiles, tmp_path, si
             os.killpg(proc.pid, signum)
         else:
             os.kill(proc.pid, signum)
-        returncode = proc.wait(30)
+        returncode = wait_or_dump(proc, 30, tmp_path / "stderr")
         ended = wait_until(lambda: not group_members(proc.pid), 5)
         assert ended, f"processes {group_members(proc.pid)} outlived their parent"
     finally:

@@ -50,6 +50,16 @@ def test_model_card_writes_the_runs_robot_and_tiles():
     assert "rover_x" in section(card, "Known limits")
     assert 0.05 in numbers(section(card, "Known limits"))
     assert "Hunter" not in card and 21.0 not in numbers(card) and 0.04 not in numbers(card)
+    assert "rear-braked" in section(card, "Known limits")  # an Ackermann robot brakes its rear
+
+
+def test_model_card_states_the_downhill_rule_of_a_skid_robot():
+    """A skid robot brakes every wheel; the card must not call it rear-braked."""
+    skid = {**ROBOT, "drive": "skid"}
+    cfg = pipeline_config("tiny", {"simulate": {"sim": {"robot": skid}}})
+    card = model_card(_report(), yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    limits = section(card, "Known limits")
+    assert "every wheel braked" in limits and "rear-braked" not in limits
 
 
 def test_the_cards_simulate_commands_regenerate_the_runs_simulation_config():

@@ -282,6 +282,14 @@ def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> l
     ]
 
 
+def _downhill_rule(robot: dict) -> str:
+    """Who slides down a steep slope and still counts as descending it, for ``robot``'s drive:
+    an Ackermann robot brakes only its driven rear wheels, a skid robot every wheel."""
+    if robot.get("drive", "ackermann") == "ackermann":
+        return "a rear-braked robot that slides slowly down a steep slope"
+    return "a robot that slides slowly down a steep slope with every wheel braked"
+
+
 def model_card(
     report: dict,
     pipeline_yaml: str,
@@ -349,8 +357,8 @@ def model_card(
         f"- One robot ({robot['name']}): `mtrmap map`, `plan` and `navigate` refuse this model "
         "for another robot file unless told `--any-robot`. Another robot needs its own robot "
         "file and a retrain (`mtrmap pipeline --preset robot --robot robot.yaml`).",
-        "- Downhill labels follow the paper's rules: a rear-braked robot that slides slowly down a "
-        "steep slope counts as descending it (README, 'What makes downhill traversable').",
+        f"- Downhill labels follow the paper's rules: {_downhill_rule(robot)} counts as "
+        "descending it (docs/guide/simulation.md, 'What makes downhill traversable').",
         f"- Resolution fixed at {res:g} m: resample other maps first.",
     ]
     return "\n".join(lines) + "\n"
