@@ -519,6 +519,19 @@ def test_the_students_field_covers_each_robot_with_the_hunter_ses_margin():
         check_patch_sizes(body, 0.04, uni=27)  # what training checks again
 
 
+@pytest.mark.parametrize("name", ["hunter_se", "scout_v2", "mrover"])
+def test_a_baseline_refit_without_a_teacher_uses_the_patch_the_pipeline_gives_the_robot(name):
+    """`mtrmap evaluate --baseline-fit` with no teacher to copy its patch from fits on the
+    patch the robot preset trains the robot's teacher on (27 cells only for a small robot)."""
+    from mtrmap.evaluation.baseline import default_patch_cells
+    from mtrmap.workflows.pipeline import pipeline_config, with_robot
+
+    robot = load_robot(ROBOTS / f"{name}.yaml")
+    trained = with_robot(pipeline_config("robot"), robot).teacher.model.patch_cells
+    assert default_patch_cells(robot.robot, 0.04) == trained
+    assert trained == {"hunter_se": 27, "scout_v2": 32, "mrover": 37}[name]
+
+
 def test_a_run_folder_made_for_one_robot_is_refused_for_another(tmp_path):
     from mtrmap.robots import ROBOT_FILE
     from mtrmap.workflows.pipeline import pipeline_config, run_pipeline, with_robot

@@ -221,6 +221,8 @@ def receptive_field_for(robot: RobotSpec, resolution_m: float) -> int:
 # along the heading) with this to spare; another robot's teacher gets the same
 # (:func:`teacher_patch_for`).
 TEACHER_MARGIN_M = 27 * 0.04 - (0.82 + 0.04 * math.sqrt(2))
+# The token patch of the tiny, release and robot presets' teachers (5 x 5 cells a token).
+PRESET_TOKEN_PATCH = 5
 
 
 def teacher_patch_for(robot: RobotSpec, resolution_m: float, token_patch: int = 1) -> int:

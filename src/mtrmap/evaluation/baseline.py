@@ -30,7 +30,7 @@ from mtrmap.fsutil import atomic_write_bytes, user_cache_dir
 from mtrmap.mapping.geometric import GeometricThresholds, features, fit_thresholds
 from mtrmap.models.checkpoint import read_meta, write_meta
 from mtrmap.models.unitrat import UniTraTConfig
-from mtrmap.robot import robot_record_dict
+from mtrmap.robot import PRESET_TOKEN_PATCH, RobotSpec, robot_record_dict, teacher_patch_for
 from mtrmap.train.teacher import manifest_sha256
 
 BASELINE_KEY = "geometric_baseline"
@@ -62,6 +62,14 @@ def checkpoint_baseline(checkpoint: Path) -> dict | None:
     return read_meta(checkpoint).get(BASELINE_KEY)
 
 
+def default_patch_cells(robot: RobotSpec, resolution_m: float) -> int:
+    """The teacher patch the presets' pipeline gives ``robot``
+    (:func:`mtrmap.workflows.pipeline.with_robot`): 27 cells, grown to hold a larger robot's
+    sweep (37 for MRover at 0.04 m)."""
+    needed = teacher_patch_for(robot, resolution_m, PRESET_TOKEN_PATCH)
+    return max(UniTraTConfig().patch_cells, needed)
+
+
 def fit_baseline(
     data: str | Path,
     patch_cells: int = 0,
@@ -70,7 +78,9 @@ def fit_baseline(
 ) -> dict:
     """A ``geometric_baseline`` entry fitted on ``data``'s training split (cached).
 
-    ``patch_cells``: side of the uni-directional patches (0 = the teacher's default, 27);
+    ``patch_cells``: side of the uni-directional patches (0 = the patch the pipeline gives the
+    dataset's robot a teacher: the preset's 27, or more for a robot whose sweep needs it,
+    :func:`default_patch_cells`);
     ``exclude_kinds``: fitted without the samples whose patch reaches these terrain kinds, as a
     leave-kind-out teacher is trained (:func:`mtrmap.data.patches.near_kinds`).
     Raises MtrmapError when the dataset has no training samples.
@@ -83,7 +93,8 @@ def fit_baseline(
             "a dataset that has one, such as the model's own training data, or leave "
             "--baseline-fit out to use the thresholds that ship with the model"
         )
-    robot, patch_cells = ds.robot(), patch_cells or UniTraTConfig().patch_cells
+    robot = ds.robot()
+    patch_cells = patch_cells or default_patch_cells(robot, ds.manifest["tiles"][0]["resolution"])
     key = {
         "dataset_sha256": manifest_sha256(ds.root),
         "patch_cells": patch_cells,

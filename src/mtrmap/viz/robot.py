@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 from matplotlib.patches import Rectangle
 
 from mtrmap.robot import (
+    PRESET_TOKEN_PATCH,
     RobotSpec,
     SteeringSpec,
     receptive_field_for,
@@ -34,7 +35,7 @@ def derived_figures(robot: RobotSpec, steering: SteeringSpec, drive: str, res: f
         "wheels": len(robot.wheels),
         "sweep_cells": math.ceil(sweep / res),
         # the teacher patch the pipeline gives it (the presets' 5 x 5 token patches)
-        "teacher_patch_cells": teacher_patch_for(robot, res, token_patch=5),
+        "teacher_patch_cells": teacher_patch_for(robot, res, PRESET_TOKEN_PATCH),
         "student_field_cells_needed": receptive_field_for(robot, res),
         "sweep_reach_m": round(sweep_reach(robot, res), 3),
     }
