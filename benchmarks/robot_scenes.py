@@ -64,6 +64,7 @@ from tqdm import tqdm
 from mtrmap.grid import ElevationMap
 from mtrmap.hardware import machine_summary
 from mtrmap.robots import load_robot
+from mtrmap.sim.config import PhysicsConfig
 from mtrmap.sim.drive import DriveConfig, drive_path
 
 RES = 0.04
@@ -116,7 +117,10 @@ def run(scene_name: str, robot_name: str) -> dict:
     path = np.column_stack([np.linspace(START_X, END_X, n), np.zeros(n), np.zeros(n)])
     cfg = DriveConfig(speed_mps=0.2, min_speed_mps=0.2)
     t0 = time.perf_counter()
-    result = drive_path(scene(scene_name), path, cfg, robot.robot, robot.steering)
+    # bare wheels, as the robot's labels were simulated (a drive gives a skid robot geared ones)
+    result = drive_path(
+        scene(scene_name), path, cfg, robot.robot, robot.steering, physics=PhysicsConfig()
+    )
     return {
         "success": result.success,
         "reason": result.reason,

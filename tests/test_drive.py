@@ -494,6 +494,39 @@ def test_a_skid_robot_turns_on_the_spot_where_its_path_does():
     assert abs(result.final_yaw_deg - 90) < 10
 
 
+def _spot_turn_rate(robot: RobotSpec, physics: PhysicsConfig) -> float:
+    """Yaw rate (rad/s) over 1.5 s of turning on the spot asked for 1 rad/s, after a settle."""
+    scene = TerrainScene(flat(60, 60, (-1.2, -1.2)), robot, physics)
+    m, d = scene.model, scene.data
+    d.qpos[2] = robot.wheel_radius_m + 0.005
+    dt = m.opt.timestep
+    yaws = []
+    for step in range(int(round(2.0 / dt))):
+        scene.drive_command(0.0, 0.0 if step * dt < 0.5 else 1.0, dt)
+        mujoco.mj_step(m, d)
+        if step * dt >= 0.5:
+            yaws.append(math.atan2(d.xmat[scene.base_body][3], d.xmat[scene.base_body][0]))
+    return float(np.unwrap(yaws)[-1] - np.unwrap(yaws)[0]) / (len(yaws) * dt)
+
+
+def test_a_skid_robots_drive_turns_it_as_friction_does_where_bare_wheels_barely_turn_it():
+    """MuJoCo stops a light wheel's slip by slowing the wheel, so the Scout Mini on bare wheels
+    (the labelling physics) turns on the spot at a tenth of what Coulomb friction gives (54 %
+    of u / b for its layout); a drive's geared wheels (armature) bring it near. The labelling
+    scene's MJCF has no wheel armature, as when the shipped datasets were made."""
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
+    from mtrmap.sim.drive import drive_physics
+
+    mini = load_robot(HUNTER_SE_FILE.parent / "scout_mini.yaml").robot
+    asked = 1.0  # rad/s: each side at u = asked x track / 2, and u / b = asked
+    bare, geared = (_spot_turn_rate(mini, p) for p in (PhysicsConfig(), drive_physics(mini)))
+    assert bare < 0.15 * asked and geared > 0.3 * asked
+    assert drive_physics(RobotSpec()) == PhysicsConfig()  # an Ackermann robot: as labelled
+    fine = HeightField.from_map(flat(60, 60, (-1.2, -1.2)))
+    assert "armature" not in scene_xml(mini, PhysicsConfig(), fine, None)
+    assert 'armature="' in scene_xml(mini, drive_physics(mini), fine, None)
+
+
 def test_a_car_is_refused_a_path_that_turns_on_the_spot():
     path = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2], [0, 1.0, 1.6]])
     with pytest.raises(MtrmapError, match="turns on the spot at \\(0.00, 0.00\\).*ackermann"):

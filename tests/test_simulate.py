@@ -432,3 +432,13 @@ def test_simulate_with_a_robot_file_keeps_it_and_labels_for_its_size(tiles, tmp_
     # the Hunter SE's plan keeps its old form: no drive field, the paper's limits
     hunter = plan_record(config())
     assert "drive" not in hunter["sim"]["robot"] and hunter["labels"]["lateral_m"] == 0.06
+
+
+def test_a_plan_records_the_wheel_armature_only_when_it_is_set():
+    """Datasets made before the armature existed (all of them: bare wheels) keep their plan,
+    and so resume; a dataset labelled with geared wheels says so."""
+    bare = plan_record(config())
+    assert "wheel_armature_mass_ratio" not in bare["sim"]["physics"]
+    physics = dataclasses.replace(config().sim.physics, wheel_armature_mass_ratio=1.0)
+    geared = dataclasses.replace(config(), sim=dataclasses.replace(config().sim, physics=physics))
+    assert plan_record(geared)["sim"]["physics"]["wheel_armature_mass_ratio"] == 1.0

@@ -26,6 +26,15 @@ class PhysicsConfig:
             to a block and turned ~11 % of labels non-traversable in a test (README).
         chassis_segments: the chassis collision volume is this grid (along, across) of boxes.
         contact_margin_m: contact margin of the wheels (helps on sharp edges).
+        wheel_armature_mass_ratio: the reflected inertia of each wheel's drive (MuJoCo joint
+            armature), as the mass it amounts to at the tyre's radius in multiples of the
+            robot's mass per wheel: armature = ratio x mass_kg / wheels x radius^2. MuJoCo's
+            contact solve stops a light wheel's slip by slowing the wheel rather than by
+            pushing the body, so a skid robot on bare wheels (0, the labelling default, which
+            every shipped dataset used) turns on the spot at 10-30 % of the rate Coulomb
+            friction gives; 1 brings it to about 80 % of it (benchmarks/skid_turn.py), and is
+            a geared motor's size (a 1e-4 kg m^2 rotor through 20:1 is 0.04 kg m^2, the Scout
+            Mini's 1). The drives of skid robots use 1 (:func:`mtrmap.sim.drive.drive_physics`).
     """
 
     timestep_s: float = 0.008
@@ -39,6 +48,7 @@ class PhysicsConfig:
     chassis_pool: int = 1
     chassis_segments: tuple[int, int] = (2, 2)
     contact_margin_m: float = 0.0
+    wheel_armature_mass_ratio: float = 0.0
 
     def __post_init__(self) -> None:
         if self.wheel_geom not in WHEEL_GEOMS:
@@ -51,6 +61,7 @@ class PhysicsConfig:
             ls_iterations="[1, inf)",
             chassis_pool="[1, inf)",
             contact_margin_m="[0, inf)",
+            wheel_armature_mass_ratio="[0, inf)",
         )
 
 

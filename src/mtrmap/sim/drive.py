@@ -89,15 +89,16 @@ class DriveConfig:
             robot may need it.
         max_yaw_rate_deg_s: skid robots: the largest yaw rate asked for, driving or turning
             on the spot (120 deg/s: each side at 0.55 m/s on the Hunter SE's track). The
-            simulated robot turns far slower than asked (its wheels slip sideways): a skid
-            Hunter SE turned on the spot at about a tenth of the asked rate in MuJoCo, where
-            Coulomb friction predicts half (docs/guide/robots.md).
+            robot turns slower than asked (its wheels slip sideways): Coulomb friction gives
+            about half for a square layout, and a drive's geared wheels
+            (:func:`drive_physics`) reach three quarters of that in MuJoCo
+            (docs/guide/robots.md).
         turn_tolerance_deg, turn_time_s: a turn on the spot ends within this of its yaw; one
             that takes longer than ``turn_time_s`` fails ("could not turn on the spot"): 60 s,
-            as the simulated skid robots turn at 5-15 deg/s (benchmarks/skid_turn.py).
+            long enough for a robot on bare wheels, which turns at 3-16 deg/s when asked for
+            57 (benchmarks/skid_turn.py).
         turn_min_yaw_rate_deg_s: turning on the spot, the asked yaw rate falls with the error
-            left (3/s) but not below this (at 50 Hz, 1.2 degrees a control step; the simulated
-            skid robots turn at about a tenth of it, benchmarks/skid_turn.py).
+            left (3/s) but not below this (at 50 Hz, 1.2 degrees a control step).
     """
 
     speed_mps: float = 0.5
@@ -372,6 +373,21 @@ def pure_pursuit_curvature(centre_xy: np.ndarray, yaw: float, target_xy: np.ndar
 
 # --- the drive ------------------------------------------------------------------------------
 
+# The wheel armature of a skid robot's drives (PhysicsConfig.wheel_armature_mass_ratio): with
+# bare wheels MuJoCo turns it at 5-30 % of the rate its wheel speeds ask for, 1 brings that to
+# about 80 % of Coulomb friction's (benchmarks/skid_turn.py).
+SKID_DRIVE_ARMATURE = 1.0
+
+
+def drive_physics(robot: RobotSpec) -> PhysicsConfig:
+    """The physics a drive (``mtrmap drive``, ``navigate``, the planning benchmarks) uses when
+    given none: the labelling defaults, and for a skid robot geared wheels
+    (:data:`SKID_DRIVE_ARMATURE`) so that it turns as friction lets it, where its labels, driven
+    straight, keep bare ones."""
+    if robot.drive == "skid":
+        return PhysicsConfig(wheel_armature_mass_ratio=SKID_DRIVE_ARMATURE)
+    return PhysicsConfig()
+
 
 def drive_path(
     emap: ElevationMap,
@@ -393,7 +409,7 @@ def drive_path(
     """
     path = _checked_path(path)
     robot.require_simulated()
-    physics = physics or PhysicsConfig()
+    physics = physics or drive_physics(robot)
     parts = _parts(path, robot)
     track = PathTrack(path[:, :2], extend_m=2 * cfg.lookahead_m)
     scene = TerrainScene(_filled(emap), robot, physics, steering)
@@ -785,7 +801,7 @@ class Vehicle:
         physics: PhysicsConfig | None = None,
     ):
         robot.require_simulated()
-        scene = TerrainScene(_filled(emap), robot, physics or PhysicsConfig(), steering)
+        scene = TerrainScene(_filled(emap), robot, physics or drive_physics(robot), steering)
         self._drive = _Drive(emap, scene, None, cfg, None)
         self.emap, self.robot = emap, robot
         self._ticks = 0

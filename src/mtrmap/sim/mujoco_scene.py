@@ -136,9 +136,12 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str, pos: str | N
     else:
         geom = f'type="sphere" size="{r}"'
     pos = pos or f"{x} {y} 0"
+    armature = physics.wheel_armature_mass_ratio * robot.mass_kg / len(robot.wheels) * r**2
+    # (absent at 0, so that the labelling scenes' MJCF stays what the datasets were made with)
+    armature_attr = f' armature="{armature}"' if armature > 0 else ""
     return f"""
       <body name="{name}" pos="{pos}">
-        <joint name="{name}" type="hinge" axis="0 1 0" damping="{damping}"/>
+        <joint name="{name}" type="hinge" axis="0 1 0" damping="{damping}"{armature_attr}/>
         <inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia[0]} {inertia[1]} {inertia[2]}"/>
         <geom name="{name}" {geom} contype="0" conaffinity="1" condim="3"
               friction="{robot.tyre_friction} 0.005 0.0001" margin="{physics.contact_margin_m}"/>

@@ -58,13 +58,15 @@ class SimulateConfig:
 
 def plan_record(cfg: SimulateConfig) -> dict:
     """The config as plan.json and the manifest record it: without ``refine`` when it refines
-    nothing, without the robot's ``drive`` when it is ackermann and without its later fields at
-    their defaults (:func:`~mtrmap.robot.robot_record_dict`), so datasets made before they
-    existed still resume and keep their checksums."""
+    nothing, without the robot's ``drive`` when it is ackermann, without its later fields at
+    their defaults (:func:`~mtrmap.robot.robot_record_dict`) and without the physics' wheel
+    armature at 0, so datasets made before they existed still resume and keep their checksums."""
     record = to_dict(cfg)
     if not cfg.refine.kinds:
         del record["refine"]
     record["sim"]["robot"] = robot_record_dict(cfg.sim.robot)
+    if cfg.sim.physics.wheel_armature_mass_ratio == 0:  # a later field, at its default
+        del record["sim"]["physics"]["wheel_armature_mass_ratio"]
     if cfg.sim.robot.drive == "ackermann":
         del record["sim"]["robot"]["drive"]
     return record
