@@ -71,6 +71,7 @@ def main() -> None:
         "wheel_armature_mass_ratio": args.ratio,
         "samples": len(keys),
         "same_label": round(float(same.mean()), 4),
+        "changed_label": round(1 - float(same.mean()), 4),
         "traversable_bare": round(float(np.mean([a[k][0] == TRAVERSABLE for k in keys])), 4),
         "traversable_geared": round(float(np.mean([b[k][0] == TRAVERSABLE for k in keys])), 4),
         "differ_by_kind": dict(Counter(a[k][1] for k, s in zip(keys, same, strict=True) if not s)),

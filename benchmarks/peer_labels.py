@@ -44,7 +44,7 @@ from mtrmap.hardware import machine_summary
 from mtrmap.labels import LabelThresholds, label_of
 from mtrmap.robot import circumcircle_radius
 from mtrmap.robots import load_robot
-from mtrmap.sim.config import SimConfig
+from mtrmap.sim.config import PhysicsConfig, SimConfig
 from mtrmap.sim.drive import DriveConfig, Vehicle
 from mtrmap.sim.rollout import Rollout
 
@@ -138,8 +138,10 @@ def main() -> None:
         if hm not in rollouts:
             emap = heightmap(args.data / "heightmaps" / hm)
             drive = DriveConfig(speed_mps=SPEED_MPS, min_speed_mps=SPEED_MPS)
+            # bare wheels in both, as the labels were simulated (a drive's default gives a
+            # skid robot geared wheels)
             rollouts[hm] = (Rollout(emap, SimConfig(robot=robot)),
-                            Vehicle(emap, drive, robot, steering))  # fmt: skip
+                            Vehicle(emap, drive, robot, steering, PhysicsConfig()))  # fmt: skip
         for row in sampled[name]:
             mine = ours(*rollouts[hm], robot, row, window_s)
             rows_out.append({"csv": name, "heightmap": hm, **row, "ours": mine})

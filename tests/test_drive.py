@@ -527,6 +527,27 @@ def test_a_skid_robots_drive_turns_it_as_friction_does_where_bare_wheels_barely_
     assert 'armature="' in scene_xml(mini, drive_physics(mini), fine, None)
 
 
+def test_drives_give_a_skid_robot_geared_wheels_unless_told_the_physics():
+    """The follower's scene (mtrmap drive, navigate) has the drive physics' armature on a skid
+    robot's wheels, ratio x mass / wheels x r^2, none on a car's; given physics is kept."""
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
+    from mtrmap.sim.drive import SKID_DRIVE_ARMATURE, Vehicle
+
+    mini = load_robot(HUNTER_SE_FILE.parent / "scout_mini.yaml").robot
+    ground = flat(60, 60, (-1.2, -1.2))
+
+    def armature(robot, physics=None):
+        model = Vehicle(
+            ground, DriveConfig(), robot, HUNTER_SE_STEERING, physics
+        )._drive.scene.model
+        return model.dof_armature[[model.joint(w).dofadr[0] for w in robot.wheels]]
+
+    expected = SKID_DRIVE_ARMATURE * mini.mass_kg / 4 * mini.wheel_radius_m**2
+    assert armature(mini) == pytest.approx(np.full(4, expected))
+    assert not armature(mini, PhysicsConfig()).any()
+    assert not armature(RobotSpec()).any()  # an Ackermann robot drives as it was labelled
+
+
 def test_a_car_is_refused_a_path_that_turns_on_the_spot():
     path = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2], [0, 1.0, 1.6]])
     with pytest.raises(MtrmapError, match="turns on the spot at \\(0.00, 0.00\\).*ackermann"):

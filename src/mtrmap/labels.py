@@ -12,7 +12,7 @@ Thresholds are config (defaults from the paper). A sample is
 ``max_settle_speed_mps`` is an optional rule beyond the paper's: a robot still sliding faster
 than this at the end of the settle is statically unsafe. The paper's rules leave it off, and
 so a rear-braked robot that slides slowly down a steep slope (under 50 cm during the settle)
-counts as descending it (README, "What makes downhill traversable").
+counts as descending it (docs/guide/simulation.md, "What makes downhill traversable").
 """
 
 from __future__ import annotations

@@ -81,7 +81,13 @@ def cmd_drive(args: argparse.Namespace) -> None:
     from mtrmap.config import to_dict
     from mtrmap.fsutil import atomic_write_bytes
     from mtrmap.robots import HUNTER_SE_FILE, load_robot
-    from mtrmap.sim.drive import TRACK_COLUMNS, DriveConfig, drive_path, read_path_csv
+    from mtrmap.sim.drive import (
+        TRACK_COLUMNS,
+        DriveConfig,
+        drive_path,
+        drive_physics,
+        read_path_csv,
+    )
 
     check_output_file(args.out, "--out")
     check_output_file(args.plot, "--plot")
@@ -100,6 +106,7 @@ def cmd_drive(args: argparse.Namespace) -> None:
         "config": to_dict(cfg),
         "robot": to_dict(robot),
         "steering": to_dict(steering),
+        "physics": to_dict(drive_physics(robot)),
         "track_columns": list(TRACK_COLUMNS),
         "track": [[round(float(v), 4) for v in row] for row in result.track],
     }

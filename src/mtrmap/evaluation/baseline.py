@@ -63,9 +63,10 @@ def checkpoint_baseline(checkpoint: Path) -> dict | None:
 
 
 def default_patch_cells(robot: RobotSpec, resolution_m: float) -> int:
-    """The teacher patch the presets' pipeline gives ``robot``
-    (:func:`mtrmap.workflows.pipeline.with_robot`): 27 cells, grown to hold a larger robot's
-    sweep (37 for MRover at 0.04 m)."""
+    """The teacher patch the tiny, release and robot presets give ``robot``
+    (:func:`mtrmap.workflows.pipeline.with_robot` with their 27 cells and 5-cell tokens), grown
+    to hold a larger robot's sweep (37 for MRover at 0.04 m). A teacher of another patch (the
+    paper preset's) passes its own ``patch_cells``."""
     needed = teacher_patch_for(robot, resolution_m, PRESET_TOKEN_PATCH)
     return max(UniTraTConfig().patch_cells, needed)
 

@@ -26,15 +26,16 @@ class PhysicsConfig:
             to a block and turned ~11 % of labels non-traversable in a test (README).
         chassis_segments: the chassis collision volume is this grid (along, across) of boxes.
         contact_margin_m: contact margin of the wheels (helps on sharp edges).
-        wheel_armature_mass_ratio: the reflected inertia of each wheel's drive (MuJoCo joint
+        wheel_armature_mass_ratio: the inertia of each driven wheel's drive (MuJoCo joint
             armature), as the mass it amounts to at the tyre's radius in multiples of the
-            robot's mass per wheel: armature = ratio x mass_kg / wheels x radius^2. MuJoCo's
-            contact solve stops a light wheel's slip by slowing the wheel rather than by
-            pushing the body, so a skid robot on bare wheels (0, the labelling default, which
-            every shipped dataset used) turns on the spot at 10-30 % of the rate Coulomb
-            friction gives; 1 brings it to about 80 % of it (benchmarks/skid_turn.py), and is
-            a geared motor's size (a 1e-4 kg m^2 rotor through 20:1 is 0.04 kg m^2, the Scout
-            Mini's 1). The drives of skid robots use 1 (:func:`mtrmap.sim.drive.drive_physics`).
+            robot's mass per wheel: armature = ratio x mass_kg / wheels x radius^2. A numerical
+            remedy: MuJoCo's contact solve stops a light wheel's slip by slowing the wheel
+            rather than by pushing the body, so a skid robot on bare wheels (0, the labelling
+            default, which every shipped dataset used) turns on the spot at 9-38 % of the rate
+            Coulomb friction gives; 1 brings that to about three quarters
+            (benchmarks/skid_turn.py). It also adds ratio x mass_kg of inertia along the
+            heading (1 doubles what the motors accelerate and brake). The drives of skid
+            robots use 1 (:func:`mtrmap.sim.drive.drive_physics`).
     """
 
     timestep_s: float = 0.008

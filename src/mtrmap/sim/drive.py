@@ -94,9 +94,9 @@ class DriveConfig:
             (:func:`drive_physics`) reach three quarters of that in MuJoCo
             (docs/guide/robots.md).
         turn_tolerance_deg, turn_time_s: a turn on the spot ends within this of its yaw; one
-            that takes longer than ``turn_time_s`` fails ("could not turn on the spot"): 60 s,
-            long enough for a robot on bare wheels, which turns at 3-16 deg/s when asked for
-            57 (benchmarks/skid_turn.py).
+            that takes longer than ``turn_time_s`` fails ("could not turn on the spot"): 60 s
+            (geared wheels turn the shipped skid robots at 21-33 deg/s asked for 57, bare
+            ones at 3-16, benchmarks/skid_turn.py).
         turn_min_yaw_rate_deg_s: turning on the spot, the asked yaw rate falls with the error
             left (3/s) but not below this (at 50 Hz, 1.2 degrees a control step).
     """

@@ -136,9 +136,11 @@ def _wheel_xml(robot: RobotSpec, physics: PhysicsConfig, name: str, pos: str | N
     else:
         geom = f'type="sphere" size="{r}"'
     pos = pos or f"{x} {y} 0"
+    # a driven wheel's reflected drive inertia; absent at 0 (and on a free wheel), so that the
+    # labelling scenes' MJCF stays what the datasets were made with
+    driven = name in robot.driven_wheels
     armature = physics.wheel_armature_mass_ratio * robot.mass_kg / len(robot.wheels) * r**2
-    # (absent at 0, so that the labelling scenes' MJCF stays what the datasets were made with)
-    armature_attr = f' armature="{armature}"' if armature > 0 else ""
+    armature_attr = f' armature="{armature}"' if driven and armature > 0 else ""
     return f"""
       <body name="{name}" pos="{pos}">
         <joint name="{name}" type="hinge" axis="0 1 0" damping="{damping}"{armature_attr}/>
