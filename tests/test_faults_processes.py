@@ -429,3 +429,37 @@ def test_ray_tasks_are_cancelled_and_local_ray_shut_down_when_a_task_fails(tiles
     with pytest.raises(Exception, match="tile_00000"):
         list(run_on_ray(jobs))
     assert not ray.is_initialized()
+
+
+def _sleep(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+def test_ctrl_c_that_lands_on_another_thread_still_interrupts_the_wait_for_results():
+    """The kernel hands a Ctrl-C sent to the process group to any thread of the parent, such as
+    the pool's manager thread. Python then only notes it, and a main thread asleep on a lock
+    with no timeout (``pool.map``) slept until the job ended (the 30 s the interrupted
+    ``simulate`` above once outlived). The results' wait wakes in slices and raises it."""
+    import threading
+
+    from mtrmap.workers import interruptible_map
+
+    def interrupt_from_this_thread():
+        time.sleep(1.0)
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # not the main thread
+
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        with worker_pool(2) as pool:
+            threading.Thread(target=interrupt_from_this_thread, daemon=True).start()
+            list(interruptible_map(pool, _sleep, [30.0, 30.0, 30.0]))
+    assert time.monotonic() - start < 10, "the main thread slept through the Ctrl-C"
+    assert [*interruptible_map_in_order()] == [0.01, 0.02, 0.0]
+
+
+def interruptible_map_in_order() -> list[float]:
+    from mtrmap.workers import interruptible_map
+
+    with worker_pool(2) as pool:
+        return list(interruptible_map(pool, _sleep, [0.01, 0.02, 0.0]))

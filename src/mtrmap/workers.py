@@ -23,14 +23,15 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, wait
 
 from mtrmap.errors import MtrmapError
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 _PARENT_POLL_S = 0.5
 _TERMINATE_WAIT_S = 5.0
+_RESULT_POLL_S = 0.25
 
 
 def resolve_workers(workers: int, option: str = "--workers") -> int:
@@ -67,6 +68,27 @@ def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
         stop_pool(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def interruptible_map(pool: ProcessPoolExecutor, fn, items: Iterable) -> Iterator:
+    """``pool.map(fn, items)``: the results in order, waiting for each in short slices.
+
+    ``pool.map`` waits on a lock with no timeout, and only the signal's own thread is woken by
+    it: when the kernel hands a Ctrl-C to one of the pool's threads (its manager or its queue's
+    feeder) rather than to the main thread, Python notes it but the main thread sleeps on until
+    the job ends, and the workers run on. A slice's end lets the main thread raise the
+    KeyboardInterrupt within ``_RESULT_POLL_S``. Jobs not yet started are cancelled when the
+    consumer stops early or an exception leaves.
+    """
+    futures = [pool.submit(fn, item) for item in items]
+    try:
+        for future in futures:
+            while not wait([future], timeout=_RESULT_POLL_S).done:
+                pass
+            yield future.result()
+    finally:
+        for future in futures:
+            future.cancel()
 
 
 def _context():

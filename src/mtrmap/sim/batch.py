@@ -49,7 +49,7 @@ from mtrmap.sim.ray_backend import run_on_ray
 from mtrmap.sim.sampling import SPLITS, assign_splits, samples_per_tile
 from mtrmap.sim.shard import ShardJob, SimulateConfig, label_counts, plan_record, run_shard
 from mtrmap.terrain.tile import UNREADABLE_NPZ
-from mtrmap.workers import resolve_workers, worker_pool
+from mtrmap.workers import interruptible_map, resolve_workers, worker_pool
 
 TILE_SUFFIXES = (".npz", ".tif", ".tiff")
 SIMULATOR = "simulator.json"
@@ -325,7 +325,7 @@ def execute_shards(
             yield job, run_shard(job)
         return
     with worker_pool(workers) as pool:
-        yield from zip(todo, pool.map(run_shard, todo), strict=True)
+        yield from zip(todo, interruptible_map(pool, run_shard, todo), strict=True)
 
 
 def write_manifest(

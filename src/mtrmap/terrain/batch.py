@@ -21,7 +21,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes, folder_lock, remove_stale_temporaries
 from mtrmap.memory import format_bytes, memory_limit_bytes
 from mtrmap.terrain.tile import UNREADABLE_NPZ, TileConfig, generate_tile, save_tile
-from mtrmap.workers import resolve_workers, worker_pool
+from mtrmap.workers import interruptible_map, resolve_workers, worker_pool
 
 CONFIG_NAME = "terrain_config.json"
 
@@ -155,4 +155,4 @@ def _made(jobs: list[tuple[Path, TileConfig, int, int]], workers: int):
         yield from map(_make, jobs)
         return
     with worker_pool(workers) as pool:
-        yield from pool.map(_make, jobs, chunksize=4)
+        yield from interruptible_map(pool, _make, jobs)

@@ -31,7 +31,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import keyed_cache, save_npz
 from mtrmap.grid import ElevationMap
 from mtrmap.robot import RobotSpec
-from mtrmap.workers import resolve_workers, worker_pool
+from mtrmap.workers import interruptible_map, resolve_workers, worker_pool
 
 _VIEW_STREAM = 0x5E45
 
@@ -182,7 +182,7 @@ class SensorViews:
                     bar.update()
                 return
             with worker_pool(workers) as pool:
-                for _ in pool.map(_write_view, todo):
+                for _ in interruptible_map(pool, _write_view, todo):
                     bar.update()
 
     def _read(self, path: Path) -> np.ndarray | None:
