@@ -116,9 +116,21 @@ def simulate_command(tiles: Path, out: Path, workers: int = 2) -> list[str]:
     ]
 
 
+@pytest.fixture
+def ctrl_c_reaches_python():
+    """Ctrl-C raising KeyboardInterrupt in this process and its children, as in a terminal. A
+    test run started by a shell as a background job (``cmd &``) inherits SIGINT ignored, which
+    Python then leaves ignored and passes on to every child: no Ctrl-C would reach them."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGINT])
-def test_no_worker_outlives_a_killed_or_interrupted_simulate(tiles, tmp_path, signum):
+def test_no_worker_outlives_a_killed_or_interrupted_simulate(
+    tiles, tmp_path, signum, ctrl_c_reaches_python
+):
     """``kill -9`` of the parent, or Ctrl-C (SIGINT to the whole process group, as a terminal
     sends it). The parent leads its own process group, so its forked workers are in it."""
     out = tmp_path / "d"
@@ -436,11 +448,13 @@ def _sleep(seconds: float) -> float:
     return seconds
 
 
-def test_ctrl_c_that_lands_on_another_thread_still_interrupts_the_wait_for_results():
+def test_ctrl_c_that_lands_on_another_thread_still_interrupts_the_wait_for_results(
+    ctrl_c_reaches_python,
+):
     """The kernel hands a Ctrl-C sent to the process group to any thread of the parent, such as
     the pool's manager thread. Python then only notes it, and a main thread asleep on a lock
-    with no timeout (``pool.map``) slept until the job ended (the 30 s the interrupted
-    ``simulate`` above once outlived). The results' wait wakes in slices and raises it."""
+    with no timeout (``pool.map``) slept until the job ended. The results' wait wakes in
+    slices and raises it."""
     import threading
 
     from mtrmap.workers import interruptible_map
