@@ -469,11 +469,5 @@ def test_ctrl_c_that_lands_on_another_thread_still_interrupts_the_wait_for_resul
             threading.Thread(target=interrupt_from_this_thread, daemon=True).start()
             list(interruptible_map(pool, _sleep, [30.0, 30.0, 30.0]))
     assert time.monotonic() - start < 10, "the main thread slept through the Ctrl-C"
-    assert [*interruptible_map_in_order()] == [0.01, 0.02, 0.0]
-
-
-def interruptible_map_in_order() -> list[float]:
-    from mtrmap.workers import interruptible_map
-
-    with worker_pool(2) as pool:
-        return list(interruptible_map(pool, _sleep, [0.01, 0.02, 0.0]))
+    with worker_pool(2) as pool:  # and without one, the results in order, as pool.map's
+        assert list(interruptible_map(pool, _sleep, [0.01, 0.02, 0.0])) == [0.01, 0.02, 0.0]

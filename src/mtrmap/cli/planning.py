@@ -97,7 +97,8 @@ def cmd_drive(args: argparse.Namespace) -> None:
     goal_yaw = None if args.goal_yaw is None else math.radians(args.goal_yaw)
     robot_file = load_robot(args.robot or HUNTER_SE_FILE)
     robot, steering = robot_file.robot, robot_file.steering
-    result = drive_path(emap, path, cfg, robot, steering, goal_yaw_rad=goal_yaw)
+    physics = drive_physics(robot)
+    result = drive_path(emap, path, cfg, robot, steering, goal_yaw_rad=goal_yaw, physics=physics)
     record = {
         **result.summary(),
         "goal_yaw_deg": args.goal_yaw,
@@ -106,7 +107,7 @@ def cmd_drive(args: argparse.Namespace) -> None:
         "config": to_dict(cfg),
         "robot": to_dict(robot),
         "steering": to_dict(steering),
-        "physics": to_dict(drive_physics(robot)),
+        "physics": to_dict(physics),
         "track_columns": list(TRACK_COLUMNS),
         "track": [[round(float(v), 4) for v in row] for row in result.track],
     }

@@ -373,9 +373,8 @@ def pure_pursuit_curvature(centre_xy: np.ndarray, yaw: float, target_xy: np.ndar
 
 # --- the drive ------------------------------------------------------------------------------
 
-# The wheel armature of a skid robot's drives (PhysicsConfig.wheel_armature_mass_ratio): with
-# bare wheels MuJoCo turns it at 5-30 % of the rate its wheel speeds ask for, 1 brings that to
-# about 80 % of Coulomb friction's (benchmarks/skid_turn.py).
+# The wheel armature of a skid robot's drives (PhysicsConfig.wheel_armature_mass_ratio, which
+# says why and what it costs).
 SKID_DRIVE_ARMATURE = 1.0
 
 
