@@ -14,7 +14,7 @@ import argparse
 import sys
 import warnings
 
-from mtrmap.cli import data, learn, maps, planning, robots, sensing
+from mtrmap.cli import data, learn, maps, planning, robots, ros2, sensing
 from mtrmap.errors import EXTRAS, MtrmapError, missing_extra
 
 
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         "physics simulation. Each command explains itself with --help.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (maps, planning, sensing, data, learn, robots):
+    for module in (maps, planning, sensing, data, learn, robots, ros2):
         module.add_parsers(sub)
     return parser
 
@@ -64,8 +64,12 @@ def require_layer(command: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mtrmap.ros2.node import split_ros_args
+
     parser = build_parser()
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.ros_args = ros_args
     warnings.formatwarning = _warning_line(args.command)
     try:
         require_layer(args.command)

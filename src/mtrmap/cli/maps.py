@@ -209,6 +209,39 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("--model", default="default", help="student checkpoint, or default (shipped)")
     p.add_argument("--png", help="also draw the 8-direction figure here")
+    add_mapper_args(p)
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser(
+        "export",
+        help="export the student to ONNX (dynamic height and width)",
+        description="Reads a student checkpoint (--model) and writes an ONNX model of it "
+        "with dynamic height and width, checked against PyTorch on a test map and stamped "
+        "with the weights' hash (--out). The shipped model already carries one.",
+    )
+    p.add_argument("--model", default="default", help="student checkpoint, or default")
+    p.add_argument(
+        "--out",
+        help="ONNX file (default: CKPT/student.onnx; for the shipped model ./student.onnx)",
+    )
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "plot",
+        help="plot an elevation map or an MTrMap",
+        description="Draws a hillshaded elevation view, or the 8-direction figure "
+        "for an MTrMap .npz. Reads every format load_elevation reads.",
+    )
+    p.add_argument("file", help="elevation map or MTrMap file")
+    p.add_argument("-o", "--output", help="figure path (.png, .pdf, .svg); default FILE.png here")
+    add_map_reading_args(p)
+    p.set_defaults(func=cmd_plot)
+
+
+def add_mapper_args(p: argparse.ArgumentParser) -> None:
+    """How the student runs (backend, precision, unknown policy, robot): the same options for
+    every command that maps live or from files (map, ros2 mapper)."""
     p.add_argument(
         "--backend",
         choices=("auto", "torch", "onnx"),
@@ -252,31 +285,4 @@ def add_parsers(sub) -> None:
         "--threads", type=NATURAL, default=0, help="CPU threads (0 = the process's default)"
     )
     p.add_argument("--device", default="cpu", help="torch backend: cpu (default), cuda, ...")
-    add_map_reading_args(p)
     add_robot_args(p)
-    p.set_defaults(func=cmd_map)
-
-    p = sub.add_parser(
-        "export",
-        help="export the student to ONNX (dynamic height and width)",
-        description="Reads a student checkpoint (--model) and writes an ONNX model of it "
-        "with dynamic height and width, checked against PyTorch on a test map and stamped "
-        "with the weights' hash (--out). The shipped model already carries one.",
-    )
-    p.add_argument("--model", default="default", help="student checkpoint, or default")
-    p.add_argument(
-        "--out",
-        help="ONNX file (default: CKPT/student.onnx; for the shipped model ./student.onnx)",
-    )
-    p.set_defaults(func=cmd_export)
-
-    p = sub.add_parser(
-        "plot",
-        help="plot an elevation map or an MTrMap",
-        description="Draws a hillshaded elevation view, or the 8-direction figure "
-        "for an MTrMap .npz. Reads every format load_elevation reads.",
-    )
-    p.add_argument("file", help="elevation map or MTrMap file")
-    p.add_argument("-o", "--output", help="figure path (.png, .pdf, .svg); default FILE.png here")
-    add_map_reading_args(p)
-    p.set_defaults(func=cmd_plot)

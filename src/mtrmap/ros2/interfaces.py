@@ -31,7 +31,10 @@ PACKAGES: dict[str, tuple[dict[str, str], tuple[str, ...]]] = {
         {name.rsplit("/", 1)[1]: text for name, text in _ROS2_DEFINITIONS.items()},
         ("std_msgs", "geometry_msgs"),
     ),
-    "tf2_msgs": ({"TFMessage": "geometry_msgs/TransformStamped[] transforms\n"}, ("geometry_msgs",)),
+    "tf2_msgs": (
+        {"TFMessage": "geometry_msgs/TransformStamped[] transforms\n"},
+        ("geometry_msgs",),
+    ),
 }
 
 _PACKAGE_XML = """<?xml version="1.0"?>

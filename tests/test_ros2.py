@@ -1,0 +1,131 @@
+"""mtrmap's ROS 2 nodes on a private loopback graph, against stock rclpy (tests/ros2_graph.py).
+
+Messages cross between processes through the stock rmw (Fast DDS). The test's side encodes
+and decodes with rosbags, an implementation of ROS 2's CDR that shares no code with rclpy's,
+so each message is checked to decode to the same values both ways; raw bytes are never
+compared (Fast-CDR leaves alignment padding uninitialised)."""
+
+from __future__ import annotations
+
+import array
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="the ros2 extra: pip install 'mtrmap[ros2]'")
+
+from mtrmap.grid import DIRECTION_NAMES, ElevationMap  # noqa: E402
+from mtrmap.io.gridmap import GRID_MAP_TYPE, _typestore, elevation_to_gridmap  # noqa: E402
+from mtrmap.io.gridmap_stream import mtrmap_layers  # noqa: E402
+from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
+from mtrmap.pretrained import pretrained_student  # noqa: E402
+from mtrmap.ros2 import interfaces, messages  # noqa: E402
+from ros2_graph import Graph, assert_close_nan, tx_packets, wait_for  # noqa: E402
+
+FAST = ("--backend", "torch", "--threads", "1", "--precision", "fp32")
+STAMP = (1_700_000_000, 250_000_000)
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    if interfaces.missing():
+        interfaces.build()  # once per environment: ~20 s
+    g = Graph(tmp_path_factory.mktemp("ros2"))
+    yield g
+    g.close()
+
+
+@pytest.fixture(scope="module")
+def mapper():
+    return MTrMapper.from_checkpoint(pretrained_student(), "cpu", "torch", 1, "fp32")
+
+
+def terrain(shift_cells: int = 0) -> ElevationMap:
+    """A 4.8 x 4 m window (120 x 100 cells): a ramp, a step, a hole; ``shift_cells`` moves the
+    window east as a robot-centric map does."""
+    rng = np.random.default_rng(3)
+    rows, cols, res = 100, 120, 0.04
+    y, x = np.mgrid[0:rows, 0 + shift_cells : cols + shift_cells] * res
+    h = 0.12 * x + 0.25 * (y > 2.0) + rng.normal(0, 0.005, x.shape)
+    h[10:14, 30:40] = np.nan
+    return ElevationMap.from_array(h, res, (shift_cells * res - 2.0, 1.0), "odom")
+
+
+def wrapped_gridmap(emap: ElevationMap, start=(7, 11), extra_layer: bool = True):
+    """A rosbags GridMap of ``emap`` with its circular buffer started at ``start``, the
+    elevation layer not first and a layer the mapper must ignore."""
+    store = _typestore()
+    layers = {"variance": np.full(emap.shape, 0.01, np.float32)} if extra_layer else {}
+    layers["elevation"] = emap.heights
+    msg = elevation_to_gridmap(layers, emap, store, STAMP[0] * 10**9 + STAMP[1])
+    data = []
+    for arr in msg.data:
+        dims = {d.label: d.size for d in arr.layout.dim}
+        m = arr.data.reshape(dims["column_index"], dims["row_index"]).T  # (n_x, n_y)
+        m = np.roll(m, start, axis=(0, 1))
+        data.append(type(arr)(arr.layout, np.ascontiguousarray(m.T, np.float32).ravel()))
+    from dataclasses import replace
+
+    return replace(msg, data=data, outer_start_index=start[0], inner_start_index=start[1]), store
+
+
+def test_mapper_maps_gridmaps_as_mtrmap_map_does(graph, mapper):
+    from grid_map_msgs.msg import GridMap
+
+    proc = graph.start("ros2", "mapper", "--input", "/test/elevation", "--output",
+                       "/test/mtrmap", *FAST, name="mapper")  # fmt: skip
+    graph.wait_for_node("mtrmap_mapper", proc)
+    sub, got = graph.collect(GridMap, "/test/mtrmap", raw=True)
+    pub = graph.peer.create_publisher(GridMap, "/test/elevation", 10)
+    graph.wait_matched(pub)
+    graph.wait_matched(sub)
+    store = None
+    for n, shift in enumerate((0, 9)):  # the second window moved 9 cells east: rolling
+        emap = terrain(shift)
+        msg, store = wrapped_gridmap(emap)
+        pub.publish(bytes(store.serialize_cdr(msg, GRID_MAP_TYPE)))  # rosbags' CDR into rclpy
+        wait_for(got, n + 1)
+        out = store.deserialize_cdr(bytes(got[n]), GRID_MAP_TYPE)  # rclpy's CDR into rosbags
+        assert (out.header.stamp.sec, out.header.stamp.nanosec) == STAMP
+        assert out.header.frame_id == "odom"
+        assert out.info == msg.info  # geometry and position are the input's
+        assert list(out.layers) == [*DIRECTION_NAMES, "observed"]
+        expected = mtrmap_layers(mapper.map(emap).mtrmap, emap)
+        from mtrmap.io.gridmap import gridmap_to_elevation
+
+        for name in out.layers:
+            assert_close_nan(gridmap_to_elevation(out, name).heights, expected[name], 2e-5)
+    # the type hash rclpy advertises is grid_map_msgs' own
+    info = graph.peer.get_publishers_info_by_topic("/test/mtrmap")
+    assert [str(i.topic_type_hash) for i in info] == [store.hash_rihs01(GRID_MAP_TYPE)]
+    assert str(info[0].topic_type_hash).startswith("RIHS01_343b0e72")
+    assert info[0].node_name == "mtrmap_mapper"
+    took = graph.stop(proc)
+    assert proc.returncode == 0 and took < 1.5, graph.log(proc)
+
+
+def test_rclpy_messages_round_trip_through_rosbags():
+    """Our rclpy GridMap and PointCloud2 builders against rosbags' decoder, and back."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    emap = terrain()
+    hdr = messages.header("odom", STAMP[0] * 10**9 + STAMP[1])
+    msg = messages.gridmap_msg({"elevation": emap.heights}, emap, hdr)
+    store = _typestore()
+    back = store.deserialize_cdr(serialize_message(msg), GRID_MAP_TYPE)
+    from mtrmap.io.gridmap import gridmap_to_elevation
+
+    assert_close_nan(gridmap_to_elevation(back).heights, emap.heights, 0)
+    again = deserialize_message(serialize_message(msg), type(msg))
+    assert_close_nan(messages.elevation_of(again).heights, emap.heights, 0)
+    pts = np.random.default_rng(0).normal(size=(50, 3))
+    cloud = messages.cloud_msg(pts, hdr)
+    decoded = store.deserialize_cdr(serialize_message(cloud), "sensor_msgs/msg/PointCloud2")
+    xyz = np.frombuffer(decoded.data.tobytes(), np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(xyz, pts.astype(np.float32))
+    np.testing.assert_allclose(messages.points_of(deserialize_message(serialize_message(cloud), PointCloud2)), pts.astype(np.float32))  # noqa: E501
+    assert isinstance(msg.data[0].data, array.array)
+    assert time.time() > 0
+    assert tx_packets is not None
