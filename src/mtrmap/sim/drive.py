@@ -28,7 +28,6 @@ exceed ``max_tilt_deg``, it never stalls (progress along the path < ``stall_dist
 from __future__ import annotations
 
 import csv
-import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -40,6 +39,16 @@ from scipy import ndimage
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
+from mtrmap.navigation.follower import (  # noqa: F401  (PathTrack and pursuit: their old home)
+    Follower,
+    PathTrack,
+    pure_pursuit_curvature,
+    pure_pursuit_steer,
+    pursuit_command,
+    segments,
+    turn_rate,
+    wrap,
+)
 from mtrmap.paths import TURN, direction_runs, with_spot_turns
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
 from mtrmap.sim.config import PhysicsConfig
@@ -276,101 +285,6 @@ def _pose_of(row: dict, path: Path, line: int) -> tuple[float, float, float]:
 # --- the path as a polyline -----------------------------------------------------------------
 
 
-class PathTrack:
-    """A path's (x, y) polyline with arc length, for projection and look-ahead.
-
-    The polyline is extended straight beyond its last point (along the last segment) so that
-    a look-ahead near the end still points somewhere sensible.
-    """
-
-    def __init__(self, xy: np.ndarray, extend_m: float):
-        xy = np.asarray(xy, np.float64)
-        keep = np.r_[True, np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9]
-        xy = xy[keep]
-        if len(xy) < 2:
-            raise MtrmapError("the path's points all coincide; a path must go somewhere")
-        seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-        self.length_m = float(seg.sum())
-        tail = (xy[-1] - xy[-2]) / seg[-1]
-        self.xy = np.vstack([xy, xy[-1] + tail * max(extend_m, 1e-3)])
-        self.s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1))]
-        self._segment = 0
-
-    @functools.cached_property
-    def curvature(self) -> np.ndarray:
-        """(N,) |curvature| (1/m) at each vertex (computed when first asked for)."""
-        return _vertex_curvature(self.xy, self.s)
-
-    @property
-    def end(self) -> np.ndarray:
-        return self.xy[-2]
-
-    def project(self, p: np.ndarray, window_m: float = 1.5) -> tuple[float, float]:
-        """(arc length, signed offset to the left) of the point on the path nearest ``p``,
-        searched from the last projection on (so a path that crosses itself is followed in
-        order); arc length is capped at the path's length."""
-        s0 = self.s[self._segment]
-        lo = max(self._segment - 2, 0)
-        hi = int(np.searchsorted(self.s, s0 + window_m)) + 1
-        hi = min(max(hi, lo + 2), len(self.xy) - 1)
-        a, b = self.xy[lo:hi], self.xy[lo + 1 : hi + 1]
-        d = b - a
-        seg_len2 = np.maximum((d**2).sum(axis=1), 1e-12)
-        u = np.clip(((p - a) * d).sum(axis=1) / seg_len2, 0.0, 1.0)
-        foot = a + u[:, None] * d
-        dist = np.linalg.norm(p - foot, axis=1)
-        k = int(np.argmin(dist))
-        self._segment = lo + k
-        s = self.s[lo + k] + u[k] * np.sqrt(seg_len2[k])
-        cross = d[k, 0] * (p[1] - a[k, 1]) - d[k, 1] * (p[0] - a[k, 0])
-        return min(float(s), self.length_m), float(math.copysign(dist[k], cross))
-
-    def max_curvature(self, s0: float, s1: float) -> float:
-        """The largest |curvature| (1/m) of the path between arc lengths s0 and s1."""
-        lo = max(int(np.searchsorted(self.s, s0)) - 1, 0)
-        hi = int(np.searchsorted(self.s, s1)) + 1
-        return float(self.curvature[lo:hi].max()) if hi > lo else 0.0
-
-    def point_at(self, s: float) -> np.ndarray:
-        """The (x, y) at arc length ``s`` (clipped to the extended polyline)."""
-        s = min(max(s, 0.0), self.s[-1])
-        return np.array([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])
-
-
-def _vertex_curvature(xy: np.ndarray, s: np.ndarray, span_m: float = 0.15) -> np.ndarray:
-    """(N,) |curvature| (1/m) at each vertex of a polyline: the turn of its heading over the
-    ``span_m`` around it (plans are sampled every few cm, where one segment's turn is noise)."""
-    heading = np.unwrap(np.arctan2(*np.diff(xy, axis=0).T[::-1]))
-    mid = (s[:-1] + s[1:]) / 2  # a segment's heading belongs to its middle
-    lo = np.interp(s - span_m / 2, mid, heading)
-    hi = np.interp(s + span_m / 2, mid, heading)
-    length = np.minimum(s + span_m / 2, mid[-1]) - np.maximum(s - span_m / 2, mid[0])
-    return np.abs(hi - lo) / np.maximum(length, 1e-3)
-
-
-def pure_pursuit_steer(
-    centre_xy: np.ndarray, yaw: float, target_xy: np.ndarray, wheelbase_m: float
-) -> float:
-    """Centre steering angle (rad, + = left) that puts the robot's centre, L/2 ahead of the
-    rear axle, on a circle through ``target_xy`` (module docstring)."""
-    rel = target_xy - centre_xy
-    ld = float(np.hypot(*rel))
-    if ld < 1e-6:
-        return 0.0
-    bearing = math.atan2(rel[1], rel[0]) - yaw
-    return math.atan2(2 * wheelbase_m * math.sin(bearing), ld + wheelbase_m * math.cos(bearing))
-
-
-def pure_pursuit_curvature(centre_xy: np.ndarray, yaw: float, target_xy: np.ndarray) -> float:
-    """Curvature (1/m, + = left) of the circle through the centre, tangent to its heading, and
-    ``target_xy``: 2 sin(a) / ld (a skid robot turns about its centre)."""
-    rel = target_xy - centre_xy
-    ld = float(np.hypot(*rel))
-    if ld < 1e-6:
-        return 0.0
-    return 2 * math.sin(math.atan2(rel[1], rel[0]) - yaw) / ld
-
-
 # --- the drive ------------------------------------------------------------------------------
 
 # The wheel armature of a skid robot's drives (PhysicsConfig.wheel_armature_mass_ratio, which
@@ -573,32 +487,9 @@ class _Drive:
             tick += 1
 
     def command(self, track: PathTrack, xy, yaw: float, s: float, gear: float):
-        """(speed m/s signed by the gear, steering rad) to follow ``track`` from arc length
-        ``s``: the speed of :meth:`DriveConfig.speed_for`, pure pursuit at the look-ahead of
-        that speed. Backward, the robot pursues with its heading turned round and steers the
-        other way, at no more than ``reverse_speed_mps`` and the shortest look-ahead."""
-        cfg, wheelbase = self.cfg, self.scene.robot.wheelbase_m
-        remaining = track.length_m - s
-        bend = 0.0  # read only when bends slow the robot (off by default: the cruise speed)
-        if cfg.curve_speed_mps < cfg.speed_mps:
-            bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
-        speed = cfg.speed_for(remaining, bend)
-        skid = self.scene.robot.drive == "skid"
-        if gear > 0:
-            target = track.point_at(s + cfg.lookahead_at(speed))
-            if skid:
-                return speed, self._yaw_rate(speed * pure_pursuit_curvature(xy, yaw, target))
-            return speed, pure_pursuit_steer(xy, yaw, target, wheelbase)
-        target = track.point_at(s + cfg.lookahead_min_m)
-        speed = min(cfg.reverse_speed_mps, speed)
-        if skid:  # backing, the robot turns as it would driving forward with its heading reversed
-            return -speed, self._yaw_rate(speed * pure_pursuit_curvature(xy, yaw + math.pi, target))
-        steer = -pure_pursuit_steer(xy, yaw + math.pi, target, wheelbase)
-        return -speed, steer
-
-    def _yaw_rate(self, rate: float) -> float:
-        limit = math.radians(self.cfg.max_yaw_rate_deg_s)
-        return min(max(rate, -limit), limit)
+        """(speed m/s signed by the gear, steering rad or yaw rate rad/s): the follower's law
+        (:func:`mtrmap.navigation.follower.pursuit_command`)."""
+        return pursuit_command(self.cfg, self.scene.robot, track, xy, yaw, s, gear)
 
     def turn_in_place(self, target_yaw: float, t_stop: float = math.inf) -> str:
         """Turn a skid robot on the spot to ``target_yaw`` (rad): "" once within
@@ -611,7 +502,7 @@ class _Drive:
             if tick % self.record_every == 0:
                 self._record(xy, yaw, self.progress, 0.0)
             tick += 1
-            error = _wrap(target_yaw - yaw)
+            error = wrap(target_yaw - yaw)
             if abs(error) <= math.radians(cfg.turn_tolerance_deg) or self.t >= t_stop:
                 return ""
             failure = self._hard_failure(xy)
@@ -622,10 +513,7 @@ class _Drive:
                     f"could not turn on the spot at ({xy[0]:.2f}, {xy[1]:.2f}): "
                     f"{math.degrees(abs(error)):.0f}° short after {cfg.turn_time_s:g} s"
                 )
-            # slow down over the last 20 degrees so that the robot does not overshoot, but
-            # not below the floor: a skid robot's slip makes small asked rates crawl
-            floor = math.radians(cfg.turn_min_yaw_rate_deg_s)
-            self._step(0.0, self._yaw_rate(math.copysign(max(3.0 * abs(error), floor), error)))
+            self._step(0.0, turn_rate(cfg, error))
 
     def _stop_and_judge(self) -> str:
         """Brake to rest (up to 2 s), then "" for success or why the goal was missed."""
@@ -646,7 +534,7 @@ class _Drive:
         if miss > cfg.goal_tolerance_m:
             return f"stopped {miss:.2f} m from the goal (tolerance {cfg.goal_tolerance_m:g} m)"
         if self.goal_yaw is not None:
-            error = abs(math.degrees(_wrap(yaw - self.goal_yaw)))
+            error = abs(math.degrees(wrap(yaw - self.goal_yaw)))
             if error > cfg.goal_yaw_tolerance_deg:
                 return (
                     f"reached the goal position, but heading {error:.0f}° off the goal's "
@@ -761,22 +649,6 @@ class _Drive:
         )
 
 
-def _segments(path: np.ndarray, gears: np.ndarray):
-    """(poses, gear) of each run of one direction along ``path``
-    (:func:`mtrmap.paths.direction_runs`); runs under 5 cm are skipped, turns on the spot
-    (gear 0) never."""
-    for run, gear in direction_runs(gears):
-        poses = path[run]
-        if gear == TURN or (
-            len(poses) >= 2 and np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 0.05
-        ):
-            yield poses, float(gear)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
 # --- the closed loop's plant ----------------------------------------------------------------
 
 
@@ -802,6 +674,7 @@ class Vehicle:
         robot.require_simulated()
         scene = TerrainScene(_filled(emap), robot, physics or drive_physics(robot), steering)
         self._drive = _Drive(emap, scene, None, cfg, None)
+        self.follower = Follower(cfg, robot)
         self.emap, self.robot = emap, robot
         self._ticks = 0
 
@@ -827,43 +700,33 @@ class Vehicle:
     ) -> str:
         """Drive ``path`` ((N, 3) centre poses) for ``duration_s`` of simulated time, or
         until abreast of its end; "" or why the robot cannot go on. ``directions`` (N,): +1
-        forward, -1 backward into each pose (default: all forward); the parts of one
-        direction are driven in turn, backward at ``reverse_speed_mps``."""
-        path = _checked_path(path)
-        gears = np.ones(len(path)) if directions is None else np.asarray(directions, float)
-        t_end = self._drive.t + duration_s - 1e-9
-        if (gears == TURN).any() and self.robot.drive != "skid":
-            raise MtrmapError(f"a {self.robot.drive} robot cannot turn on the spot")
-        for segment, gear in _segments(path, gears):
-            if self._drive.t >= t_end:
-                break
-            if gear == TURN:
-                failure = self._drive.turn_in_place(float(segment[-1, 2]), t_end)
-            else:
-                failure = self._follow_segment(segment, gear, t_end)
-            if failure:
-                return failure
-        return ""
-
-    def _follow_segment(self, segment: np.ndarray, gear: float, t_end: float) -> str:
-        """Follow one direction's part (:meth:`_Drive.command`) until its end or ``t_end``."""
+        forward, -1 backward, 0 a turn on the spot into each pose (default: all forward); the
+        commands are the :class:`~mtrmap.navigation.follower.Follower`'s, as a robot's
+        follower node would send them."""
         d = self._drive
-        lookahead = d.cfg.lookahead_m if gear > 0 else d.cfg.lookahead_min_m
-        track = PathTrack(segment[:, :2], extend_m=2 * lookahead)
+        self.follower.follow(_checked_path(path), directions)
+        t_end = d.t + duration_s - 1e-9
+        t_turn = d.t + d.cfg.turn_time_s
+        skid = self.robot.drive == "skid"
         while d.t < t_end:
             xy, yaw = d._centre()
-            s, offset = track.project(xy)
-            d.offsets.append(abs(offset))
+            cmd = self.follower.command(xy, yaw)
+            if cmd is None:
+                break
+            if not cmd.turning:
+                d.offsets.append(abs(cmd.offset_m))
             if self._ticks % d.record_every == 0:
-                d._record(xy, yaw, s, offset)
+                d._record(xy, yaw, cmd.progress_m, cmd.offset_m)
             self._ticks += 1
             failure = d._hard_failure(xy)
             if failure:
                 return failure
-            remaining = track.length_m - s
-            if remaining <= 1e-6:
-                break
-            d._step(*d.command(track, xy, yaw, s, gear))
+            if cmd.turning and d.t >= t_turn:
+                return (
+                    f"could not turn on the spot at ({xy[0]:.2f}, {xy[1]:.2f}) in "
+                    f"{d.cfg.turn_time_s:g} s"
+                )
+            d._step(cmd.speed_mps, cmd.yaw_rate_rad_s if skid else cmd.steer_rad)
         return ""
 
     def hold(self, duration_s: float) -> str:
