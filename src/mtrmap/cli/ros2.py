@@ -68,6 +68,167 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_mapper)
 
 
+    p = nodes.add_parser(
+        "sim",
+        help="the MuJoCo robot as a ROS 2 robot: /cmd_vel in; odometry, cloud, /tf, /clock out",
+        description="Places the robot on TERRAIN at --start and steps MuJoCo in real time: "
+        "publishes nav_msgs/Odometry (map -> base_link), the lidar's PointCloud2 in its own "
+        "frame, /tf, /tf_static (the mount) and /clock; takes geometry_msgs/Twist on --cmd-vel "
+        "and brakes when the last command is older than 0.5 s. Node name mtrmap_sim.",
+    )
+    p.add_argument("terrain", help="elevation map file the robot drives on")
+    p.add_argument("--start", required=True, metavar="X,Y,YAW", help="start pose (m, m, deg)")
+    p.add_argument("--robot", metavar="FILE", help="robot file (default: the shipped model's)")
+    p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
+    p.add_argument("--cmd-vel", default="/cmd_vel")
+    p.add_argument("--odom", default="/odom")
+    p.add_argument("--points", default="/points")
+    p.add_argument("--lidar-hz", type=POSITIVE, default=10.0, help="scans per second (10)")
+    p.add_argument("--seed", type=int, default=0, help="the lidar's noise")
+    add_qos_args(p)
+    p.set_defaults(func=cmd_sim)
+
+    p = nodes.add_parser(
+        "elevation",
+        help="PointCloud2 and odometry in, a fused elevation GridMap out",
+        description="Fuses each cloud (in the odometry's frame, its child frame, or a sensor "
+        "frame /tf_static chains to it) into an elevation map with variance, and publishes the "
+        "--window square around the robot as a GridMap (layers elevation, variance) with the "
+        "cloud's stamp. The front end for robots without elevation_mapping. Node name "
+        "mtrmap_elevation.",
+    )
+    p.add_argument("--points", default="/points")
+    p.add_argument("--odom", default="/odom")
+    p.add_argument("--output", default="/elevation_map")
+    p.add_argument("--resolution", type=POSITIVE, default=0.04, help="cell size (m, 0.04)")
+    p.add_argument("--size", type=POSITIVE, default=60.0, help="side of the fused map (m, 60)")
+    p.add_argument("--window", type=POSITIVE, default=20.0, help="side published (m, 20)")
+    add_qos_args(p)
+    p.set_defaults(func=cmd_elevation)
+
+    p = nodes.add_parser(
+        "planner",
+        help="direction-aware Hybrid A* on the latest MTrMap: nav_msgs/Path and a status",
+        description="Plans every cycle from the pose on --odom to the latest PoseStamped on "
+        "--goal on the robot's MTrMap of all windows seen (--map), with navigate's "
+        "hysteresis; publishes nav_msgs/Path (empty without a plan) and a std_msgs/String "
+        "status (following, replanned, reached, no path: WHY, budget spent, waiting: WHAT). "
+        "Node name mtrmap_planner.",
+    )
+    p.add_argument("--map", default="/mtrmap", help="MTrMap GridMap topic (mapper's output)")
+    p.add_argument("--odom", default="/odom")
+    p.add_argument("--goal", default="/goal_pose")
+    p.add_argument("--path", default="/plan")
+    p.add_argument("--status", default="/mtrmap/status")
+    p.add_argument("--elevation", help="elevation GridMap topic: forbids backing up steep slopes")
+    p.add_argument("--goal-yaw", action="store_true", help="reach the goal's heading too")
+    p.add_argument("--cycle-hz", type=POSITIVE, default=2.0, help="planning cycles a second")
+    p.add_argument("--model", default="default", help="student whose robot and penalty to use")
+    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    add_qos_args(p)
+    p.set_defaults(func=cmd_planner)
+
+    p = nodes.add_parser(
+        "follower",
+        help="nav_msgs/Path and odometry in, geometry_msgs/Twist out (pure pursuit)",
+        description="navigate's follower: pure pursuit (Ackermann within its turning radius; "
+        "skid robots also turn on the spot), backward where the path's poses face against its "
+        "motion. A zero Twist when the path or pose is older than 0.5 s, the path is empty or "
+        "its end is reached. Node name mtrmap_follower.",
+    )
+    p.add_argument("--path", default="/plan")
+    p.add_argument("--odom", default="/odom")
+    p.add_argument("--cmd-vel", default="/cmd_vel")
+    p.add_argument("--rate", type=POSITIVE, default=20.0, help="commands a second (20)")
+    p.add_argument("--speed", type=POSITIVE, default=0.5, help="cruise speed (m/s, 0.5)")
+    p.add_argument("--model", default="default", help="student whose robot to use")
+    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    add_qos_args(p)
+    p.set_defaults(func=cmd_follower)
+
+
+def _robot(args: argparse.Namespace):
+    """The robot file of --robot, or the model's robot (--model, default the shipped)."""
+    from mtrmap.cli.common import resolve_model
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import load_robot, model_robot
+
+    if args.robot:
+        return load_robot(args.robot)
+    model = resolve_model(getattr(args, "model", "default"))
+    return model_robot(read_meta(model), str(model))
+
+
+def cmd_sim(args: argparse.Namespace) -> None:
+    from mtrmap.cli.planning import parse_pose
+    from mtrmap.cli.sensing import load_lidar
+    from mtrmap.io import load_elevation
+    from mtrmap.ros2 import node as ros_node
+    from mtrmap.ros2.sim import NODE_NAME, SimNode, SimOptions
+
+    x, y, yaw = parse_pose(args.start, "--start", yaw_required=True)
+    terrain = load_elevation(args.terrain)
+    robot, lidar = _robot(args), load_lidar(args.lidar)
+    opts = SimOptions(cmd_vel=args.cmd_vel, odom=args.odom, points=args.points,
+                      lidar_hz=args.lidar_hz, seed=args.seed)  # fmt: skip
+
+    def build(node):
+        ros_node.declare_options(node, args, ["cmd_vel", "odom", "points", "lidar_hz"])
+        return SimNode(node, terrain, robot, lidar, (x, y, yaw), opts, ros_node.qos(args))
+
+    ros_node.run(NODE_NAME, args.ros_args, build)
+
+
+def cmd_elevation(args: argparse.Namespace) -> None:
+    from mtrmap.ros2 import node as ros_node
+    from mtrmap.ros2.elevation import NODE_NAME, ElevationNode, ElevationOptions
+
+    def build(node):
+        ros_node.declare_options(
+            node, args, ["points", "odom", "output", "resolution", "size", "window"]
+        )
+        opts = ElevationOptions(args.points, args.odom, args.output, args.resolution,
+                                args.size, args.window)  # fmt: skip
+        return ElevationNode(node, opts, ros_node.qos(args))
+
+    ros_node.run(NODE_NAME, args.ros_args, build)
+
+
+def cmd_planner(args: argparse.Namespace) -> None:
+    from mtrmap.cli.common import resolve_model
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.navigation.loop import NavigateConfig
+    from mtrmap.ros2 import node as ros_node
+    from mtrmap.ros2.planner import NODE_NAME, PlannerNode, PlannerOptions
+
+    robot = _robot(args)
+    meta = read_meta(resolve_model(args.model))
+    penalty = float(meta.get("unseen_penalty", {}).get("value", 0.0))
+
+    def build(node):
+        ros_node.declare_options(node, args, ["map", "odom", "goal", "path", "status", "cycle_hz"])
+        opts = PlannerOptions(args.map, args.odom, args.goal, args.path, args.status,
+                              args.elevation, goal_yaw=args.goal_yaw)  # fmt: skip
+        cfg = NavigateConfig(cycle_hz=args.cycle_hz)
+        return PlannerNode(node, robot, cfg, penalty, opts, ros_node.qos(args))
+
+    ros_node.run(NODE_NAME, args.ros_args, build)
+
+
+def cmd_follower(args: argparse.Namespace) -> None:
+    from mtrmap.ros2 import node as ros_node
+    from mtrmap.ros2.follower import NODE_NAME, FollowerNode, FollowerOptions
+
+    robot = _robot(args)
+
+    def build(node):
+        ros_node.declare_options(node, args, ["path", "odom", "cmd_vel", "rate", "speed"])
+        opts = FollowerOptions(args.path, args.odom, args.cmd_vel, args.rate, speed_mps=args.speed)
+        return FollowerNode(node, robot, opts, ros_node.qos(args))
+
+    ros_node.run(NODE_NAME, args.ros_args, build)
+
+
 def cmd_build_msgs(args: argparse.Namespace) -> None:
     from mtrmap.ros2 import interfaces
 

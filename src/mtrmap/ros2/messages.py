@@ -197,6 +197,18 @@ def quaternion(roll: float, pitch: float, yaw: float):
                       z=cr * cp * sy - sr * sp * cy, w=cr * cp * cy + sr * sp * sy)  # fmt: skip
 
 
+def quaternion_of(rotation: np.ndarray):
+    """The quaternion message of a (3, 3) rotation matrix (child to parent)."""
+    from geometry_msgs.msg import Quaternion
+
+    r = np.asarray(rotation, float)
+    w = math.sqrt(max(0.0, 1 + r[0, 0] + r[1, 1] + r[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1 + r[0, 0] - r[1, 1] - r[2, 2])) / 2, r[2, 1] - r[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] + r[1, 1] - r[2, 2])) / 2, r[0, 2] - r[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1 - r[0, 0] - r[1, 1] + r[2, 2])) / 2, r[1, 0] - r[0, 1])
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
 def rotation_of(q) -> np.ndarray:
     """(3, 3) rotation matrix of a quaternion message (child to parent)."""
     x, y, z, w = q.x, q.y, q.z, q.w

@@ -731,10 +731,16 @@ class Vehicle:
 
     def hold(self, duration_s: float) -> str:
         """Brake with the wheels straight for ``duration_s``; "" or why it failed."""
+        return self.apply(0.0, 0.0, duration_s)
+
+    def apply(self, speed_mps: float, second: float, duration_s: float) -> str:
+        """Hold one command for ``duration_s``: ``speed_mps`` and the steering (rad, Ackermann)
+        or yaw rate (rad/s, skid) ``second``, as a robot's driver applies ``/cmd_vel``; "" or
+        why the robot cannot go on."""
         d = self._drive
         t_end = d.t + duration_s - 1e-9
         while d.t < t_end:
-            d._step(0.0, 0.0)
+            d._step(speed_mps, second)
             failure = d._hard_failure(d._centre()[0])
             if failure:
                 return failure
