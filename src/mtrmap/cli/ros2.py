@@ -80,6 +80,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--start", required=True, metavar="X,Y,YAW", help="start pose (m, m, deg)")
     p.add_argument("--robot", metavar="FILE", help="robot file (default: the shipped model's)")
     p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
+    p.add_argument("--model", default="default", help="student whose robot to use")
     p.add_argument("--cmd-vel", default="/cmd_vel")
     p.add_argument("--odom", default="/odom")
     p.add_argument("--points", default="/points")
@@ -145,6 +146,65 @@ def add_parsers(sub) -> None:
     p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
     add_qos_args(p)
     p.set_defaults(func=cmd_follower)
+
+
+    p = nodes.add_parser(
+        "navigate",
+        help="the closed loop over ROS 2: the five nodes as processes on a private domain",
+        description="Starts sim, elevation, mapper, planner and follower as separate processes "
+        "on a private ROS_DOMAIN_ID (localhost discovery) unless the environment sets one, "
+        "sends the goal on /goal_pose, judges the run by mtrmap navigate's rules on the "
+        "robot's odometry and the planner's status, and writes RESULT.json with navigate's "
+        "keys. --record writes every topic into a ROS 2 bag (MCAP) that mtrmap map BAG and "
+        "rosbags read. Ctrl-C or SIGTERM stops every process; the nodes' logs go to "
+        "OUT's folder.",
+    )
+    p.add_argument("terrain", help="elevation map file the robot drives on")
+    p.add_argument("--start", required=True, metavar="X,Y,YAW", help="start pose (m, m, deg)")
+    p.add_argument("--goal", required=True, metavar="X,Y[,YAW]", help="goal (m, m[, deg])")
+    p.add_argument("--out", required=True, metavar="RESULT.json")
+    p.add_argument("--record", metavar="BAG", help="record every topic into this ROS 2 bag")
+    p.add_argument("--model", default="default", help="student checkpoint (default: shipped)")
+    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
+    p.add_argument("--time-limit", type=POSITIVE, help="seconds of simulated time")
+    p.set_defaults(func=cmd_navigate)
+
+
+def cmd_navigate(args: argparse.Namespace) -> None:
+    import json
+    from pathlib import Path
+
+    from mtrmap.cli.common import check_output_file
+    from mtrmap.cli.planning import parse_pose
+    from mtrmap.fsutil import atomic_write_bytes
+    from mtrmap.hardware import machine_summary
+    from mtrmap.io import load_elevation
+    from mtrmap.navigation.loop import NavigateConfig, check_task
+    from mtrmap.ros2 import interfaces
+    from mtrmap.ros2.navigate import Run, Task
+
+    interfaces.require()
+    start = parse_pose(args.start, "--start", yaw_required=True)
+    goal = parse_pose(args.goal, "--goal", yaw_required=False)
+    check_output_file(args.out, "--out")
+    terrain = load_elevation(args.terrain)
+    robot = _robot(args)
+    cfg = NavigateConfig(**({"time_limit_s": args.time_limit} if args.time_limit else {}))
+    check_task(terrain, robot.robot, start, goal, cfg.goal_tolerance_m)
+    task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar, cfg)
+    out = Path(args.out)
+    record = Path(args.record) if args.record else None
+    result = Run(task, out.parent / f"{out.stem}_logs", record).run()
+    result |= {"terrain": str(args.terrain), "start": args.start.split(","),
+               "goal": args.goal.split(","), "transport": "ros2",
+               "machine": machine_summary()}  # fmt: skip
+    atomic_write_bytes(out, (json.dumps(result, indent=1) + "\n").encode())
+    verdict = "success" if result["success"] else "failure"
+    print(
+        f"{verdict} ({result['reason']}): {result['detail']}; {result['distance_m']:.1f} m in "
+        f"{result['time_s']:.1f} s, {result['cycles']} cycles, {result['replans']} plans -> {out}"
+    )
 
 
 def _robot(args: argparse.Namespace):

@@ -87,7 +87,7 @@ class ElevationNode:
         self.fusion: ElevationFusion | None = None
         self.last_stamp = -1
         self.publisher = node.create_publisher(GridMap, opts.output, qos)
-        self.latest = Latest(self._fuse, "mtrmap-elevation")
+        self.latest = Latest(self._fuse, "mtrmap-elevation", node)
         node.create_subscription(Odometry, opts.odom, self._odom, qos)
         node.create_subscription(PointCloud2, opts.points, self.latest.put, qos)
         node.create_subscription(TFMessage, "/tf", self.tf.add, qos)

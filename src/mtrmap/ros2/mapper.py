@@ -62,7 +62,7 @@ class MapperNode:
         )
         self.complaints = Complaints(node.get_logger())
         self.publisher = node.create_publisher(GridMap, opts.output, qos)
-        self.latest = Latest(self._map, "mtrmap-mapper")
+        self.latest = Latest(self._map, "mtrmap-mapper", node)
         self.subscription = node.create_subscription(GridMap, opts.input, self._receive, qos)
         self.last_stamp = -1
         self.mapped = 0

@@ -93,8 +93,9 @@ class Latest:
     """The newest item, handled by a worker thread: a step slower than the input rate never
     builds a queue, it takes whatever is newest when it is free (latest wins)."""
 
-    def __init__(self, handle: Callable[[object], None], name: str):
+    def __init__(self, handle: Callable[[object], None], name: str, node=None):
         self._handle = handle
+        self._node = node
         self._item = None
         self._ready = threading.Condition()
         self._stopped = False
@@ -123,7 +124,12 @@ class Latest:
                 if self._stopped:
                     return
                 item, self._item = self._item, None
-            self._handle(item)
+            try:
+                self._handle(item)
+            except Exception:
+                if self._node is not None and not self._node.context.ok():
+                    return  # shutting down: the publisher's context went first
+                raise
 
 
 def run(name: str, ros_args: list[str], build: Callable) -> None:

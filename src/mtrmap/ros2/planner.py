@@ -65,11 +65,14 @@ class Canvas:
         self.resolution = 0.0
         self.origin = (0.0, 0.0)
 
-    def paste(self, values: np.ndarray, resolution: float, origin: tuple[float, float]) -> None:
-        values = np.asarray(values, np.float32).reshape(self.channels, *np.shape(values)[-2:])
+    def paste(self, values: np.ndarray, resolution: float, origin: tuple[float, float],
+              channels: slice = slice(None)) -> None:  # fmt: skip
+        """Paste (c, h, w) ``values`` into ``channels`` (all by default)."""
+        values = np.asarray(values, np.float32)
         if self.layers is None:
-            self.layers, self.resolution, self.origin = values.copy(), resolution, origin
-            return
+            h, w = values.shape[-2:]
+            self.layers = np.full((self.channels, h, w), np.nan, np.float32)
+            self.resolution, self.origin = resolution, origin
         if not math.isclose(resolution, self.resolution, rel_tol=1e-6):
             raise MtrmapError(
                 f"a map at {resolution:g} m after maps at {self.resolution:g} m: start afresh"
@@ -77,7 +80,7 @@ class Canvas:
         r0, c0 = self._cell(origin)
         h, w = values.shape[-2:]
         r0, c0 = self._grow(r0, c0, r0 + h, c0 + w)
-        self.layers[:, r0 : r0 + h, c0 : c0 + w] = values
+        self.layers[channels, r0 : r0 + h, c0 : c0 + w] = values
 
     def include(self, x: float, y: float, margin_m: float) -> None:
         """Grow to hold the square of half side ``margin_m`` around (x, y)."""
@@ -125,7 +128,7 @@ class PlannerNode:
         margin = self.cost.margin_cells * 0.04  # the students' cell size (the MTrMap's)
         stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)
         self.replanner = Replanner(planner, cfg.replan_gain, stand)
-        self.trav, self.heights = Canvas(8), Canvas(1)
+        self.canvas = Canvas(9)  # the 8 directions' P(traversable) and the fused elevation
         self._lock = threading.Lock()
         self._map = self._elevation = self._odom = self._goal = None
         self._odom_at = -math.inf
@@ -135,11 +138,19 @@ class PlannerNode:
         self.last_pose: tuple[float, float, float] | None = None
         self.path_pub = node.create_publisher(Path, opts.path, qos)
         self.status_pub = node.create_publisher(String, opts.status, qos)
-        node.create_subscription(GridMap, opts.map, self._store("_map"), qos)
-        node.create_subscription(Odometry, opts.odom, self._store("_odom"), qos)
-        node.create_subscription(PoseStamped, opts.goal, self._store("_goal"), qos)
+        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+
+        # inputs are stored while a cycle plans (the executor's second thread)
+        inputs = MutuallyExclusiveCallbackGroup()
+        node.create_subscription(GridMap, opts.map, self._store("_map"), qos,
+                                 callback_group=inputs)  # fmt: skip
+        node.create_subscription(Odometry, opts.odom, self._store("_odom"), qos,
+                                 callback_group=inputs)  # fmt: skip
+        node.create_subscription(PoseStamped, opts.goal, self._store("_goal"), qos,
+                                 callback_group=inputs)  # fmt: skip
         if opts.elevation:
-            node.create_subscription(GridMap, opts.elevation, self._store("_elevation"), qos)
+            node.create_subscription(GridMap, opts.elevation, self._store("_elevation"), qos,
+                                     callback_group=inputs)  # fmt: skip
         node.create_timer(1.0 / cfg.cycle_hz, self._cycle)
         self.log.info(
             f"planning on {opts.map} from {opts.odom} to {opts.goal} -> {opts.path} at "
@@ -167,7 +178,7 @@ class PlannerNode:
             return self._publish(None, f"waiting: no pose on {self.opts.odom}")
         if goal is None:
             return self._publish(None, f"waiting: no goal on {self.opts.goal}")
-        if self.trav.layers is None:
+        if self.canvas.layers is None or np.isnan(self.canvas.layers[0]).all():
             return self._publish(None, f"waiting: no MTrMap on {self.opts.map}")
         pose = messages.planar_pose(odom.pose.pose)
         target = messages.planar_pose(goal.pose)
@@ -187,11 +198,11 @@ class PlannerNode:
                         trav, np.broadcast_to(observed, trav.shape), self.penalty,
                         self.cfg.min_probability,
                     )  # fmt: skip
-                self.trav.paste(trav, mtr.resolution, mtr.origin)
+                self.canvas.paste(trav, mtr.resolution, mtr.origin, slice(0, 8))
                 self.frame = msg.header.frame_id or self.frame
             if elevation is not None:
                 emap = messages.elevation_of(elevation)
-                self.heights.paste(emap.heights[None], emap.resolution, emap.origin)
+                self.canvas.paste(emap.heights[None], emap.resolution, emap.origin, slice(8, 9))
         except MtrmapError as err:
             self.complaints.warn("map", f"map not used: {err}")
             return
@@ -199,17 +210,16 @@ class PlannerNode:
 
     def _plan(self, pose, goal, odom) -> None:
         margin = self.cfg.goal_tolerance_m + max(self.robot.length_m, self.robot.width_m) + 1.0
+        canvas = self.canvas
         for x, y in ((pose[0], pose[1]), (goal[0], goal[1])):
-            self.trav.include(x, y, margin)
-        whole = MTrMap(resolution=self.trav.resolution, origin=self.trav.origin,
-                       trav=self.trav.layers)  # fmt: skip
+            canvas.include(x, y, margin)
+        whole = MTrMap(resolution=canvas.resolution, origin=canvas.origin,
+                       trav=canvas.layers[:8])  # fmt: skip
         costmap = DirectionalCostmap.from_mtrmap(whole, self.robot.length_m / 2, self.cost)
-        if self.cfg.reverse and self.heights.layers is not None:
+        if self.cfg.reverse and np.isfinite(canvas.layers[8]).any():
             from mtrmap.grid import ElevationMap
 
-            self.heights.include(pose[0], pose[1], margin)
-            emap = ElevationMap.from_array(self.heights.layers[0], self.heights.resolution,
-                                           self.heights.origin)  # fmt: skip
+            emap = ElevationMap.from_array(canvas.layers[8], canvas.resolution, canvas.origin)
             costmap.limit_reverse_slopes(
                 emap, self.cfg.max_reverse_climb_deg, self.cfg.max_reverse_descent_deg
             )

@@ -89,6 +89,9 @@ class SimNode:
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.tf_static_pub = node.create_publisher(TFMessage, "/tf_static", latched)
         self.clock_pub = node.create_publisher(Clock, "/clock", qos)
+        from std_msgs.msg import String
+
+        self.status_pub = node.create_publisher(String, "/mtrmap/sim/status", qos)
         node.create_subscription(Twist, opts.cmd_vel, self._command, qos)
         self.tf_static_pub.publish(TFMessage(transforms=[self._mount_transform()]))
         self._stop = threading.Event()
@@ -122,6 +125,13 @@ class SimNode:
     # -- the plant --
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception:
+            if self.node.context.ok():
+                raise  # a bug; at shutdown the publishers' context goes first
+
+    def _loop(self) -> None:
         dt = 1.0 / self.opts.control_hz
         lidar_every = max(1, int(round(self.opts.control_hz / self.opts.lidar_hz)))
         tick, wall0 = 0, time.monotonic()
@@ -129,8 +139,11 @@ class SimNode:
             if not self.failure:
                 failure = self.vehicle.apply(*self._drive_command(), dt)
                 if failure:
+                    from std_msgs.msg import String
+
                     self.failure = failure
                     self.log.error(f"the robot stopped: {failure}")
+                    self.status_pub.publish(String(data=failure))
             stamp = int(round(self._sim_time(tick, dt) * 1e9))
             self._publish_state(stamp, dt)
             if tick % lidar_every == 0:

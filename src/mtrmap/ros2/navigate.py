@@ -1,0 +1,372 @@
+"""``mtrmap ros2 navigate``: the closed loop with each part in its own process, over ROS 2.
+
+It starts the five nodes (``sim``, ``elevation``, ``mapper``, ``planner``, ``follower``) as
+child processes on a private domain (``ROS_DOMAIN_ID``, discovery on localhost only, unless the
+caller's environment already sets them), waits until each shows in the graph, sends the goal
+(``geometry_msgs/PoseStamped`` on ``/goal_pose``, repeated every second for late joiners) and
+judges the run from the outside, on the simulated robot's odometry and the planner's status,
+by ``mtrmap navigate``'s rules (:data:`mtrmap.navigation.loop.REASONS`): reached within the
+goal tolerance; no path after ``give_up_cycles`` statuses in a row that say so (or the budget
+spent four times as often); a stall when the robot moved less than ``stall_distance_m`` in
+``stall_time_s``; a tilt past 45 degrees; the sim's own verdict (left the map, physics); or the
+time limit. Time is the simulation's (the odometry's stamps).
+
+With ``record``, every topic of the loop is written into a ROS 2 bag (MCAP) as it arrives, in
+a hidden sibling renamed onto the path when the run ends. The children get SIGTERM if this
+process dies (PR_SET_PDEATHSIG), and on Ctrl-C or SIGTERM each is stopped in turn: no orphans.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mtrmap.errors import MtrmapError
+from mtrmap.navigation.loop import BUDGET_CYCLES, NavigateConfig
+from mtrmap.ros2 import messages
+
+NODES = ("mtrmap_sim", "mtrmap_elevation", "mtrmap_mapper", "mtrmap_planner", "mtrmap_follower")
+# topic -> message type, every topic of the loop (what --record writes)
+TOPICS = {
+    "/odom": "nav_msgs/msg/Odometry",
+    "/points": "sensor_msgs/msg/PointCloud2",
+    "/elevation_map": "grid_map_msgs/msg/GridMap",
+    "/mtrmap": "grid_map_msgs/msg/GridMap",
+    "/plan": "nav_msgs/msg/Path",
+    "/cmd_vel": "geometry_msgs/msg/Twist",
+    "/goal_pose": "geometry_msgs/msg/PoseStamped",
+    "/mtrmap/status": "std_msgs/msg/String",
+    "/mtrmap/sim/status": "std_msgs/msg/String",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+
+
+@dataclass
+class Task:
+    terrain: Path
+    start: tuple[float, float, float]
+    goal: tuple[float, float, float | None]
+    robot: str | None = None
+    model: str = "default"
+    lidar: str | None = None
+    cfg: NavigateConfig = field(default_factory=NavigateConfig)
+    mapper_args: tuple[str, ...] = ()
+
+
+def private_environment() -> dict[str, str]:
+    """The children's environment: the caller's, with a domain of this run's own and
+    discovery on localhost where the caller set neither."""
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(102 + os.getpid() % 120))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies, even by SIGKILL."""
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def node_commands(task: Task) -> dict[str, list[str]]:
+    x, y, yaw = task.start
+    robot = ["--robot", task.robot] if task.robot else []
+    model = ["--model", task.model]
+    sim = ["sim", str(task.terrain), "--start", f"{x},{y},{math.degrees(yaw)}", *robot, *model]
+    if task.lidar:
+        sim += ["--lidar", task.lidar]
+    planner = ["planner", "--elevation", "/elevation_map", *robot, *model,
+               "--cycle-hz", str(task.cfg.cycle_hz)]  # fmt: skip
+    if task.goal[2] is not None:
+        planner.append("--goal-yaw")
+    return {
+        "mtrmap_sim": sim,
+        "mtrmap_elevation": ["elevation"],
+        "mtrmap_mapper": ["mapper", *model, *robot, *task.mapper_args],
+        "mtrmap_planner": planner,
+        "mtrmap_follower": ["follower", *robot, *model, "--speed", str(task.cfg.speed_mps)],
+    }
+
+
+class Run:
+    """One navigation over ROS 2: the children, the judging node, the record."""
+
+    def __init__(self, task: Task, logs: Path, record: Path | None = None):
+        self.task, self.logs, self.record = task, logs, record
+        self.env = private_environment()
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.odom: list[tuple[float, float, float, float, float]] = []  # t, x, y, yaw, tilt
+        self.roll_pitch: list[tuple[float, float]] = []
+        self.statuses: list[str] = []
+        self.sim_status = ""
+        self._lock = threading.Lock()
+
+    # -- processes --
+
+    def start_nodes(self) -> None:
+        self.logs.mkdir(parents=True, exist_ok=True)
+        for name, args in node_commands(self.task).items():
+            log = (self.logs / f"{name}.log").open("w")
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, "-m", "mtrmap.cli", "ros2", *args],
+                env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                preexec_fn=_die_with_parent,
+            )  # fmt: skip
+
+    def stop_nodes(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 3.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+    def _dead_node(self) -> str:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                tail = (self.logs / f"{name}.log").read_text().strip().splitlines()[-3:]
+                return f"{name} exited with {proc.returncode}: {' | '.join(tail)}"
+        return ""
+
+    # -- judging --
+
+    def run(self) -> dict:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        os.environ.update(ROS_DOMAIN_ID=self.env["ROS_DOMAIN_ID"],
+                          ROS_AUTOMATIC_DISCOVERY_RANGE=self.env["ROS_AUTOMATIC_DISCOVERY_RANGE"])  # noqa: E501
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=int(self.env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node("mtrmap_navigate", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spin = threading.Thread(target=executor.spin, daemon=True)
+        recorder = None
+        try:
+            self._wire(node)
+            if self.record is not None:
+                recorder = Recorder(node, self.record)
+            spin.start()
+            self.start_nodes()
+            self._wait_for_graph(node)
+            return self._judge(node)
+        finally:
+            self.stop_nodes()
+            executor.shutdown()
+            if recorder is not None:
+                recorder.close()
+            node.destroy_node()
+            context.try_shutdown()
+
+    def _wire(self, node) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import String
+
+        node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        node.create_subscription(String, "/mtrmap/status", self._on_status, 10)
+        node.create_subscription(String, "/mtrmap/sim/status", self._on_sim, 10)
+        self.goal_pub = node.create_publisher(PoseStamped, "/goal_pose", 10)
+
+    def _on_odom(self, msg) -> None:
+        t = messages.stamp_ns(msg.header.stamp) / 1e9
+        x, y, yaw = messages.planar_pose(msg.pose.pose)
+        r = messages.rotation_of(msg.pose.pose.orientation)
+        roll, pitch = math.atan2(r[2, 1], r[2, 2]), -math.asin(max(-1.0, min(1.0, r[2, 0])))
+        with self._lock:
+            self.odom.append((t, x, y, yaw))
+            self.roll_pitch.append((roll, pitch))
+
+    def _on_status(self, msg) -> None:
+        with self._lock:
+            self.statuses.append(msg.data)
+
+    def _on_sim(self, msg) -> None:
+        self.sim_status = msg.data
+
+    def _wait_for_graph(self, node, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not set(NODES) <= set(node.get_node_names()):
+            dead = self._dead_node()
+            if dead:
+                raise MtrmapError(f"a node did not start: {dead}")
+            if time.monotonic() > deadline:
+                missing = set(NODES) - set(node.get_node_names())
+                raise MtrmapError(f"nodes {sorted(missing)} never showed in the graph")
+            time.sleep(0.1)
+
+    def _goal_msg(self):
+        from geometry_msgs.msg import Point, Pose, PoseStamped
+
+        x, y, yaw = self.task.goal
+        pose = Pose(position=Point(x=float(x), y=float(y)),
+                    orientation=messages.quaternion(0, 0, yaw or 0.0))  # fmt: skip
+        return PoseStamped(header=messages.header("map", 0), pose=pose)
+
+    def _judge(self, node) -> dict:
+        cfg, task = self.task.cfg, self.task
+        limit = cfg.time_limit_for(math.hypot(task.goal[0] - task.start[0],
+                                              task.goal[1] - task.start[1]))  # fmt: skip
+        reason = detail = ""
+        last_goal = 0.0
+        wall0 = time.monotonic()
+        while not reason:
+            if time.monotonic() - last_goal > 1.0:
+                self.goal_pub.publish(self._goal_msg())
+                last_goal = time.monotonic()
+            time.sleep(0.05)
+            reason, detail = self._verdict(limit)
+            dead = self._dead_node()
+            if not reason and dead:
+                reason, detail = "physics", f"a node died: {dead}"
+            if not reason and time.monotonic() - wall0 > 10 * limit + 120:
+                reason, detail = "time out", "the simulation made no progress in wall time"
+        return self._result(reason, detail)
+
+    def _verdict(self, limit: float) -> tuple[str, str]:
+        cfg = self.task.cfg
+        with self._lock:
+            if not self.odom:
+                return "", ""
+            t, x, y, yaw = self.odom[-1]
+            roll, pitch = self.roll_pitch[-1]
+            statuses = list(self.statuses)
+        goal = self.task.goal
+        if math.hypot(goal[0] - x, goal[1] - y) <= cfg.goal_tolerance_m:
+            return "reached", "reached the goal"
+        if max(abs(roll), abs(pitch)) > math.radians(45.0):
+            return "tilt", f"tipped over: roll {math.degrees(roll):.0f}°, pitch {math.degrees(pitch):.0f}°"  # noqa: E501
+        if self.sim_status:
+            from mtrmap.navigation.loop import _reason_of
+
+            return _reason_of(self.sim_status), self.sim_status
+        if t >= limit:
+            return "time out", f"time limit {limit:.0f} s passed"
+        run = _trailing(statuses, lambda s: s.startswith("no path"))
+        if run >= cfg.give_up_cycles:
+            return "no path", f"no path to the goal: {statuses[-1][len('no path: '):]}"
+        if _trailing(statuses, lambda s: s == "budget spent") >= BUDGET_CYCLES * cfg.give_up_cycles:  # noqa: E501
+            return "no path", "no plan within the search budget (not a proof)"
+        return ("stall", self._stall(t)) if self._stall(t) else ("", "")
+
+    def _stall(self, t: float) -> str:
+        cfg = self.task.cfg
+        with self._lock:
+            track = [row for row in self.odom if row[0] >= t - cfg.stall_time_s]
+            first_t = self.odom[0][0]
+        if t - first_t < cfg.stall_time_s or not track:
+            return ""
+        x0, y0 = track[0][1], track[0][2]
+        far = max(math.hypot(r[1] - x0, r[2] - y0) for r in track)
+        turned = abs(math.remainder(track[-1][3] - track[0][3], 2 * math.pi))
+        if far < cfg.stall_distance_m and turned < cfg.stall_distance_m:
+            return (
+                f"stalled at ({track[-1][1]:.2f}, {track[-1][2]:.2f}): {100 * far:.0f} cm in "
+                f"the last {cfg.stall_time_s:g} s"
+            )
+        return ""
+
+    def _result(self, reason: str, detail: str) -> dict:
+        with self._lock:
+            odom, rp, statuses = list(self.odom), list(self.roll_pitch), list(self.statuses)
+        track = np.array([row[1:3] for row in odom]) if odom else np.zeros((0, 2))
+        t, x, y, yaw = odom[-1] if odom else (0.0, *self.task.start)
+        rp = np.abs(np.array(rp)) if rp else np.zeros((1, 2))
+        return {
+            "success": reason == "reached",
+            "reason": reason,
+            "final_x": round(x, 4),
+            "final_y": round(y, 4),
+            "final_yaw_deg": round(math.degrees(yaw), 4),
+            "time_s": round(t - (odom[0][0] if odom else 0.0), 4),
+            "distance_m": round(float(np.hypot(*np.diff(track, axis=0).T).sum()), 4) if len(track) > 1 else 0.0,  # noqa: E501
+            "max_roll_deg": round(math.degrees(float(rp[:, 0].max())), 4),
+            "max_pitch_deg": round(math.degrees(float(rp[:, 1].max())), 4),
+            "detail": detail,
+            "replans": sum(s == "replanned" for s in statuses),
+            "cycles": sum(not s.startswith("waiting") for s in statuses),
+            "cycle_hz": self.task.cfg.cycle_hz,
+            "track": [[round(v, 4) for v in row] for row in odom[:: max(1, len(odom) // 2000)]],
+        }
+
+
+def _trailing(items: list[str], test) -> int:
+    n = 0
+    for item in reversed(items):
+        if not test(item):
+            break
+        n += 1
+    return n
+
+
+class Recorder:
+    """Every topic of :data:`TOPICS` into a ROS 2 bag (MCAP), written as it arrives."""
+
+    def __init__(self, node, path: Path):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from mtrmap.io.gridmap import _typestore
+        from mtrmap.ros2.interfaces import PACKAGES
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise MtrmapError(f"{path} exists; ROS 2 bags are folders and are never overwritten")
+        store = _typestore()
+        from rosbags.typesys import get_types_from_msg
+
+        tf_text = PACKAGES["tf2_msgs"][0]["TFMessage"]
+        store.register(get_types_from_msg(tf_text, "tf2_msgs/msg/TFMessage"))
+        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        if self.tmp.exists():
+            import shutil
+
+            shutil.rmtree(self.tmp)
+        self.writer = Writer(self.tmp, version=8, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self._lock = threading.Lock()
+        self.count = 0
+        import importlib
+
+        for topic, msgtype in TOPICS.items():
+            conn = self.writer.add_connection(topic, msgtype, typestore=store)
+            pkg, _, name = msgtype.split("/")
+            cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+            qos = 10
+            if topic == "/tf_static":
+                from rclpy.qos import DurabilityPolicy, QoSProfile
+
+                qos = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            node.create_subscription(cls, topic, self._writer_for(conn), qos, raw=True)
+
+    def _writer_for(self, conn):
+        def write(raw: bytes) -> None:
+            with self._lock:
+                if self.writer is not None:
+                    self.writer.write(conn, time.time_ns(), bytes(raw))
+                    self.count += 1
+
+        return write
+
+    def close(self) -> None:
+        with self._lock:
+            writer, self.writer = self.writer, None
+        if writer is not None:
+            writer.close()
+            self.tmp.rename(self.path)
