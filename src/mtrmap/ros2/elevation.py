@@ -84,6 +84,9 @@ class ElevationNode:
         self.tf = Transforms()
         self._lock = threading.Lock()
         self.odom = None
+        from collections import deque
+
+        self.history: deque = deque(maxlen=200)  # (stamp ns, Odometry), 2 s at 100 Hz
         self.fusion: ElevationFusion | None = None
         self.last_stamp = -1
         self.publisher = node.create_publisher(GridMap, opts.output, qos)
@@ -101,6 +104,17 @@ class ElevationNode:
     def _odom(self, msg) -> None:
         with self._lock:
             self.odom = msg
+            self.history.append((messages.stamp_ns(msg.header.stamp), msg))
+
+    def _pose_at(self, stamp: int):
+        """The odometry message stamped nearest ``stamp`` among the last 2 s: a cloud is placed
+        with the pose it was taken from, not the newest (a pitching robot's lidar sweeps metres
+        of ground per degree at range)."""
+        with self._lock:
+            history = list(self.history)
+        if not history:
+            return None
+        return min(history, key=lambda item: abs(item[0] - stamp))[1]
 
     def _grid(self, x: float, y: float, frame: str) -> ElevationFusion:
         n = int(round(self.opts.size_m / self.opts.resolution))
@@ -110,8 +124,7 @@ class ElevationNode:
         return ElevationFusion(grid, FusionConfig(range_noise_std_m=self.opts.range_noise_std_m))
 
     def _fuse(self, cloud) -> None:
-        with self._lock:
-            odom = self.odom
+        odom = self._pose_at(messages.stamp_ns(cloud.header.stamp))
         if odom is None:
             self.complaints.warn("odom", f"no odometry on {self.opts.odom} yet: clouds wait")
             return
