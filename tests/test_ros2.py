@@ -129,3 +129,126 @@ def test_rclpy_messages_round_trip_through_rosbags():
     assert isinstance(msg.data[0].data, array.array)
     assert time.time() > 0
     assert tx_packets is not None
+
+
+def odometry(x: float, y: float, yaw: float):
+    from geometry_msgs.msg import Point, Pose
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry(header=messages.header("map", 0), child_frame_id="base_link")
+    msg.pose.pose = Pose(position=Point(x=x, y=y), orientation=messages.quaternion(0, 0, yaw))
+    return msg
+
+
+def test_follower_pursues_a_path_and_stops_when_the_pose_goes_stale(graph):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry, Path
+
+    proc = graph.start("ros2", "follower", "--path", "/f/plan", "--odom", "/f/odom",
+                       "--cmd-vel", "/f/cmd_vel", name="follower")  # fmt: skip
+    graph.wait_for_node("mtrmap_follower", proc)
+    sub, got = graph.collect(Twist, "/f/cmd_vel")
+    path_pub = graph.peer.create_publisher(Path, "/f/plan", 10)
+    odom_pub = graph.peer.create_publisher(Odometry, "/f/odom", 10)
+    graph.wait_matched(path_pub)
+    graph.wait_matched(odom_pub)
+    # a path curving left: forward speed and a left (positive) yaw rate
+    s = np.linspace(0, 1.5, 31)
+    poses = np.column_stack([2 * np.sin(s / 2), 2 - 2 * np.cos(s / 2), s / 2])
+    path = messages.path_msg(poses, messages.header("map", 0))
+
+    def publish_until(n_more: int, odom: bool) -> list:
+        n, deadline = len(got), time.monotonic() + 10
+        while len(got) < n + n_more and time.monotonic() < deadline:
+            path_pub.publish(path)
+            if odom:
+                odom_pub.publish(odometry(0.0, 0.0, 0.0))
+            time.sleep(0.05)
+        return got[n:]
+
+    moving = publish_until(8, odom=True)[-3:]
+    assert len(moving) == 3 and all(t.linear.x > 0.1 and t.angular.z > 0.01 for t in moving), moving
+    # the odometry stops, the plan goes on: past the 0.5 s staleness every command is zero
+    stopped = publish_until(12, odom=False)[-3:]
+    assert len(stopped) == 3
+    assert all(t.linear.x == 0 and t.angular.z == 0 for t in stopped), stopped
+    assert graph.stop(proc) < 1.5 and proc.returncode == 0, graph.log(proc)
+    # logged once per episode (before the first pose, and now), not once per tick
+    assert graph.log(proc).count("no pose on /f/odom") == 2
+
+
+def test_sim_robot_drives_on_cmd_vel_and_brakes_when_it_stops(graph, tmp_path):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import PointCloud2
+
+    from mtrmap.io import save_elevation
+
+    flat = ElevationMap.from_array(np.zeros((200, 200), np.float32), 0.04, (0.0, 0.0))
+    save_elevation(flat, tmp_path / "flat.npz")
+    proc = graph.start("ros2", "sim", str(tmp_path / "flat.npz"), "--start", "2,4,0",
+                       "--cmd-vel", "/s/cmd_vel", "--odom", "/s/odom", "--points", "/s/points",
+                       name="sim")  # fmt: skip
+    graph.wait_for_node("mtrmap_sim", proc)
+    odom_sub, odoms = graph.collect(Odometry, "/s/odom")
+    cloud_sub, clouds = graph.collect(PointCloud2, "/s/points")
+    wait_for(clouds, 2)
+    points = messages.points_of(clouds[-1])
+    assert clouds[-1].header.frame_id == "lidar" and len(points) > 1000
+    # the ground lies below the lidar by its mount height (0.645 m, the Hunter SE's vlp16)
+    assert abs(np.median(points[:, 2]) + 0.645) < 0.05
+    pub = graph.peer.create_publisher(Twist, "/s/cmd_vel", 10)
+    graph.wait_matched(pub)
+    x0 = odoms[-1].pose.pose.position.x
+    for _ in range(30):
+        pub.publish(messages.twist_msg(0.5, 0.0))
+        time.sleep(0.05)
+    moved = odoms[-1].pose.pose.position.x - x0
+    assert moved > 0.3, moved
+    time.sleep(1.5)  # no command for 0.5 s: the driver brakes
+    assert abs(odoms[-1].twist.twist.linear.x) < 0.05
+    assert graph.stop(proc, signal_term()) < 1.5 and proc.returncode == 0, graph.log(proc)
+
+
+def signal_term():
+    import signal
+
+    return signal.SIGTERM
+
+
+def test_every_node_shows_in_a_stock_graph_and_nothing_left_loopback(graph):
+    before = tx_packets()
+    procs = {name: graph.start("ros2", name, name=f"show_{name}") for name in
+             ("mapper", "elevation", "planner", "follower")}  # fmt: skip
+    for name, proc in procs.items():
+        graph.wait_for_node(f"mtrmap_{name}", proc)
+    time.sleep(1.0)
+    for proc in procs.values():
+        assert graph.stop(proc) < 1.5 and proc.returncode == 0, graph.log(proc)
+    after = tx_packets()
+    assert after == before, f"packets left on other interfaces: {before} -> {after}"
+
+
+@pytest.mark.slow
+def test_ros2_navigate_reaches_a_planning_scene_goal_with_the_parts_in_processes(tmp_path):
+    """The plateau's steep ramp down, as mtrmap navigate drives it, over ROS 2 (~40 s)."""
+    import json
+
+    from mtrmap.cli import main
+    from mtrmap.io import save_elevation
+    from mtrmap.io.gridmap import _open_reader
+    from mtrmap.terrain.planning_scenes import SCENES
+
+    emap, tasks = SCENES["plateau"]()
+    save_elevation(emap, tmp_path / "plateau.npz")
+    task = next(t for t in tasks if "down" in t.name)
+    x, y, yaw = task.start
+    out, bag = tmp_path / "result.json", tmp_path / "run_bag"
+    code = main(["ros2", "navigate", str(tmp_path / "plateau.npz"), "--start", f"{x},{y},{yaw}",
+                 "--goal", f"{task.goal[0]},{task.goal[1]}", "--out", str(out),
+                 "--record", str(bag)])  # fmt: skip
+    result = json.loads(out.read_text())
+    assert code == 0 and result["success"], result["detail"]
+    with _open_reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/mtrmap"] > 5 and counts["/odom"] > 100 and counts["/plan"] > 5

@@ -27,6 +27,7 @@ EXTRAS = {
     "pyarrow": "sim",
     "ray": "cluster",
     "rdata": "rdata",
+    "rclpy": "ros2",
 }
 
 
