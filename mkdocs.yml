@@ -44,6 +44,7 @@ nav:
       - Your own robot: guide/robots.md
       - Planning and driving: guide/planning.md
       - Closed-loop navigation: guide/navigation.md
+      - On a ROS 2 graph: guide/ros2.md
       - Evaluating on your data: guide/evaluating.md
       - When things go wrong: guide/troubleshooting.md
   - Model card: model_card.md

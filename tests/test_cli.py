@@ -159,6 +159,7 @@ COMMAND_IO = {
     "bench": ("--model", "--json"),
     "pipeline": ("--preset", "--out"),
     "ship": ("--run", "--to"),
+    "ros2": ("gridmap", "mtrmap navigate"),
 }
 
 
@@ -179,3 +180,8 @@ def test_help_explains_every_command():
         text = run_cli(name, "--help").stdout.lower()
         for word in COMMAND_IO[name]:
             assert word.lower() in text, (name, word)
+        nodes = [a for a in command._actions if isinstance(a, argparse._SubParsersAction)]
+        for node_name, node in (nodes[0].choices.items() if nodes else ()):  # mtrmap ros2 NODE
+            assert node.description and len(node.description) > 60, node_name
+            bare = [a.dest for a in node._actions if not a.help and a.dest != "help"]
+            assert not bare, (name, node_name, bare)

@@ -20,7 +20,7 @@ def add_parsers(sub) -> None:
         "(-r from:=to, -p name:=value, --log-level) and honours ROS_DOMAIN_ID and "
         "ROS_AUTOMATIC_DISCOVERY_RANGE. Guide: docs/guide/ros2.md.",
     )
-    nodes = top.add_subparsers(dest="node", required=True)
+    nodes = top.add_subparsers(dest="node", required=True, help="the node to run")
 
     p = nodes.add_parser(
         "build-msgs",
@@ -81,9 +81,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--robot", metavar="FILE", help="robot file (default: the shipped model's)")
     p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
     p.add_argument("--model", default="default", help="student whose robot to use")
-    p.add_argument("--cmd-vel", default="/cmd_vel")
-    p.add_argument("--odom", default="/odom")
-    p.add_argument("--points", default="/points")
+    p.add_argument("--cmd-vel", default="/cmd_vel", help="geometry_msgs/Twist topic")
+    p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
+    p.add_argument("--points", default="/points", help="sensor_msgs/PointCloud2 topic")
     p.add_argument("--lidar-hz", type=POSITIVE, default=10.0, help="scans per second (10)")
     p.add_argument("--seed", type=int, default=0, help="the lidar's noise")
     add_qos_args(p)
@@ -98,9 +98,9 @@ def add_parsers(sub) -> None:
         "cloud's stamp. The front end for robots without elevation_mapping. Node name "
         "mtrmap_elevation.",
     )
-    p.add_argument("--points", default="/points")
-    p.add_argument("--odom", default="/odom")
-    p.add_argument("--output", default="/elevation_map")
+    p.add_argument("--points", default="/points", help="sensor_msgs/PointCloud2 topic")
+    p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
+    p.add_argument("--output", default="/elevation_map", help="elevation GridMap topic")
     p.add_argument("--resolution", type=POSITIVE, default=0.04, help="cell size (m, 0.04)")
     p.add_argument("--size", type=POSITIVE, default=60.0, help="side of the fused map (m, 60)")
     p.add_argument("--window", type=POSITIVE, default=20.0, help="side published (m, 20)")
@@ -117,10 +117,10 @@ def add_parsers(sub) -> None:
         "Node name mtrmap_planner.",
     )
     p.add_argument("--map", default="/mtrmap", help="MTrMap GridMap topic (mapper's output)")
-    p.add_argument("--odom", default="/odom")
-    p.add_argument("--goal", default="/goal_pose")
-    p.add_argument("--path", default="/plan")
-    p.add_argument("--status", default="/mtrmap/status")
+    p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
+    p.add_argument("--goal", default="/goal_pose", help="geometry_msgs/PoseStamped topic")
+    p.add_argument("--path", default="/plan", help="nav_msgs/Path topic")
+    p.add_argument("--status", default="/mtrmap/status", help="std_msgs/String topic")
     p.add_argument("--elevation", help="elevation GridMap topic: forbids backing up steep slopes")
     p.add_argument("--goal-yaw", action="store_true", help="reach the goal's heading too")
     p.add_argument("--cycle-hz", type=POSITIVE, default=2.0, help="planning cycles a second")
@@ -137,9 +137,9 @@ def add_parsers(sub) -> None:
         "motion. A zero Twist when the path or pose is older than 0.5 s, the path is empty or "
         "its end is reached. Node name mtrmap_follower.",
     )
-    p.add_argument("--path", default="/plan")
-    p.add_argument("--odom", default="/odom")
-    p.add_argument("--cmd-vel", default="/cmd_vel")
+    p.add_argument("--path", default="/plan", help="nav_msgs/Path topic")
+    p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
+    p.add_argument("--cmd-vel", default="/cmd_vel", help="geometry_msgs/Twist topic")
     p.add_argument("--rate", type=POSITIVE, default=20.0, help="commands a second (20)")
     p.add_argument("--speed", type=POSITIVE, default=0.5, help="cruise speed (m/s, 0.5)")
     p.add_argument("--model", default="default", help="student whose robot to use")
@@ -162,7 +162,7 @@ def add_parsers(sub) -> None:
     p.add_argument("terrain", help="elevation map file the robot drives on")
     p.add_argument("--start", required=True, metavar="X,Y,YAW", help="start pose (m, m, deg)")
     p.add_argument("--goal", required=True, metavar="X,Y[,YAW]", help="goal (m, m[, deg])")
-    p.add_argument("--out", required=True, metavar="RESULT.json")
+    p.add_argument("--out", required=True, metavar="RESULT.json", help="the run's verdict")
     p.add_argument("--record", metavar="BAG", help="record every topic into this ROS 2 bag")
     p.add_argument("--model", default="default", help="student checkpoint (default: shipped)")
     p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
