@@ -28,6 +28,7 @@ RANKS = {
     "evaluation": 6,
     "navigation": 6,
     "workflows": 7,
+    "ros2": 7,
     "cli": 8,
 }
 

@@ -1,6 +1,6 @@
 """``mtrmap ros2 follower``: ``nav_msgs/Path`` and the pose in, ``geometry_msgs/Twist`` out.
 
-The follower of ``mtrmap navigate`` (:class:`~mtrmap.navigation.follower.Follower`) at
+The follower of ``mtrmap navigate`` (:class:`~mtrmap.follower.Follower`) at
 ``rate_hz``: pure pursuit for an Ackermann robot within its turning radius (the Twist's yaw
 rate is speed * tan(steering) / wheelbase), pursuit and turns on the spot for a skid robot.
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtrmap.errors import MtrmapError
-from mtrmap.navigation.follower import Follower
+from mtrmap.follower import Follower
 from mtrmap.paths import TURN
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages

@@ -38,8 +38,7 @@ from scipy import ndimage
 
 from mtrmap.config import require
 from mtrmap.errors import MtrmapError
-from mtrmap.grid import ElevationMap
-from mtrmap.navigation.follower import (  # noqa: F401  (PathTrack and pursuit: their old home)
+from mtrmap.follower import (  # noqa: F401  (PathTrack and pursuit: their old home)
     Follower,
     PathTrack,
     pure_pursuit_curvature,
@@ -49,6 +48,7 @@ from mtrmap.navigation.follower import (  # noqa: F401  (PathTrack and pursuit: 
     turn_rate,
     wrap,
 )
+from mtrmap.grid import ElevationMap
 from mtrmap.paths import TURN, direction_runs, with_spot_turns
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
 from mtrmap.sim.config import PhysicsConfig
@@ -488,7 +488,7 @@ class _Drive:
 
     def command(self, track: PathTrack, xy, yaw: float, s: float, gear: float):
         """(speed m/s signed by the gear, steering rad or yaw rate rad/s): the follower's law
-        (:func:`mtrmap.navigation.follower.pursuit_command`)."""
+        (:func:`mtrmap.follower.pursuit_command`)."""
         return pursuit_command(self.cfg, self.scene.robot, track, xy, yaw, s, gear)
 
     def turn_in_place(self, target_yaw: float, t_stop: float = math.inf) -> str:
@@ -701,7 +701,7 @@ class Vehicle:
         """Drive ``path`` ((N, 3) centre poses) for ``duration_s`` of simulated time, or
         until abreast of its end; "" or why the robot cannot go on. ``directions`` (N,): +1
         forward, -1 backward, 0 a turn on the spot into each pose (default: all forward); the
-        commands are the :class:`~mtrmap.navigation.follower.Follower`'s, as a robot's
+        commands are the :class:`~mtrmap.follower.Follower`'s, as a robot's
         follower node would send them."""
         d = self._drive
         self.follower.follow(_checked_path(path), directions)
