@@ -126,9 +126,7 @@ def test_rclpy_messages_round_trip_through_rosbags():
     xyz = np.frombuffer(decoded.data.tobytes(), np.float32).reshape(-1, 3)
     np.testing.assert_allclose(xyz, pts.astype(np.float32))
     np.testing.assert_allclose(messages.points_of(deserialize_message(serialize_message(cloud), PointCloud2)), pts.astype(np.float32))  # noqa: E501
-    assert isinstance(msg.data[0].data, array.array)
-    assert time.time() > 0
-    assert tx_packets is not None
+    assert isinstance(msg.data[0].data, array.array)  # a buffer, not a list of floats
 
 
 def odometry(x: float, y: float, yaw: float):

@@ -9,6 +9,7 @@ from mtrmap.cli.common import NON_NEGATIVE, POSITIVE
 
 def add_parsers(sub) -> None:
     """Register ``mtrmap ros2`` and its node commands."""
+    from mtrmap.cli.common import add_robot_args
     from mtrmap.cli.maps import add_mapper_args
     from mtrmap.ros2.node import add_qos_args
 
@@ -67,7 +68,6 @@ def add_parsers(sub) -> None:
     add_qos_args(p)
     p.set_defaults(func=cmd_mapper)
 
-
     p = nodes.add_parser(
         "sim",
         help="the MuJoCo robot as a ROS 2 robot: /cmd_vel in; odometry, cloud, /tf, /clock out",
@@ -78,9 +78,9 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("terrain", help="elevation map file the robot drives on")
     p.add_argument("--start", required=True, metavar="X,Y,YAW", help="start pose (m, m, deg)")
-    p.add_argument("--robot", metavar="FILE", help="robot file (default: the shipped model's)")
     p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
     p.add_argument("--model", default="default", help="student whose robot to use")
+    add_robot_args(p)
     p.add_argument("--cmd-vel", default="/cmd_vel", help="geometry_msgs/Twist topic")
     p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
     p.add_argument("--points", default="/points", help="sensor_msgs/PointCloud2 topic")
@@ -125,7 +125,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--goal-yaw", action="store_true", help="reach the goal's heading too")
     p.add_argument("--cycle-hz", type=POSITIVE, default=2.0, help="planning cycles a second")
     p.add_argument("--model", default="default", help="student whose robot and penalty to use")
-    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    add_robot_args(p)
     add_qos_args(p)
     p.set_defaults(func=cmd_planner)
 
@@ -143,10 +143,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--rate", type=POSITIVE, default=20.0, help="commands a second (20)")
     p.add_argument("--speed", type=POSITIVE, default=0.5, help="cruise speed (m/s, 0.5)")
     p.add_argument("--model", default="default", help="student whose robot to use")
-    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    add_robot_args(p)
     add_qos_args(p)
     p.set_defaults(func=cmd_follower)
-
 
     p = nodes.add_parser(
         "navigate",
@@ -165,7 +164,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", required=True, metavar="RESULT.json", help="the run's verdict")
     p.add_argument("--record", metavar="BAG", help="record every topic into this ROS 2 bag")
     p.add_argument("--model", default="default", help="student checkpoint (default: shipped)")
-    p.add_argument("--robot", metavar="FILE", help="robot file (default: the model's)")
+    add_robot_args(p)
     p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
     p.add_argument("--time-limit", type=POSITIVE, help="seconds of simulated time")
     p.set_defaults(func=cmd_navigate)
@@ -192,7 +191,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     robot = _robot(args)
     cfg = NavigateConfig(**({"time_limit_s": args.time_limit} if args.time_limit else {}))
     check_task(terrain, robot.robot, start, goal, cfg.goal_tolerance_m)
-    task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar, cfg)
+    task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar, cfg,
+                any_robot=args.any_robot)  # fmt: skip
     out = Path(args.out)
     record = Path(args.record) if args.record else None
     result = Run(task, out.parent / f"{out.stem}_logs", record).run()
@@ -208,15 +208,11 @@ def cmd_navigate(args: argparse.Namespace) -> None:
 
 
 def _robot(args: argparse.Namespace):
-    """The robot file of --robot, or the model's robot (--model, default the shipped)."""
-    from mtrmap.cli.common import resolve_model
-    from mtrmap.models.checkpoint import read_meta
-    from mtrmap.robots import load_robot, model_robot
+    """The robot file of --robot, checked against --model's robot (--any-robot to skip), or the
+    model's own."""
+    from mtrmap.cli.common import resolve_model, robot_from_args
 
-    if args.robot:
-        return load_robot(args.robot)
-    model = resolve_model(getattr(args, "model", "default"))
-    return model_robot(read_meta(model), str(model))
+    return robot_from_args(args, resolve_model(args.model))
 
 
 def cmd_sim(args: argparse.Namespace) -> None:
@@ -229,11 +225,11 @@ def cmd_sim(args: argparse.Namespace) -> None:
     x, y, yaw = parse_pose(args.start, "--start", yaw_required=True)
     terrain = load_elevation(args.terrain)
     robot, lidar = _robot(args), load_lidar(args.lidar)
-    opts = SimOptions(cmd_vel=args.cmd_vel, odom=args.odom, points=args.points,
-                      lidar_hz=args.lidar_hz, seed=args.seed)  # fmt: skip
 
     def build(node):
         ros_node.declare_options(node, args, ["cmd_vel", "odom", "points", "lidar_hz"])
+        opts = SimOptions(cmd_vel=args.cmd_vel, odom=args.odom, points=args.points,
+                          lidar_hz=args.lidar_hz, seed=args.seed)  # fmt: skip
         return SimNode(node, terrain, robot, lidar, (x, y, yaw), opts, ros_node.qos(args))
 
     ros_node.run(NODE_NAME, args.ros_args, build)
@@ -256,14 +252,14 @@ def cmd_elevation(args: argparse.Namespace) -> None:
 
 def cmd_planner(args: argparse.Namespace) -> None:
     from mtrmap.cli.common import resolve_model
+    from mtrmap.mapping.mtrmapper import checkpoint_unseen_penalty
     from mtrmap.models.checkpoint import read_meta
     from mtrmap.navigation.loop import NavigateConfig
     from mtrmap.ros2 import node as ros_node
     from mtrmap.ros2.planner import NODE_NAME, PlannerNode, PlannerOptions
 
     robot = _robot(args)
-    meta = read_meta(resolve_model(args.model))
-    penalty = float(meta.get("unseen_penalty", {}).get("value", 0.0))
+    penalty = checkpoint_unseen_penalty(read_meta(resolve_model(args.model)))
 
     def build(node):
         ros_node.declare_options(node, args, ["map", "odom", "goal", "path", "status", "cycle_hz"])

@@ -114,6 +114,12 @@ def model_receptive_field(meta: dict) -> int:
     return int(meta.get("receptive_field", RECEPTIVE_FIELD))
 
 
+def checkpoint_unseen_penalty(meta: dict) -> float:
+    """The unseen penalty (logits per unseen share of the footprint) a student checkpoint's
+    ``meta`` carries; 0 for one without."""
+    return float(meta.get("unseen_penalty", {}).get("value", 0.0))
+
+
 def check_memory(shape: tuple[int, int]) -> None:
     """Refuse a map whose MTrMap would not fit in the memory this process can still use
     (:func:`~mtrmap.memory.available_memory_bytes`), before allocating any of it."""
@@ -258,9 +264,7 @@ class MTrMapper:
             "observed_threshold": observed_threshold,
             "temperature": float(meta.get("temperature", {}).get("value", 1.0)),
             "unseen_penalty": float(
-                meta.get("unseen_penalty", {}).get("value", 0.0)
-                if unseen_penalty is None
-                else unseen_penalty
+                checkpoint_unseen_penalty(meta) if unseen_penalty is None else unseen_penalty
             ),
             "receptive_field": model_receptive_field(meta),
         }

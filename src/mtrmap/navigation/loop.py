@@ -273,16 +273,7 @@ class Navigator:
         mapper = MTrMapper.from_checkpoint(model, unseen_penalty=cfg.unseen_penalty)
         self.rolling = RollingMTrMapper(mapper)
         self.trav = np.full((8, *terrain.shape), np.nan, np.float32)
-        self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
-        planner = PlannerConfig(
-            planning_radius(self.robot, self.steering),
-            reverse=cfg.reverse,
-            max_expansions=cfg.plan_expansions,
-            point_turns=self.robot.drive == "skid",
-        )
-        margin = self.cost.margin_cells * terrain.resolution
-        stand = (self.robot.length_m / 2 + margin, self.robot.width_m / 2 + margin)
-        self.replanner = Replanner(planner, cfg.replan_gain, stand)
+        self.cost, self.replanner = loop_replanner(robot, cfg, terrain.resolution)
         self.geometric = None
         if cfg.isotropic == "geometric":
             self.geometric = geometric_baseline(meta, model, terrain.resolution)
@@ -508,6 +499,24 @@ def navigate(
     """Navigate ``terrain`` from ``start`` to ``goal`` with the student at ``model`` and
     ``lidar`` (module docstring)."""
     return Navigator(terrain, Path(model), lidar, cfg).run(start, goal, on_cycle)
+
+
+def loop_replanner(
+    robot: RobotFile, cfg: NavigateConfig, resolution: float
+) -> tuple[CostConfig, Replanner]:
+    """The loop's cost rules and its replanner for ``robot`` on a map of ``resolution`` m
+    cells: Hybrid A* at the robot's planning radius (turns on the spot for a skid robot), its
+    stand area its footprint grown by the costmap's margin."""
+    cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
+    planner = PlannerConfig(
+        planning_radius(robot.robot, robot.steering),
+        reverse=cfg.reverse,
+        max_expansions=cfg.plan_expansions,
+        point_turns=robot.robot.drive == "skid",
+    )
+    margin = cost.margin_cells * resolution
+    stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)
+    return cost, Replanner(planner, cfg.replan_gain, stand)
 
 
 def check_task(terrain: ElevationMap, robot: RobotSpec, start, goal, tolerance_m: float) -> None:

@@ -83,7 +83,6 @@ class ElevationNode:
         self.complaints = Complaints(node.get_logger())
         self.tf = Transforms()
         self._lock = threading.Lock()
-        self.odom = None
         from collections import deque
 
         self.history: deque = deque(maxlen=200)  # (stamp ns, Odometry), 2 s at 100 Hz
@@ -103,7 +102,6 @@ class ElevationNode:
 
     def _odom(self, msg) -> None:
         with self._lock:
-            self.odom = msg
             self.history.append((messages.stamp_ns(msg.header.stamp), msg))
 
     def _pose_at(self, stamp: int):

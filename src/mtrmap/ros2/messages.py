@@ -62,6 +62,11 @@ def float_array(matrix: np.ndarray):
                              data=array.array("f", flat.tobytes()))  # fmt: skip
 
 
+def layer_arrays(layers: dict[str, np.ndarray]) -> list:
+    """(H, W) ``layers`` (row = +y, col = +x) as grid_map's matrices, ``Float32MultiArray``s."""
+    return [float_array(np.asarray(v, np.float32).T[::-1, ::-1]) for v in layers.values()]
+
+
 def gridmap_msg(layers: dict[str, np.ndarray], grid, hdr, pose_z: float = 0.0):
     """A GridMap of (H, W) ``layers`` (row = +y, col = +x) on ``grid``'s cells, start indices
     0, centred on the grid, with header ``hdr``: the inverse of :func:`elevation_of`."""
@@ -74,8 +79,7 @@ def gridmap_msg(layers: dict[str, np.ndarray], grid, hdr, pose_z: float = 0.0):
                 orientation=Quaternion(w=1.0))  # fmt: skip
     info = GridMapInfo(resolution=float(grid.resolution), length_x=cols * grid.resolution,
                        length_y=rows * grid.resolution, pose=pose)  # fmt: skip
-    data = [float_array(np.asarray(v, np.float32).T[::-1, ::-1]) for v in layers.values()]
-    return GridMap(header=hdr, info=info, layers=list(layers), data=data)
+    return GridMap(header=hdr, info=info, layers=list(layers), data=layer_arrays(layers))
 
 
 def elevation_of(msg, layer: str = "elevation") -> ElevationMap:
@@ -103,8 +107,8 @@ def mtrmap_msg(source, mtr: MTrMap, emap: ElevationMap):
     from grid_map_msgs.msg import GridMap
 
     layers = mtrmap_layers(mtr, emap)
-    data = [float_array(np.asarray(v, np.float32).T[::-1, ::-1]) for v in layers.values()]
-    return GridMap(header=source.header, info=source.info, layers=list(layers), data=data)
+    return GridMap(header=source.header, info=source.info, layers=list(layers),
+                   data=layer_arrays(layers))  # fmt: skip
 
 
 def mtrmap_of(msg) -> MTrMap:

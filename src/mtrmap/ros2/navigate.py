@@ -34,6 +34,7 @@ import numpy as np
 from mtrmap.errors import MtrmapError
 from mtrmap.navigation.loop import BUDGET_CYCLES, NavigateConfig
 from mtrmap.ros2 import messages
+from mtrmap.sim.drive import DriveConfig
 
 NODES = ("mtrmap_sim", "mtrmap_elevation", "mtrmap_mapper", "mtrmap_planner", "mtrmap_follower")
 # topic -> message type, every topic of the loop (what --record writes)
@@ -63,6 +64,7 @@ class Task:
     lidar: str | None = None
     cfg: NavigateConfig = field(default_factory=NavigateConfig)
     mapper_args: tuple[str, ...] = ()
+    any_robot: bool = False
 
 
 def private_environment() -> dict[str, str]:
@@ -83,6 +85,8 @@ def _die_with_parent() -> None:
 def node_commands(task: Task) -> dict[str, list[str]]:
     x, y, yaw = task.start
     robot = ["--robot", task.robot] if task.robot else []
+    if task.any_robot:
+        robot.append("--any-robot")
     model = ["--model", task.model]
     sim = ["sim", str(task.terrain), "--start", f"{x},{y},{math.degrees(yaw)}", *robot, *model]
     if task.lidar:
@@ -251,7 +255,7 @@ class Run:
         goal = self.task.goal
         if math.hypot(goal[0] - x, goal[1] - y) <= cfg.goal_tolerance_m:
             return "reached", "reached the goal"
-        if max(abs(roll), abs(pitch)) > math.radians(45.0):
+        if max(abs(roll), abs(pitch)) > math.radians(DriveConfig().max_tilt_deg):
             return "tilt", f"tipped over: roll {math.degrees(roll):.0f}°, pitch {math.degrees(pitch):.0f}°"  # noqa: E501
         if self.sim_status:
             from mtrmap.navigation.loop import _reason_of

@@ -99,14 +99,11 @@ class Latest:
         self._item = None
         self._ready = threading.Condition()
         self._stopped = False
-        self.dropped = 0
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def put(self, item) -> None:
         with self._ready:
-            if self._item is not None:
-                self.dropped += 1
             self._item = item
             self._ready.notify()
 

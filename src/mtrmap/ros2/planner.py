@@ -30,11 +30,13 @@ import numpy as np
 
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import MTrMap
-from mtrmap.navigation.loop import STUCK_M, NavigateConfig, uncertain_as_unknown
-from mtrmap.navigation.replanner import Replanner
-from mtrmap.plan.costmap import CostConfig, DirectionalCostmap
-from mtrmap.plan.hybrid_astar import PlannerConfig
-from mtrmap.plan.run import planning_radius
+from mtrmap.navigation.loop import (
+    STUCK_M,
+    NavigateConfig,
+    loop_replanner,
+    uncertain_as_unknown,
+)
+from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
 from mtrmap.ros2.node import Complaints
@@ -120,14 +122,8 @@ class PlannerNode:
         self.robot = robot.robot
         self.log = node.get_logger()
         self.complaints = Complaints(self.log)
-        self.cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
-        planner = PlannerConfig(
-            planning_radius(robot.robot, robot.steering), reverse=cfg.reverse,
-            max_expansions=cfg.plan_expansions, point_turns=robot.robot.drive == "skid",
-        )  # fmt: skip
-        margin = self.cost.margin_cells * 0.04  # the students' cell size (the MTrMap's)
-        stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)
-        self.replanner = Replanner(planner, cfg.replan_gain, stand)
+        # the stand area's margin at the students' cell size, the MTrMaps' (4 cm)
+        self.cost, self.replanner = loop_replanner(robot, cfg, 0.04)
         self.canvas = Canvas(9)  # the 8 directions' P(traversable) and the fused elevation
         self._lock = threading.Lock()
         self._map = self._elevation = self._odom = self._goal = None

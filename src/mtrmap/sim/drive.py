@@ -491,9 +491,9 @@ class _Drive:
         (:func:`mtrmap.follower.pursuit_command`)."""
         return pursuit_command(self.cfg, self.scene.robot, track, xy, yaw, s, gear)
 
-    def turn_in_place(self, target_yaw: float, t_stop: float = math.inf) -> str:
+    def turn_in_place(self, target_yaw: float) -> str:
         """Turn a skid robot on the spot to ``target_yaw`` (rad): "" once within
-        ``turn_tolerance_deg`` (or at simulated time ``t_stop``), or why it could not."""
+        ``turn_tolerance_deg``, or why it could not."""
         cfg = self.cfg
         t_end = self.t + cfg.turn_time_s
         tick = 0
@@ -503,7 +503,7 @@ class _Drive:
                 self._record(xy, yaw, self.progress, 0.0)
             tick += 1
             error = wrap(target_yaw - yaw)
-            if abs(error) <= math.radians(cfg.turn_tolerance_deg) or self.t >= t_stop:
+            if abs(error) <= math.radians(cfg.turn_tolerance_deg):
                 return ""
             failure = self._hard_failure(xy)
             if failure:
