@@ -8,6 +8,7 @@ compared (Fast-CDR leaves alignment padding uninitialised)."""
 from __future__ import annotations
 
 import array
+import os
 import time
 
 import numpy as np
@@ -102,6 +103,143 @@ def test_mapper_maps_gridmaps_as_mtrmap_map_does(graph, mapper):
     assert str(info[0].topic_type_hash).startswith("RIHS01_343b0e72")
     assert info[0].node_name == "mtrmap_mapper"
     took = graph.stop(proc)
+    assert proc.returncode == 0 and took < 1.5, graph.log(proc)
+
+
+def wait_in_log(graph, proc, text: str, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in graph.log(proc):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            pytest.fail(f"{text!r} never logged:\n{graph.log(proc)}")
+        time.sleep(0.05)
+
+
+def test_mapper_logs_each_bad_map_once_publishes_nothing_wrong_and_keeps_running(graph):
+    """Rotated, another cell size, the layer missing, no layers, zero size, an old stamp: one
+    log line each (each sent three times), nothing published; then an all-NaN map comes out
+    unknown, a good one mapped, and SIGTERM ends the node."""
+    from geometry_msgs.msg import Quaternion
+    from grid_map_msgs.msg import GridMap
+
+    proc = graph.start("ros2", "mapper", "--input", "/bad/elevation", "--output", "/bad/mtrmap",
+                       *FAST, name="mapper_faults")  # fmt: skip
+    graph.wait_for_node("mtrmap_mapper", proc)
+    sub, got = graph.collect(GridMap, "/bad/mtrmap")
+    pub = graph.peer.create_publisher(GridMap, "/bad/elevation", 10)
+    graph.wait_matched(pub)
+    graph.wait_matched(sub)
+    emap = terrain()
+    stamp = STAMP[0] * 10**9
+
+    def gridmap(layers=None, grid=emap, ns=stamp):
+        layers = {"elevation": grid.heights} if layers is None else layers
+        return messages.gridmap_msg(layers, grid, messages.header("odom", ns))
+
+    rotated = gridmap(ns=stamp + 1)
+    rotated.info.pose.orientation = Quaternion(z=0.3826834, w=0.9238795)
+    coarse = gridmap(grid=emap.resample(0.05), ns=stamp + 2)
+    wrong_layer = gridmap({"height": emap.heights}, ns=stamp + 3)
+    no_layers = gridmap({}, ns=stamp + 4)
+    empty = gridmap(ns=stamp + 5)
+    empty.info.length_x = empty.info.length_y = 0.0
+    empty.data = [messages.float_array(np.zeros((0, 0), np.float32))]
+    bad = [
+        (rotated, "GridMap pose is rotated"),
+        (coarse, "--resample 0.04"),
+        (wrong_layer, "no layer 'elevation'"),
+        (no_layers, "GridMap has no layers"),
+        (empty, "GridMap is empty"),
+    ]
+    pub.publish(gridmap())
+    wait_for(got, 1)
+    got.clear()
+    for msg, text in bad + [(gridmap(ns=stamp - 10**9), "older than the last one")]:
+        for _ in range(3):
+            pub.publish(msg)
+            time.sleep(0.1)
+        wait_in_log(graph, proc, text)
+    time.sleep(0.5)
+    assert not got, "a bad map was published"
+    log = graph.log(proc)
+    for _, text in bad:
+        assert log.count(text) == 1, (text, log)
+    assert log.count("older than the last one: dropped") == 1, log
+    unknown = np.full(emap.shape, np.nan, np.float32)
+    pub.publish(gridmap({"elevation": unknown}, ns=stamp + 2 * 10**9))
+    wait_for(got, 1)
+    out = messages.layers_of(got[0])
+    assert all(np.isnan(out[name]).all() for name in DIRECTION_NAMES)
+    assert (out["observed"] == 0).all()
+    pub.publish(gridmap(ns=stamp + 3 * 10**9))
+    wait_for(got, 2)
+    assert np.isfinite(messages.layers_of(got[1])["trav_k0"]).mean() > 0.5
+    assert "input: cleared" in graph.log(proc)
+    took = graph.stop(proc, signal_term())
+    assert proc.returncode == 0 and took < 1.5, graph.log(proc)
+
+
+def test_elevation_drops_bad_clouds_and_stale_poses_and_fuses_good_ones(graph):
+    """Missing and integer coordinate fields, an unknown frame, odometry that stopped: one
+    log line each, nothing published; a cloud with NaN points is fused without them."""
+    from grid_map_msgs.msg import GridMap
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import PointCloud2
+
+    proc = graph.start("ros2", "elevation", "--points", "/e/points", "--odom", "/e/odom",
+                       "--output", "/e/map", "--size", "8", "--window", "4",
+                       name="elevation_faults")  # fmt: skip
+    graph.wait_for_node("mtrmap_elevation", proc)
+    sub, got = graph.collect(GridMap, "/e/map")
+    cloud_pub = graph.peer.create_publisher(PointCloud2, "/e/points", 10)
+    odom_pub = graph.peer.create_publisher(Odometry, "/e/odom", 10)
+    for p in (cloud_pub, odom_pub, sub):
+        graph.wait_matched(p)
+    t0 = STAMP[0] * 10**9
+    pose = odometry(1.0, 2.0, 0.0)
+    pose.pose.pose.position.z = 0.5
+    pose.header.stamp = messages.time_msg(t0)
+    for _ in range(3):
+        odom_pub.publish(pose)
+        time.sleep(0.05)
+    # the ground 0.5 m below base_link, 2 x 2 m ahead, and a row of NaN points
+    gx, gy = np.meshgrid(np.linspace(0.5, 2.5, 60), np.linspace(-1, 1, 60))
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, -0.5)])
+    ground[:60] = np.nan
+
+    def cloud(frame: str = "base_link", ns: int = t0):
+        return messages.cloud_msg(ground, messages.header(frame, ns))
+
+    no_z = cloud()
+    no_z.fields = no_z.fields[:2]
+    ints = cloud()
+    for f in ints.fields:
+        f.datatype = 5  # INT32
+    bad = [
+        (no_z, "no field(s) ['z']"),
+        (ints, "must be FLOAT32 (7) or FLOAT64 (8)"),
+        (cloud("camera"), "no transform from 'camera'"),
+        (cloud(ns=t0 + 5 * 10**9), "within 0.2 s of the clouds' stamps"),
+    ]
+    for msg, text in bad:
+        for _ in range(3):
+            cloud_pub.publish(msg)
+            time.sleep(0.1)
+        wait_in_log(graph, proc, text)
+    time.sleep(0.3)
+    assert not got, "a bad cloud was fused and published"
+    log = graph.log(proc)
+    for _, text in bad:
+        assert log.count(text) == 1, (text, log)
+    cloud_pub.publish(cloud())
+    wait_for(got, 1)
+    emap = messages.elevation_of(got[0])
+    assert got[0].header.frame_id == "map" and messages.stamp_ns(got[0].header.stamp) == t0
+    x, y = np.meshgrid(*(np.arange(n) * emap.resolution for n in emap.shape[::-1]))
+    seen = np.isfinite(emap.heights)
+    wx, wy = x[seen] + emap.origin[0], y[seen] + emap.origin[1]
+    assert seen.sum() > 1000 and np.abs(emap.heights[seen]).max() < 0.05
+    assert wx.min() > 1.4 and wx.max() < 3.6 and wy.min() > 0.9 and wy.max() < 3.1
+    took = graph.stop(proc, signal_term())
     assert proc.returncode == 0 and took < 1.5, graph.log(proc)
 
 
@@ -218,6 +356,83 @@ def signal_term():
     import signal
 
     return signal.SIGTERM
+
+
+@pytest.mark.slow  # a 4000 x 4000 map takes ~12 s on 2 cores, ~25 s on one
+def test_mapper_maps_a_4000_cell_square_map_and_says_once_it_is_slower_than_its_input(graph):
+    from grid_map_msgs.msg import GridMap
+
+    proc = graph.start("ros2", "mapper", "--input", "/big/elevation", "--output", "/big/mtrmap",
+                       "--backend", "torch", "--precision", "fp32", name="mapper_big")  # fmt: skip
+    graph.wait_for_node("mtrmap_mapper", proc)
+    sub, got = graph.collect(GridMap, "/big/mtrmap")
+    pub = graph.peer.create_publisher(GridMap, "/big/elevation", 10)
+    graph.wait_matched(pub)
+    graph.wait_matched(sub)
+    n, res = 4000, 0.04
+    h = np.random.default_rng(0).normal(0, 0.01, (n, n)).astype(np.float32)
+    big = ElevationMap.from_array(h, res, (-80.0, -80.0), "odom")
+    def send(i: int) -> None:
+        hdr = messages.header("odom", STAMP[0] * 10**9 + i)
+        pub.publish(messages.gridmap_msg({"elevation": big.heights}, big, hdr))
+        time.sleep(1.0)
+
+    for i in range(4):  # at 1 Hz, faster than it maps: the newest wins, one line says so
+        send(i)
+    wait_for(got, 1, timeout=240)
+    out = messages.layers_of(got[0])
+    assert out["trav_k0"].shape == (n, n) and np.isfinite(out["trav_k0"]).mean() > 0.99
+    wait_for(got, 2, timeout=240)
+    for i in range(2):  # the next two, while it maps: the warning stays one line
+        send(9 + i)
+    wait_for(got, 3, timeout=240)
+    assert len(got) < 6, "every map was mapped: nothing was dropped"
+    assert graph.log(proc).count("map is slower than its input") == 1, graph.log(proc)
+    assert graph.stop(proc, signal_term()) < 1.5 and proc.returncode == 0, graph.log(proc)
+
+
+@pytest.mark.slow  # timing on a loaded 2-core machine
+def test_sim_robot_stops_when_the_follower_is_killed(graph, tmp_path):
+    """kill -9 the follower while the robot drives its path: the sim keeps running and the
+    robot stands within a second (the driver's 0.5 s command timeout, then braking)."""
+    import signal
+
+    from nav_msgs.msg import Odometry, Path
+
+    from mtrmap.io import save_elevation
+
+    flat = ElevationMap.from_array(np.zeros((300, 300), np.float32), 0.04, (0.0, 0.0))
+    save_elevation(flat, tmp_path / "flat.npz")
+    sim = graph.start("ros2", "sim", str(tmp_path / "flat.npz"), "--start", "2,6,0",
+                      "--cmd-vel", "/k/cmd_vel", "--odom", "/k/odom", "--points", "/k/points",
+                      name="sim_kill")  # fmt: skip
+    follower = graph.start("ros2", "follower", "--path", "/k/plan", "--odom", "/k/odom",
+                           "--cmd-vel", "/k/cmd_vel", name="follower_kill")  # fmt: skip
+    graph.wait_for_node("mtrmap_sim", sim)
+    graph.wait_for_node("mtrmap_follower", follower)
+    _, odoms = graph.collect(Odometry, "/k/odom")
+    path_pub = graph.peer.create_publisher(Path, "/k/plan", 10)
+    graph.wait_matched(path_pub)
+    poses = np.column_stack([np.linspace(2, 11, 91), np.full(91, 6.0), np.zeros(91)])
+    path = messages.path_msg(poses, messages.header("map", 0))
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        path_pub.publish(path)
+        time.sleep(0.1)
+        if odoms and odoms[-1].twist.twist.linear.x > 0.3:
+            break
+    assert odoms[-1].twist.twist.linear.x > 0.3, "the robot never drove"
+    os.killpg(follower.pid, signal.SIGKILL)
+    killed = time.monotonic()
+    while time.monotonic() - killed < 1.0:
+        path_pub.publish(path)
+        time.sleep(0.05)
+    assert sim.poll() is None, graph.log(sim)
+    n = len(odoms)
+    time.sleep(0.3)
+    assert len(odoms) > n, "the sim stopped publishing"
+    assert abs(odoms[-1].twist.twist.linear.x) < 0.05, odoms[-1].twist.twist
+    assert graph.stop(sim, signal_term()) < 1.5 and sim.returncode == 0, graph.log(sim)
 
 
 def test_every_node_shows_in_a_stock_graph_and_nothing_left_loopback(graph):

@@ -104,6 +104,14 @@ def add_parsers(sub) -> None:
     p.add_argument("--resolution", type=POSITIVE, default=0.04, help="cell size (m, 0.04)")
     p.add_argument("--size", type=POSITIVE, default=60.0, help="side of the fused map (m, 60)")
     p.add_argument("--window", type=POSITIVE, default=20.0, help="side published (m, 20)")
+    p.add_argument(
+        "--pose-tolerance",
+        type=POSITIVE,
+        default=0.2,
+        metavar="S",
+        help="a cloud with no odometry stamped within this of its own stamp is dropped, not "
+        "placed with a stale pose (s, 0.2)",
+    )
     add_qos_args(p)
     p.set_defaults(func=cmd_elevation)
 
@@ -241,10 +249,12 @@ def cmd_elevation(args: argparse.Namespace) -> None:
 
     def build(node):
         ros_node.declare_options(
-            node, args, ["points", "odom", "output", "resolution", "size", "window"]
-        )
+            node, args, ["points", "odom", "output", "resolution", "size", "window",
+                         "pose_tolerance"],
+        )  # fmt: skip
         opts = ElevationOptions(args.points, args.odom, args.output, args.resolution,
-                                args.size, args.window)  # fmt: skip
+                                args.size, args.window,
+                                pose_tolerance_s=args.pose_tolerance)  # fmt: skip
         return ElevationNode(node, opts, ros_node.qos(args))
 
     ros_node.run(NODE_NAME, args.ros_args, build)

@@ -158,7 +158,9 @@ def gridmap_to_elevation(msg, layer: str = "elevation") -> ElevationMap:
     q = info.pose.orientation
     if abs(q.x) + abs(q.y) + abs(q.z) > 1e-6:
         raise MtrmapError(
-            "GridMap pose is rotated; only maps aligned with their frame are supported"
+            "GridMap pose is rotated; only maps aligned with their frame are supported "
+            "(identity orientation, as elevation_mapping publishes): publish it in a frame "
+            "aligned with the grid"
         )
     heights = layer_matrix(msg, layer)[::-1, ::-1].T
     res = float(info.resolution)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,7 @@ import numpy as np
 from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.ros2 import messages
-from mtrmap.ros2.node import Complaints, Latest
+from mtrmap.ros2.node import Complaints, Latest, StampOrder, Timings
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
 
 NODE_NAME = "mtrmap_elevation"
@@ -37,6 +38,7 @@ class ElevationOptions:
     size_m: float = 60.0
     window_m: float = 20.0
     range_noise_std_m: float = 0.03
+    pose_tolerance_s: float = 0.2
 
 
 class Transforms:
@@ -87,11 +89,12 @@ class ElevationNode:
 
         self.history: deque = deque(maxlen=200)  # (stamp ns, Odometry), 2 s at 100 Hz
         self.fusion: ElevationFusion | None = None
-        self.last_stamp = -1
+        self.order = StampOrder(self.complaints, "cloud")
         self.publisher = node.create_publisher(GridMap, opts.output, qos)
+        self.timings = Timings(node, "fuse", self.complaints)
         self.latest = Latest(self._fuse, "mtrmap-elevation", node)
         node.create_subscription(Odometry, opts.odom, self._odom, qos)
-        node.create_subscription(PointCloud2, opts.points, self.latest.put, qos)
+        node.create_subscription(PointCloud2, opts.points, self._cloud, qos)
         node.create_subscription(TFMessage, "/tf", self.tf.add, qos)
         latched = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(TFMessage, "/tf_static", self.tf.add, latched)
@@ -99,6 +102,10 @@ class ElevationNode:
             f"fusing {opts.points} with {opts.odom} -> {opts.output} ({opts.window_m:g} m "
             f"window of a {opts.size_m:g} m map at {opts.resolution:g} m)"
         )
+
+    def _cloud(self, msg) -> None:
+        self.timings.arrived()
+        self.latest.put(msg)
 
     def _odom(self, msg) -> None:
         with self._lock:
@@ -122,14 +129,22 @@ class ElevationNode:
         return ElevationFusion(grid, FusionConfig(range_noise_std_m=self.opts.range_noise_std_m))
 
     def _fuse(self, cloud) -> None:
-        odom = self._pose_at(messages.stamp_ns(cloud.header.stamp))
+        start = time.perf_counter()
+        stamp = messages.stamp_ns(cloud.header.stamp)
+        odom = self._pose_at(stamp)
         if odom is None:
             self.complaints.warn("odom", f"no odometry on {self.opts.odom} yet: clouds wait")
             return
+        gap = abs(messages.stamp_ns(odom.header.stamp) - stamp) / 1e9
+        if gap > self.opts.pose_tolerance_s:
+            self.complaints.warn(
+                "odom", f"no odometry on {self.opts.odom} within {self.opts.pose_tolerance_s:g} s "
+                "of the clouds' stamps (has it stopped, or do the clocks differ?): clouds "
+                "dropped", f"; the nearest is {gap:.2f} s off",
+            )  # fmt: skip
+            return
         self.complaints.clear("odom")
-        stamp = messages.stamp_ns(cloud.header.stamp)
-        if stamp < self.last_stamp:
-            self.complaints.warn("stamp", "a cloud older than the last one fused: dropped")
+        if not self.order.accept(stamp):
             return
         try:
             points = messages.points_of(cloud)
@@ -138,8 +153,6 @@ class ElevationNode:
             self.complaints.warn("cloud", f"cloud on {self.opts.points} not fused: {err}")
             return
         self.complaints.clear("cloud")
-        self.complaints.clear("stamp")
-        self.last_stamp = stamp
         world = points @ rotation.T + translation
         x, y, _ = messages.planar_pose(odom.pose.pose)
         if self.fusion is None:
@@ -152,6 +165,7 @@ class ElevationNode:
             window, messages.header(odom.header.frame_id, stamp),
         )  # fmt: skip
         self.publisher.publish(msg)
+        self.timings.add(time.perf_counter() - start)
 
     def _to_map(self, frame: str, odom) -> tuple[np.ndarray, np.ndarray]:
         """Rotation and translation from the cloud's frame to the odometry's."""

@@ -23,10 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtrmap.errors import MtrmapError
+from mtrmap.grid import MTrMap
 from mtrmap.mapping.mtrmapper import MTrMapper, check_memory
 from mtrmap.mapping.rolling import RollingMTrMapper
 from mtrmap.ros2 import messages
-from mtrmap.ros2.node import Complaints, Latest
+from mtrmap.ros2.node import Complaints, Latest, StampOrder, Timings
 
 NODE_NAME = "mtrmap_mapper"
 
@@ -64,32 +65,25 @@ class MapperNode:
         self.publisher = node.create_publisher(GridMap, opts.output, qos)
         self.latest = Latest(self._map, "mtrmap-mapper", node)
         self.subscription = node.create_subscription(GridMap, opts.input, self._receive, qos)
-        self.last_stamp = -1
-        self.mapped = 0
-        self.seconds: list[float] = []
+        self.timings = Timings(node, "map", self.complaints,
+                               "; crop the map, --resample coarser or give it more --threads")
+        self.order = StampOrder(self.complaints, "GridMap")
         node.get_logger().info(
             f"mapping {opts.input} ({opts.layer}) -> {opts.output} at "
             f"{mapper.resolution:g} m cells"
         )
 
     def _receive(self, msg) -> None:
+        self.timings.arrived()
         self.latest.put(msg)
 
     def _map(self, msg) -> None:
-        stamp = messages.stamp_ns(msg.header.stamp)
-        if stamp < self.last_stamp:
-            self.complaints.warn(
-                "stamp", f"GridMap stamped {stamp} ns is older than the last one mapped "
-                f"({self.last_stamp} ns): dropped"
-            )  # fmt: skip
+        if not self.order.accept(messages.stamp_ns(msg.header.stamp)):
             return
-        self.complaints.clear("stamp")
         try:
             start = time.perf_counter()
             emap = self._elevation(msg)
-            mtr = self.rolling.update(emap).mtrmap
-            out = messages.mtrmap_msg(msg, mtr, emap)
-            self.seconds.append(time.perf_counter() - start)
+            out = messages.mtrmap_msg(msg, self._mtrmap(emap), emap)
         except MtrmapError as err:
             self.complaints.warn("input", f"GridMap on {self.opts.input} not mapped: {err}")
             return
@@ -98,9 +92,23 @@ class MapperNode:
             self.complaints.clear("unknown")
         else:
             self.complaints.warn("unknown", "the elevation layer is all NaN: published as unknown")
-        self.last_stamp = stamp
         self.publisher.publish(out)
-        self.mapped += 1
+        stats = self.rolling.stats
+        self.timings.add(
+            time.perf_counter() - start,
+            recomputed_fraction=stats.recomputed_fraction,
+            changed_fraction=stats.changed_fraction,
+            new_fraction=stats.new_fraction,
+        )
+
+    def _mtrmap(self, emap) -> MTrMap:
+        """The rolling mapper's MTrMap, or an all-unknown one for a map with no known height
+        (the network is not run on nothing, and the rolling state is kept for the next)."""
+        if np.isfinite(emap.heights).any():
+            return self.rolling.update(emap).mtrmap
+        trav = np.full((8, *emap.shape), np.nan, np.float32)
+        return MTrMap(resolution=emap.resolution, origin=emap.origin, trav=trav,
+                      frame_id=emap.frame_id)  # fmt: skip
 
     def _elevation(self, msg):
         emap = messages.elevation_of(msg, self.opts.layer)

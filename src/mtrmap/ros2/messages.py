@@ -89,10 +89,10 @@ def elevation_of(msg, layer: str = "elevation") -> ElevationMap:
         raise MtrmapError(f"GridMap resolution {msg.info.resolution} is not a positive number")
     if not msg.layers:
         raise MtrmapError("GridMap has no layers")
-    emap = gridmap_to_elevation(msg, layer)
-    if emap.shape[0] == 0 or emap.shape[1] == 0:
-        raise MtrmapError(f"GridMap is empty ({emap.shape[1]} x {emap.shape[0]} cells)")
-    return emap
+    cols, rows = (round(n / msg.info.resolution) for n in (msg.info.length_x, msg.info.length_y))
+    if rows == 0 or cols == 0 or not any(len(a.data) for a in msg.data):
+        raise MtrmapError(f"GridMap is empty ({cols} x {rows} cells)")
+    return gridmap_to_elevation(msg, layer)
 
 
 def layers_of(msg) -> dict[str, np.ndarray]:
@@ -103,12 +103,16 @@ def layers_of(msg) -> dict[str, np.ndarray]:
 def mtrmap_msg(source, mtr: MTrMap, emap: ElevationMap):
     """The mapper's output for GridMap ``source``: its header and info (frame, stamp, geometry,
     position), layers ``trav_k0`` .. ``trav_k7`` and ``observed`` on its cells (the same layers
-    as ``mtrmap map`` writes into a bag), start indices 0."""
-    from grid_map_msgs.msg import GridMap
-
+    as ``mtrmap map`` writes into a bag), start indices 0. A map resampled to the model's cell
+    size (``emap``'s differs from the source's) gets ``emap``'s geometry instead, centred on
+    it, at the source's pose height."""
     layers = mtrmap_layers(mtr, emap)
-    return GridMap(header=source.header, info=source.info, layers=list(layers),
-                   data=layer_arrays(layers))  # fmt: skip
+    if math.isclose(emap.resolution, source.info.resolution, rel_tol=1e-9):
+        from grid_map_msgs.msg import GridMap
+
+        return GridMap(header=source.header, info=source.info, layers=list(layers),
+                       data=layer_arrays(layers))  # fmt: skip
+    return gridmap_msg(layers, emap, source.header, source.info.pose.position.z)
 
 
 def mtrmap_of(msg) -> MTrMap:

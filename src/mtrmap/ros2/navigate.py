@@ -51,7 +51,11 @@ TOPICS = {
     "/tf": "tf2_msgs/msg/TFMessage",
     "/tf_static": "tf2_msgs/msg/TFMessage",
     "/clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
+# the nodes' parts as their /diagnostics name them -> RESULT.json's compute_ms key
+PARTS = {"mtrmap_elevation: fuse": "fuse", "mtrmap_mapper: map": "map",
+         "mtrmap_planner: plan": "plan"}  # fmt: skip
 
 
 @dataclass
@@ -115,6 +119,10 @@ class Run:
         self.roll_pitch: list[tuple[float, float]] = []
         self.statuses: list[str] = []
         self.sim_status = ""
+        self.diagnostics: dict[str, dict[str, str]] = {}  # status name -> its values
+        self.plan = np.zeros((0, 2))
+        self.offsets: list[float] = []
+        self.seen = MapCoverage(task.terrain)
         self._lock = threading.Lock()
 
     # -- processes --
@@ -180,13 +188,18 @@ class Run:
             context.try_shutdown()
 
     def _wire(self, node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
+        from grid_map_msgs.msg import GridMap
+        from nav_msgs.msg import Odometry, Path
         from std_msgs.msg import String
 
         node.create_subscription(Odometry, "/odom", self._on_odom, 10)
         node.create_subscription(String, "/mtrmap/status", self._on_status, 10)
         node.create_subscription(String, "/mtrmap/sim/status", self._on_sim, 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        node.create_subscription(Path, "/plan", self._on_plan, 10)
+        node.create_subscription(GridMap, "/elevation_map", self.seen.add, 10)
         self.goal_pub = node.create_publisher(PoseStamped, "/goal_pose", 10)
 
     def _on_odom(self, msg) -> None:
@@ -197,6 +210,18 @@ class Run:
         with self._lock:
             self.odom.append((t, x, y, yaw))
             self.roll_pitch.append((roll, pitch))
+            if len(self.plan) > 1:
+                self.offsets.append(offset_from(np.array([x, y]), self.plan))
+
+    def _on_plan(self, msg) -> None:
+        poses = messages.poses_of(msg)[:, :2]
+        with self._lock:
+            self.plan = poses
+
+    def _on_diagnostics(self, msg) -> None:
+        with self._lock:
+            for status in msg.status:
+                self.diagnostics[status.name] = {v.key: v.value for v in status.values}
 
     def _on_status(self, msg) -> None:
         with self._lock:
@@ -290,6 +315,7 @@ class Run:
     def _result(self, reason: str, detail: str) -> dict:
         with self._lock:
             odom, rp, statuses = list(self.odom), list(self.roll_pitch), list(self.statuses)
+            offsets = np.array(self.offsets or [0.0])
         track = np.array([row[1:3] for row in odom]) if odom else np.zeros((0, 2))
         t, x, y, yaw = odom[-1] if odom else (0.0, *self.task.start)
         rp = np.abs(np.array(rp)) if rp else np.zeros((1, 2))
@@ -306,9 +332,90 @@ class Run:
             "detail": detail,
             "replans": sum(s == "replanned" for s in statuses),
             "cycles": sum(not s.startswith("waiting") for s in statuses),
+            "observed_fraction": round(self.seen.fraction(), 4),
+            "map_error_m": self.seen.error(),
+            **self._compute(),
             "cycle_hz": self.task.cfg.cycle_hz,
+            "max_offset_m": round(float(offsets.max()), 4),
+            "p95_offset_m": round(float(np.percentile(offsets, 95)), 4),
+            **self._recomputed(),
             "track": [[round(v, 4) for v in row] for row in odom[:: max(1, len(odom) // 2000)]],
         }
+
+
+    def _compute(self) -> dict:
+        """compute_ms per part from the nodes' last /diagnostics (median and p95 ms over the
+        run) and keeps_up: each part's p95 within the cycle. The parts run in their own
+        processes, a pipeline, so the loop keeps its rate when every stage does (in
+        ``mtrmap navigate`` they run one after another and their sum must fit)."""
+        with self._lock:
+            diagnostics = dict(self.diagnostics)
+        compute = {}
+        for name, part in PARTS.items():
+            values = diagnostics.get(name, {})
+            compute[part] = {k: float(values.get(f"{k}_ms", "nan")) for k in ("median", "p95")}
+        period_ms = 1000.0 / self.task.cfg.cycle_hz
+        keeps_up = all(v["p95"] <= period_ms for v in compute.values())  # NaN: False
+        return {"compute_ms": compute, "keeps_up": keeps_up}
+
+    def _recomputed(self) -> dict:
+        with self._lock:
+            values = self.diagnostics.get("mtrmap_mapper: map", {})
+        keys = ("recomputed_fraction", "changed_fraction", "new_fraction")
+        return {k: float(values.get(k, "nan")) for k in keys}
+
+
+class MapCoverage:
+    """The fused elevation windows a run published, against the terrain it drove on: the
+    share of the terrain's cells observed and the fused heights' error (the windows are in
+    the map frame, the terrain's)."""
+
+    def __init__(self, terrain_path: Path):
+        from mtrmap.io import load_elevation
+
+        self.terrain = load_elevation(terrain_path)
+        self.fused = np.full(self.terrain.shape, np.nan, np.float32)
+        self._lock = threading.Lock()
+
+    def add(self, msg) -> None:
+        try:
+            window = messages.elevation_of(msg)
+        except MtrmapError:
+            return
+        t = self.terrain
+        c0 = int(round((window.origin[0] - t.origin[0]) / t.resolution))
+        r0 = int(round((window.origin[1] - t.origin[1]) / t.resolution))
+        rows, cols = window.shape
+        # the window's part that lies on the terrain
+        tr, tc = slice(max(r0, 0), min(r0 + rows, t.shape[0])), slice(max(c0, 0), min(c0 + cols, t.shape[1]))  # noqa: E501
+        if tr.start >= tr.stop or tc.start >= tc.stop:
+            return
+        part = window.heights[tr.start - r0 : tr.stop - r0, tc.start - c0 : tc.stop - c0]
+        with self._lock:
+            view = self.fused[tr, tc]
+            view[np.isfinite(part)] = part[np.isfinite(part)]
+
+    def fraction(self) -> float:
+        with self._lock:
+            return float(np.isfinite(self.fused).mean())
+
+    def error(self) -> dict[str, float]:
+        """Median and p95 of |fused - true| (m) over the cells observed."""
+        with self._lock:
+            err = np.abs(self.fused - self.terrain.heights)
+        err = err[np.isfinite(err)]
+        if not err.size:
+            return {"median": math.nan, "p95": math.nan}
+        return {"median": round(float(np.median(err)), 4),
+                "p95": round(float(np.percentile(err, 95)), 4)}  # fmt: skip
+
+
+def offset_from(xy: np.ndarray, path: np.ndarray) -> float:
+    """Distance (m) from point ``xy`` (2,) to the polyline ``path`` (N, 2), N >= 2."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(((xy - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
+    return float(np.hypot(*(a + t[:, None] * ab - xy).T).min())
 
 
 def _trailing(items: list[str], test) -> int:

@@ -16,7 +16,11 @@ from __future__ import annotations
 
 import argparse
 import threading
+import time
+from collections import deque
 from collections.abc import Callable
+
+import numpy as np
 
 from mtrmap.errors import MtrmapError
 
@@ -79,14 +83,130 @@ class Complaints:
         self.logger = logger
         self.active: dict[str, str] = {}
 
-    def warn(self, key: str, text: str) -> None:
+    def warn(self, key: str, text: str, detail: str = "") -> None:
+        """Log ``text`` + ``detail`` unless ``key`` is active with ``text`` already: a new
+        kind of problem under a key is logged, a changing figure (``detail``) is not."""
         if self.active.get(key) != text:
-            self.logger.warning(f"{text} (logged once until it clears)")
+            self.logger.warning(f"{text}{detail} (logged once until it clears)")
             self.active[key] = text
 
     def clear(self, key: str) -> None:
         if self.active.pop(key, None) is not None:
             self.logger.info(f"{key}: cleared")
+
+
+class StampOrder:
+    """Messages in stamp order: one older than the last accepted is dropped (and logged once),
+    unless ``jump_after`` come older in a row, which is the clock going back (a bag played
+    again, a simulator restarted): they are then accepted from there on, as tf2 does when
+    time jumps back, instead of dropping everything for good."""
+
+    def __init__(self, complaints: Complaints, what: str, jump_after: int = 5):
+        self.complaints, self.what, self.jump_after = complaints, what, jump_after
+        self.last = -1
+        self.older = 0
+
+    def accept(self, stamp_ns: int) -> bool:
+        if stamp_ns < self.last:
+            self.older += 1
+            if self.older < self.jump_after:
+                self.complaints.warn("stamp", f"a {self.what} older than the last one: dropped",
+                                     f" ({(self.last - stamp_ns) / 1e9:.3f} s older)")  # fmt: skip
+                return False
+            self.complaints.logger.info(
+                f"{self.jump_after} {self.what}s in a row older than the last one: the clock "
+                "went back, taking them from here"
+            )
+        self.complaints.clear("stamp")
+        self.last, self.older = stamp_ns, 0
+        return True
+
+
+class Timings:
+    """A node's compute time per step and its input rate, on ``/diagnostics`` once a second.
+
+    Published as ``diagnostic_msgs/DiagnosticArray`` (what ``rqt_robot_monitor`` and
+    ``diagnostic_aggregator`` read) with one status named ``"<node>: <part>"`` whose values
+    are the steps done, the inputs received, the median and p95 ms over the whole run and over
+    the last 100 steps, the input period, and the median of each figure passed to
+    :meth:`add` (the rolling mapper's recomputed share, for one). The level is WARN, and the
+    log says so once, while the recent median exceeds the input period: inputs are then
+    dropped (the newest wins) and the output rate is the node's, not the sensor's.
+    """
+
+    def __init__(self, node, part: str, complaints: Complaints, fix: str = ""):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node, self.part, self.complaints, self.fix = node, part, complaints, fix
+        self.seconds: list[float] = []
+        self.figures: dict[str, list[float]] = {}
+        self.arrivals: deque[float] = deque(maxlen=20)
+        self.received = 0
+        self._lock = threading.Lock()
+        self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        node.create_timer(1.0, self.publish)
+
+    def arrived(self) -> None:
+        """An input came (call from the subscription, before latest-wins drops any)."""
+        with self._lock:
+            self.received += 1
+            self.arrivals.append(time.monotonic())
+
+    def add(self, seconds: float, **figures: float) -> None:
+        """A step took ``seconds``; ``figures`` are reported as their medians."""
+        with self._lock:
+            self.seconds.append(seconds)
+            for key, value in figures.items():
+                self.figures.setdefault(key, []).append(value)
+        self._check()
+
+    def period_s(self) -> float | None:
+        """The median interval between the last 20 inputs, None before two came."""
+        with self._lock:
+            t = np.array(self.arrivals)
+        return float(np.median(np.diff(t))) if len(t) > 1 else None
+
+    def _check(self) -> None:
+        recent, period = np.median(self.seconds[-100:]), self.period_s()
+        if period is not None and recent > 1.1 * period:
+            self.complaints.warn(
+                "slow", f"{self.part} is slower than its input: the newest wins, the rest are "
+                f"dropped{self.fix}", f" ({1000 * recent:.0f} ms a step, inputs every "
+                f"{1000 * period:.0f} ms)",
+            )  # fmt: skip
+        elif period is not None and recent < 0.9 * period:
+            self.complaints.clear("slow")
+
+    def status(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        with self._lock:
+            s = np.array(self.seconds) * 1000.0
+            received = self.received
+            figures = {k: float(np.nanmedian(v)) for k, v in self.figures.items() if v}
+        period = self.period_s()
+        values = {"steps": len(s), "received": received}
+        values.update({k: round(v, 4) for k, v in figures.items()})
+        for label, v in (("", s), ("recent_", s[-100:])):
+            if len(v):
+                values[f"{label}median_ms"] = round(float(np.median(v)), 2)
+                values[f"{label}p95_ms"] = round(float(np.percentile(v, 95)), 2)
+        if period is not None:
+            values["input_period_ms"] = round(1000.0 * period, 1)
+        slow = "slow" in self.complaints.active
+        return DiagnosticStatus(
+            level=DiagnosticStatus.WARN if slow else DiagnosticStatus.OK,
+            name=f"{self.node.get_name()}: {self.part}",
+            message=self.complaints.active["slow"] if slow else f"{len(s)} steps",
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+        )
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        msg = DiagnosticArray(status=[self.status()])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(msg)
 
 
 class Latest:

@@ -39,7 +39,7 @@ from mtrmap.navigation.loop import (
 from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
-from mtrmap.ros2.node import Complaints
+from mtrmap.ros2.node import Complaints, Timings
 
 NODE_NAME = "mtrmap_planner"
 
@@ -122,6 +122,7 @@ class PlannerNode:
         self.robot = robot.robot
         self.log = node.get_logger()
         self.complaints = Complaints(self.log)
+        self.timings = Timings(node, "plan", self.complaints, "; lower --cycle-hz")
         # the stand area's margin at the students' cell size, the MTrMaps' (4 cm)
         self.cost, self.replanner = loop_replanner(robot, cfg, 0.04)
         self.canvas = Canvas(9)  # the 8 directions' P(traversable) and the fused elevation
@@ -165,6 +166,7 @@ class PlannerNode:
     # -- one cycle --
 
     def _cycle(self) -> None:
+        self.timings.arrived()
         with self._lock:
             msg, elevation, odom, goal = self._map, self._elevation, self._odom, self._goal
             self._map = self._elevation = None
@@ -181,7 +183,9 @@ class PlannerNode:
         target = (target[0], target[1], target[2] if self.opts.goal_yaw else None)
         if math.hypot(target[0] - pose[0], target[1] - pose[1]) <= self.cfg.goal_tolerance_m:
             return self._publish(None, "reached")
+        start = time.perf_counter()
         self._plan(pose, target, odom)
+        self.timings.add(time.perf_counter() - start)
 
     def _take_maps(self, msg, elevation) -> None:
         try:
