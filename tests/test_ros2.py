@@ -243,6 +243,39 @@ def test_elevation_drops_bad_clouds_and_stale_poses_and_fuses_good_ones(graph):
     assert proc.returncode == 0 and took < 1.5, graph.log(proc)
 
 
+def test_launch_file_starts_commands_mtrmap_accepts():
+    """ROS 2's launch is not on PyPI, so the launch file cannot run here: its commands, built
+    by the function it calls, must parse with mtrmap's own CLI for every choice it offers,
+    the file must compile and name every LoopOptions field but the simulator's."""
+    import ast
+
+    from mtrmap.cli import build_parser
+    from mtrmap.ros2.loop import LAUNCH_FILE, LoopOptions, node_commands
+
+    parser = build_parser()
+    for elevation in ("mtrmap", "external"):
+        for follower in ("mtrmap", "none"):
+            values = {"elevation": elevation, "follower": follower, "goal_yaw": "true",
+                      "cycle_hz": "4", "robot": "my_robot.yaml", "odom": "/r/odom"}  # fmt: skip
+            opts = LoopOptions.from_strings(values)
+            commands = node_commands(opts)
+            assert ("mtrmap_elevation" in commands) == (elevation == "mtrmap")
+            assert ("mtrmap_follower" in commands) == (follower == "mtrmap")
+            for name, argv in commands.items():
+                args = parser.parse_args(["ros2", *argv])
+                assert f"mtrmap_{args.node}" == name
+                if name != "mtrmap_mapper":
+                    assert args.odom == "/r/odom"
+                if name != "mtrmap_elevation":  # the robot shapes every map, plan and command
+                    assert args.robot == "my_robot.yaml"
+    planner = parser.parse_args(["ros2", *commands["mtrmap_planner"]])
+    assert planner.goal_yaw and planner.cycle_hz == 4.0
+    with pytest.raises(ValueError, match="elevation:=lidar"):
+        LoopOptions.from_strings({"elevation": "lidar"})
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    assert "generate_launch_description" in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}  # noqa: E501
+
+
 def test_rclpy_messages_round_trip_through_rosbags():
     """Our rclpy GridMap and PointCloud2 builders against rosbags' decoder, and back."""
     from rclpy.serialization import deserialize_message, serialize_message

@@ -37,6 +37,17 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_build_msgs)
 
     p = nodes.add_parser(
+        "launch-file",
+        help="print the path of mtrmap's ROS 2 launch file (for ros2 launch on a robot)",
+        description="Prints the path of mtrmap.launch.py, which starts mtrmap's elevation "
+        "(or takes elevation_mapping's map), mapper, planner and follower (or leaves /plan to "
+        "Nav2) with ROS 2's launch on a robot that has ROS installed:  ros2 launch "
+        '"$(mtrmap ros2 launch-file)" elevation:=external follower:=none. Its arguments: '
+        "ros2 launch ... --show-args; the guide: docs/guide/ros2.md.",
+    )
+    p.set_defaults(func=cmd_launch_file)
+
+    p = nodes.add_parser(
         "mapper",
         help="GridMap elevation in, MTrMap GridMap (trav_k0..trav_k7, observed) out",
         description="Subscribes to grid_map_msgs/GridMap on --input and publishes, per "
@@ -241,6 +252,12 @@ def cmd_sim(args: argparse.Namespace) -> None:
         return SimNode(node, terrain, robot, lidar, (x, y, yaw), opts, ros_node.qos(args))
 
     ros_node.run(NODE_NAME, args.ros_args, build)
+
+
+def cmd_launch_file(args: argparse.Namespace) -> None:
+    from mtrmap.ros2.loop import LAUNCH_FILE
+
+    print(LAUNCH_FILE)
 
 
 def cmd_elevation(args: argparse.Namespace) -> None:

@@ -64,6 +64,12 @@ class UpdateStats:
     new_fraction: float = float("nan")
 
 
+# a fused height that moved by at most this (m) counts as unchanged: `mtrmap navigate`'s
+# setting, below the fusion's noise once a cell has a few returns (benchmarks/rolling_map.py
+# measures what it costs against the full map)
+TOLERANCE_M = 0.005
+
+
 class RollingMTrMapper:
     """Keeps the last frame; ``update(emap)`` returns its MTrMap, recomputing only what changed.
 
@@ -77,7 +83,7 @@ class RollingMTrMapper:
     def __init__(
         self,
         mapper: MTrMapper,
-        tolerance_m: float = 0.005,
+        tolerance_m: float = TOLERANCE_M,
         block: int = 16,
         fill_holes_cells: int = 0,
     ):

@@ -32,8 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from mtrmap.errors import MtrmapError
+from mtrmap.mapping.rolling import TOLERANCE_M
 from mtrmap.navigation.loop import BUDGET_CYCLES, NavigateConfig
 from mtrmap.ros2 import messages
+from mtrmap.ros2.loop import LoopOptions, sim_start
+from mtrmap.ros2.loop import node_commands as node_commands_of
 from mtrmap.sim.drive import DriveConfig
 
 NODES = ("mtrmap_sim", "mtrmap_elevation", "mtrmap_mapper", "mtrmap_planner", "mtrmap_follower")
@@ -67,7 +70,9 @@ class Task:
     model: str = "default"
     lidar: str | None = None
     cfg: NavigateConfig = field(default_factory=NavigateConfig)
-    mapper_args: tuple[str, ...] = ()
+    # the mapper as mtrmap navigate's: its rolling tolerance (the node's own default is 0,
+    # every map equal to mtrmap map's)
+    mapper_args: tuple[str, ...] = ("--tolerance", str(TOLERANCE_M))
     any_robot: bool = False
 
 
@@ -87,25 +92,14 @@ def _die_with_parent() -> None:
 
 
 def node_commands(task: Task) -> dict[str, list[str]]:
-    x, y, yaw = task.start
-    robot = ["--robot", task.robot] if task.robot else []
-    if task.any_robot:
-        robot.append("--any-robot")
-    model = ["--model", task.model]
-    sim = ["sim", str(task.terrain), "--start", f"{x},{y},{math.degrees(yaw)}", *robot, *model]
-    if task.lidar:
-        sim += ["--lidar", task.lidar]
-    planner = ["planner", "--elevation", "/elevation_map", *robot, *model,
-               "--cycle-hz", str(task.cfg.cycle_hz)]  # fmt: skip
-    if task.goal[2] is not None:
-        planner.append("--goal-yaw")
-    return {
-        "mtrmap_sim": sim,
-        "mtrmap_elevation": ["elevation"],
-        "mtrmap_mapper": ["mapper", *model, *robot, *task.mapper_args],
-        "mtrmap_planner": planner,
-        "mtrmap_follower": ["follower", *robot, *model, "--speed", str(task.cfg.speed_mps)],
-    }
+    """The five nodes' ``mtrmap ros2`` arguments for ``task`` (:mod:`mtrmap.ros2.loop`)."""
+    opts = LoopOptions(
+        robot=task.robot, any_robot=task.any_robot, model=task.model,
+        sim=(str(task.terrain), sim_start(task.start), task.lidar),
+        cycle_hz=task.cfg.cycle_hz, speed_mps=task.cfg.speed_mps,
+        goal_yaw=task.goal[2] is not None, mapper_args=task.mapper_args,
+    )  # fmt: skip
+    return node_commands_of(opts)
 
 
 class Run:

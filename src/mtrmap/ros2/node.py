@@ -183,7 +183,8 @@ class Timings:
         with self._lock:
             s = np.array(self.seconds) * 1000.0
             received = self.received
-            figures = {k: float(np.nanmedian(v)) for k, v in self.figures.items() if v}
+            figures = {k: float(np.median(f)) for k, v in self.figures.items()
+                       if (f := [x for x in v if np.isfinite(x)])}  # fmt: skip
         period = self.period_s()
         values = {"steps": len(s), "received": received}
         values.update({k: round(v, 4) for k, v in figures.items()})
@@ -249,6 +250,35 @@ class Latest:
                 raise
 
 
+class Periodic:
+    """``step()`` every ``1 / hz`` s in a thread of its own, a tick missed while a step ran
+    is skipped (not made up): a wall-clock timer whose work never holds up the executor that
+    takes the node's messages."""
+
+    def __init__(self, step: Callable[[], None], hz: float, name: str, node=None):
+        self._step, self._period, self._node = step, 1.0 / hz, node
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_at = time.monotonic()
+        while not self._stop.wait(max(0.0, next_at - time.monotonic())):
+            try:
+                self._step()
+            except Exception:
+                if self._node is not None and not self._node.context.ok():
+                    return  # shutting down: the publisher's context went first
+                raise
+            next_at += self._period
+            if next_at < time.monotonic():  # late: the next tick from now
+                next_at = time.monotonic() + self._period
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
 def run(name: str, ros_args: list[str], build: Callable) -> None:
     """Start rclpy with ``ros_args``, create node ``name``, let ``build(node)`` wire it up
     (it may return an object with a ``close()``), and spin until SIGINT or SIGTERM.
@@ -258,7 +288,7 @@ def run(name: str, ros_args: list[str], build: Callable) -> None:
     """
     try:
         import rclpy
-        from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
     except ModuleNotFoundError as err:
         raise MtrmapError(
@@ -273,7 +303,10 @@ def run(name: str, ros_args: list[str], build: Callable) -> None:
     part = None
     try:
         part = build(node)
-        executor = MultiThreadedExecutor(num_threads=2)
+        # one thread: rclpy's MultiThreadedExecutor delayed a 9 MB GridMap by 0.3-2.7 s on
+        # loopback where this one takes 70 ms (measured with an echo node); the heavy work
+        # runs in each node's own threads (Latest, Periodic), the executor only hands messages
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

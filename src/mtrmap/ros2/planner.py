@@ -39,7 +39,7 @@ from mtrmap.navigation.loop import (
 from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
-from mtrmap.ros2.node import Complaints, Timings
+from mtrmap.ros2.node import Complaints, Periodic, Timings
 
 NODE_NAME = "mtrmap_planner"
 
@@ -135,20 +135,13 @@ class PlannerNode:
         self.last_pose: tuple[float, float, float] | None = None
         self.path_pub = node.create_publisher(Path, opts.path, qos)
         self.status_pub = node.create_publisher(String, opts.status, qos)
-        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-
-        # inputs are stored while a cycle plans (the executor's second thread)
-        inputs = MutuallyExclusiveCallbackGroup()
-        node.create_subscription(GridMap, opts.map, self._store("_map"), qos,
-                                 callback_group=inputs)  # fmt: skip
-        node.create_subscription(Odometry, opts.odom, self._store("_odom"), qos,
-                                 callback_group=inputs)  # fmt: skip
-        node.create_subscription(PoseStamped, opts.goal, self._store("_goal"), qos,
-                                 callback_group=inputs)  # fmt: skip
+        # the executor stores the newest inputs; the cycles run in a thread of their own
+        node.create_subscription(GridMap, opts.map, self._store("_map"), qos)
+        node.create_subscription(Odometry, opts.odom, self._store("_odom"), qos)
+        node.create_subscription(PoseStamped, opts.goal, self._store("_goal"), qos)
         if opts.elevation:
-            node.create_subscription(GridMap, opts.elevation, self._store("_elevation"), qos,
-                                     callback_group=inputs)  # fmt: skip
-        node.create_timer(1.0 / cfg.cycle_hz, self._cycle)
+            node.create_subscription(GridMap, opts.elevation, self._store("_elevation"), qos)
+        self.cycles = Periodic(self._cycle, cfg.cycle_hz, "mtrmap-planner", node)
         self.log.info(
             f"planning on {opts.map} from {opts.odom} to {opts.goal} -> {opts.path} at "
             f"{cfg.cycle_hz:g} Hz ({robot.robot.drive} drive)"
@@ -258,3 +251,6 @@ class PlannerNode:
         if status.split(":")[0] != self.status.split(":")[0]:
             self.log.info(f"status: {status}")
         self.status = status
+
+    def close(self) -> None:
+        self.cycles.stop()
