@@ -1,7 +1,7 @@
 """The closed loop in one process and over ROS 2, side by side, on the planning scenes.
 
     python benchmarks/ros2_navigate.py [--runs docs/bench/ros2_navigate_runs.jsonl]
-        [--json docs/bench/ros2_navigate.json] [--tasks plateau/...]
+        [--json docs/bench/ros2_navigate.json] [--tasks plateau/...] [--lidar-hz HZ]
 
 Every task of :mod:`mtrmap.terrain.planning_scenes` is driven twice with the shipped model,
 the VLP-16 and the default NavigateConfig: by ``mtrmap navigate`` (one process, the parts
@@ -43,7 +43,7 @@ def scene_tasks() -> list[dict]:
     return out
 
 
-def run(task: dict, transport: str, folder: Path) -> dict:
+def run(task: dict, transport: str, folder: Path, extra: tuple[str, ...] = ()) -> dict:
     """One ``mtrmap [ros2] navigate`` of ``task``; its RESULT.json less the track."""
     terrain = folder / f"{task['scene']}.npz"
     if not terrain.exists():
@@ -53,6 +53,8 @@ def run(task: dict, transport: str, folder: Path) -> dict:
     cmd = [sys.executable, "-m", "mtrmap.cli", *TRANSPORTS[transport], str(terrain),
            "--start", f"{x},{y},{yaw}", "--goal", f"{task['goal'][0]},{task['goal'][1]}",
            "--out", str(out)]  # fmt: skip
+    if transport == "ros2":
+        cmd += extra
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
@@ -104,6 +106,7 @@ def main() -> None:
     parser.add_argument("--runs", default="docs/bench/ros2_navigate_runs.jsonl")
     parser.add_argument("--json", default="docs/bench/ros2_navigate.json")
     parser.add_argument("--tasks", nargs="*", help="task keys (default: every scene task)")
+    parser.add_argument("--lidar-hz", type=float, help="mtrmap ros2 navigate's --lidar-hz")
     args = parser.parse_args()
     tasks = [t for t in scene_tasks() if not args.tasks or t["key"] in args.tasks]
     runs_path = Path(args.runs)
@@ -114,7 +117,8 @@ def main() -> None:
     todo = [(t, tr) for t in tasks for tr in TRANSPORTS if (t["key"], tr) not in have]
     with tempfile.TemporaryDirectory() as tmp:
         for task, transport in tqdm(todo, desc="runs", unit="run"):
-            row = run(task, transport, Path(tmp))
+            extra = ("--lidar-hz", str(args.lidar_hz)) if args.lidar_hz else ()
+            row = run(task, transport, Path(tmp), extra)
             with runs_path.open("a") as f:
                 f.write(json.dumps(row) + "\n")
             done.append(row)

@@ -300,6 +300,36 @@ def test_rclpy_messages_round_trip_through_rosbags():
     assert isinstance(msg.data[0].data, array.array)  # a buffer, not a list of floats
 
 
+@pytest.mark.parametrize("kind", ["path", "odometry", "pose", "twist"])
+def test_loop_messages_decode_alike_in_rclpy_and_rosbags(kind):
+    """Path, Odometry, PoseStamped and Twist as our builders make them, through rclpy's CDR
+    into rosbags' decoder and back through rosbags' encoder into rclpy's."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    hdr = messages.header("map", STAMP[0] * 10**9 + STAMP[1])
+    poses = np.array([[0.0, 0.0, 0.1], [0.5, 0.2, 0.4], [1.0, 0.6, 0.9]])
+    msg, typename = {
+        "path": (messages.path_msg(poses, hdr), "nav_msgs/msg/Path"),
+        "odometry": (odometry(1.5, -2.0, 0.7), "nav_msgs/msg/Odometry"),
+        "pose": (PoseStamped(header=hdr, pose=odometry(3.0, 4.0, -1.0).pose.pose),
+                 "geometry_msgs/msg/PoseStamped"),
+        "twist": (messages.twist_msg(0.4, -0.3), "geometry_msgs/msg/Twist"),
+    }[kind]  # fmt: skip
+    store = _typestore()
+    decoded = store.deserialize_cdr(bytes(serialize_message(msg)), typename)
+    back = deserialize_message(bytes(store.serialize_cdr(decoded, typename)), type(msg))
+    assert back == msg
+    if kind == "path":
+        np.testing.assert_allclose(messages.poses_of(back), poses, atol=1e-12)
+        assert decoded.poses[2].pose.position.x == 1.0 and decoded.header.frame_id == "map"
+    if kind == "odometry":
+        assert messages.planar_pose(back.pose.pose) == pytest.approx((1.5, -2.0, 0.7))
+        assert decoded.child_frame_id == "base_link"
+    if kind == "twist":
+        assert (decoded.linear.x, decoded.angular.z) == (0.4, -0.3)
+
+
 def odometry(x: float, y: float, yaw: float):
     from geometry_msgs.msg import Point, Pose
     from nav_msgs.msg import Odometry
@@ -466,6 +496,63 @@ def test_sim_robot_stops_when_the_follower_is_killed(graph, tmp_path):
     assert len(odoms) > n, "the sim stopped publishing"
     assert abs(odoms[-1].twist.twist.linear.x) < 0.05, odoms[-1].twist.twist
     assert graph.stop(sim, signal_term()) < 1.5 and sim.returncode == 0, graph.log(sim)
+
+
+def test_planner_plans_round_a_wall_from_pose_and_goal_topics(graph):
+    """An MTrMap GridMap with a wall of untraversable cells and a gap, odometry and a
+    PoseStamped goal in; a nav_msgs/Path through the gap out, every pose off the wall, and
+    the status says so; the goal reached: an empty Path and "reached"."""
+    from geometry_msgs.msg import PoseStamped
+    from grid_map_msgs.msg import GridMap
+    from nav_msgs.msg import Odometry, Path
+    from std_msgs.msg import String
+
+    proc = graph.start("ros2", "planner", "--map", "/p/mtrmap", "--odom", "/p/odom",
+                       "--goal", "/p/goal", "--path", "/p/plan", "--status", "/p/status",
+                       name="planner")  # fmt: skip
+    graph.wait_for_node("mtrmap_planner", proc)
+    _, paths = graph.collect(Path, "/p/plan")
+    _, statuses = graph.collect(String, "/p/status")
+    pubs = [graph.peer.create_publisher(t, n, 10) for t, n in
+            ((GridMap, "/p/mtrmap"), (Odometry, "/p/odom"), (PoseStamped, "/p/goal"))]  # fmt: skip
+    for p in pubs:
+        graph.wait_matched(p)
+    res, n = 0.04, 300  # 12 x 12 m
+    y, x = (np.mgrid[0:n, 0:n] + 0.5) * res
+    wall = (np.abs(x - 6.0) < 0.2) & (y < 8.0)
+    trav = np.where(wall, 0.0, 0.95).astype(np.float32)
+    grid = ElevationMap.from_array(np.zeros((n, n), np.float32), res, (0.0, 0.0), "map")
+    layers = {name: trav for name in DIRECTION_NAMES} | {"observed": np.ones((n, n), np.float32)}
+    gridmap = messages.gridmap_msg(layers, grid, messages.header("map", 0))
+    goal = PoseStamped(header=messages.header("map", 0))
+    goal.pose.position.x, goal.pose.position.y = 10.0, 3.0
+
+    def publish_until(done, timeout: float = 60.0, pose=(2.0, 3.0, 0.0)) -> None:
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                pytest.fail(f"statuses {statuses[-5:]}:\n{graph.log(proc)}")
+            pubs[0].publish(gridmap)
+            pubs[1].publish(odometry(*pose))
+            pubs[2].publish(goal)
+            time.sleep(0.2)
+
+    publish_until(lambda: any(len(p.poses) > 1 for p in paths))
+    plan = messages.poses_of(next(p for p in paths if len(p.poses) > 1))
+    assert np.hypot(*(plan[0, :2] - (2.0, 3.0))) < 0.3
+    assert np.hypot(*(plan[-1, :2] - (10.0, 3.0))) < 0.6
+    assert plan[:, 1].max() > 8.0, "the plan did not go through the gap"
+    # never through the wall: neither the robot's centre nor its front (where the planner
+    # reads the map) on a wall cell
+    front = plan[:, :2] + 0.41 * np.column_stack([np.cos(plan[:, 2]), np.sin(plan[:, 2])])
+    points = np.vstack([plan[:, :2], front])
+    on_wall = (np.abs(points[:, 0] - 6.0) < 0.2) & (points[:, 1] < 8.0)
+    assert not on_wall.any(), points[on_wall]
+    assert any(s.data in ("replanned", "following") for s in statuses)
+    paths.clear()
+    publish_until(lambda: any(s.data == "reached" for s in statuses[-3:]), pose=(10.0, 3.1, 0.0))
+    assert len(paths[-1].poses) == 0
+    assert graph.stop(proc, signal_term()) < 1.5 and proc.returncode == 0, graph.log(proc)
 
 
 def test_every_node_shows_in_a_stock_graph_and_nothing_left_loopback(graph):

@@ -185,6 +185,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--model", default="default", help="student checkpoint (default: shipped)")
     add_robot_args(p)
     p.add_argument("--lidar", metavar="NAME", help="lidar preset or file (default vlp16)")
+    p.add_argument(
+        "--lidar-hz",
+        type=POSITIVE,
+        metavar="HZ",
+        help="the simulated lidar's scans a second (default 10, a spinning lidar's rate)",
+    )
     p.add_argument("--time-limit", type=POSITIVE, help="seconds of simulated time")
     p.set_defaults(func=cmd_navigate)
 
@@ -210,8 +216,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     robot = _robot(args)
     cfg = NavigateConfig(**({"time_limit_s": args.time_limit} if args.time_limit else {}))
     check_task(terrain, robot.robot, start, goal, cfg.goal_tolerance_m)
-    task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar, cfg,
-                any_robot=args.any_robot)  # fmt: skip
+    task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar,
+                args.lidar_hz, cfg, any_robot=args.any_robot)  # fmt: skip
     out = Path(args.out)
     record = Path(args.record) if args.record else None
     result = Run(task, out.parent / f"{out.stem}_logs", record).run()

@@ -14,6 +14,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 LAUNCH_FILE = Path(__file__).with_name("launch") / "mtrmap.launch.py"
+# LoopOptions fields a launch file on a robot does not take
+SIM_ONLY = ("sim", "sim_lidar_hz", "mapper_args")
 
 
 @dataclass
@@ -26,7 +28,7 @@ class LoopOptions:
     follower: "mtrmap" runs mtrmap's follower on ``plan``; "none" leaves the Path to another
         controller (Nav2's).
     sim: (terrain file, start "X,Y,YAW_DEG", lidar or None) runs the MuJoCo robot; None on a
-        real robot.
+        real robot. sim_lidar_hz: its scans a second (None: the sim's 10 Hz).
     cycle_hz, speed_mps, goal_yaw: the planner's rate, the follower's speed, whether the goal's
         yaw is required.
     the rest: topic names.
@@ -38,6 +40,7 @@ class LoopOptions:
     elevation: str = "mtrmap"
     follower: str = "mtrmap"
     sim: tuple[str, str, str | None] | None = None
+    sim_lidar_hz: float | None = None
     cycle_hz: float = 2.0
     speed_mps: float = 0.5
     goal_yaw: bool = False
@@ -56,7 +59,7 @@ class LoopOptions:
         kwargs = {}
         for f in fields(cls):
             value = values.get(f.name, "")
-            if value == "" or f.name in ("sim", "mapper_args"):
+            if value == "" or f.name in SIM_ONLY:
                 continue
             if f.type in ("bool",):
                 kwargs[f.name] = value.lower() in ("1", "true", "yes")
@@ -86,6 +89,8 @@ def node_commands(opts: LoopOptions) -> dict[str, list[str]]:
                              "--points", opts.points, "--cmd-vel", opts.cmd_vel]  # fmt: skip
         if lidar:
             out["mtrmap_sim"] += ["--lidar", lidar]
+        if opts.sim_lidar_hz:
+            out["mtrmap_sim"] += ["--lidar-hz", str(opts.sim_lidar_hz)]
     if opts.elevation == "mtrmap":
         out["mtrmap_elevation"] = ["elevation", "--points", opts.points, *odom,
                                    "--output", opts.elevation_map]  # fmt: skip

@@ -234,7 +234,7 @@ def planar_pose(pose) -> tuple[float, float, float]:
     return float(pose.position.x), float(pose.position.y), yaw_of(pose.orientation)
 
 
-def path_msg(poses: np.ndarray, hdr, directions: np.ndarray | None = None):
+def path_msg(poses: np.ndarray, hdr):
     """A ``nav_msgs/Path`` of (N, 3) x, y, yaw poses. A pose driven backward into keeps its
     heading (the robot's, not the motion's), as Nav2's planners write reversing paths."""
     from geometry_msgs.msg import Point, Pose, PoseStamped

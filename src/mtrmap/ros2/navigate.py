@@ -69,6 +69,7 @@ class Task:
     robot: str | None = None
     model: str = "default"
     lidar: str | None = None
+    lidar_hz: float | None = None  # the sim's scans a second (None: its 10 Hz)
     cfg: NavigateConfig = field(default_factory=NavigateConfig)
     # the mapper as mtrmap navigate's: its rolling tolerance (the node's own default is 0,
     # every map equal to mtrmap map's)
@@ -96,6 +97,7 @@ def node_commands(task: Task) -> dict[str, list[str]]:
     opts = LoopOptions(
         robot=task.robot, any_robot=task.any_robot, model=task.model,
         sim=(str(task.terrain), sim_start(task.start), task.lidar),
+        sim_lidar_hz=task.lidar_hz,
         cycle_hz=task.cfg.cycle_hz, speed_mps=task.cfg.speed_mps,
         goal_yaw=task.goal[2] is not None, mapper_args=task.mapper_args,
     )  # fmt: skip

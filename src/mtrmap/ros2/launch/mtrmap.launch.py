@@ -25,9 +25,9 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 
-from mtrmap.ros2.loop import LoopOptions, node_commands
+from mtrmap.ros2.loop import SIM_ONLY, LoopOptions, node_commands
 
-ARGUMENTS = [f for f in fields(LoopOptions) if f.name not in ("sim", "mapper_args")]
+ARGUMENTS = [f for f in fields(LoopOptions) if f.name not in SIM_ONLY]
 
 
 def _nodes(context):
