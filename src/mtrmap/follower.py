@@ -128,18 +128,19 @@ def pursuit_command(cfg, robot, track: PathTrack, xy, yaw: float, s: float, gear
     if cfg.curve_speed_mps < cfg.speed_mps:
         bend = track.max_curvature(s, s + cfg.lookahead_m + cfg.curve_preview_m)
     speed = cfg.speed_for(remaining, bend)
-    skid = robot.drive == "skid"
+    steered = robot.drivetrain.steered  # else the second command is a yaw rate
     if gear > 0:
         target = track.point_at(s + cfg.lookahead_at(speed))
-        if skid:
-            return speed, yaw_rate_limited(cfg, speed * pure_pursuit_curvature(xy, yaw, target))
-        return speed, pure_pursuit_steer(xy, yaw, target, robot.wheelbase_m)
+        if steered:
+            return speed, pure_pursuit_steer(xy, yaw, target, robot.wheelbase_m)
+        return speed, yaw_rate_limited(cfg, speed * pure_pursuit_curvature(xy, yaw, target))
     target = track.point_at(s + cfg.lookahead_min_m)
     speed = min(cfg.reverse_speed_mps, speed)
-    if skid:  # backing, the robot turns as it would driving forward with its heading reversed
-        rate = speed * pure_pursuit_curvature(xy, yaw + math.pi, target)
-        return -speed, yaw_rate_limited(cfg, rate)
-    return -speed, -pure_pursuit_steer(xy, yaw + math.pi, target, robot.wheelbase_m)
+    # backing, the robot steers (or turns) as it would driving forward with its heading reversed
+    if steered:
+        return -speed, -pure_pursuit_steer(xy, yaw + math.pi, target, robot.wheelbase_m)
+    rate = speed * pure_pursuit_curvature(xy, yaw + math.pi, target)
+    return -speed, yaw_rate_limited(cfg, rate)
 
 
 def yaw_rate_limited(cfg, rate: float) -> float:
@@ -213,8 +214,9 @@ class Follower:
         backward, 0 a turn on the spot into each pose (default all forward)."""
         path = np.asarray(path, np.float64).reshape(-1, 3)
         gears = np.ones(len(path)) if directions is None else np.asarray(directions, float)
-        if (gears == TURN).any() and self.robot.drive != "skid":
-            raise MtrmapError(f"a {self.robot.drive} robot cannot turn on the spot")
+        if (gears == TURN).any():
+            at = path[int(np.flatnonzero(gears == TURN)[0])]
+            self.robot.drivetrain.refuse_turns_on_spot(f"({at[0]:.2f}, {at[1]:.2f})")
         self.parts, self.part, self.track = list(segments(path, gears)), 0, None
 
     @property
@@ -239,9 +241,8 @@ class Follower:
                     speed, second = pursuit_command(
                         self.cfg, self.robot, self.track, xy, yaw, s, gear
                     )
-                    if self.robot.drive == "skid":
-                        return Command(speed, 0.0, second, s, offset)
-                    rate = speed * math.tan(second) / self.robot.wheelbase_m
-                    return Command(speed, second, rate, s, offset)
+                    drive = self.robot.drivetrain
+                    rate = drive.yaw_rate(speed, second, self.robot.wheelbase_m)
+                    return Command(speed, second if drive.steered else 0.0, rate, s, offset)
             self.part, self.track = self.part + 1, None
         return None

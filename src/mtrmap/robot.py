@@ -23,17 +23,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mtrmap.drives import DEFAULT_DRIVE, DRIVES, Drive, drive_of
 from mtrmap.errors import MtrmapError
 
 # ackermann: front steering, rear-wheel drive (the Hunter SE). skid: every wheel driven, each
 # side at its own speed, no steering: it turns by skidding, on the spot if need be (Husky,
 # Scout, Jackal, Pioneer 3-AT; ROS's diff_drive_controller drives these too). differential:
-# one driven axle and castors: recorded by the importer, not simulated yet.
-DRIVES = ("ackermann", "skid", "differential")
+# one driven axle and castors: recorded by the importer, not simulated yet. What each means
+# for the planner, the follower and the simulation: mtrmap.drives.
 # [est] each bogie beam of a six-wheeled robot weighs 0.5 kg, taken from its chassis mass
 # (MuJoCo wants mass on a jointed body).
 BOGIE_MASS_KG = 0.5
-SIMULATED_DRIVES = ("ackermann", "skid")
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ class RobotSpec:
     # gains make the drive reach 0.2 m/s within ~0.1 s on flat ground.
     drive_stiffness_nm_per_rad: float = 300.0
     drive_damping_nm_s: float = 5.0
-    drive: str = "ackermann"  # one of DRIVES (above); the Hunter SE steers its front wheels
+    drive: str = DEFAULT_DRIVE  # one of DRIVES (above); the Hunter SE steers its front wheels
     # 2: a front and a rear axle. 3: a middle axle too, midway between them, its wheels as
     # heavy as the rear ones (six-wheeled skid robots).
     wheels_per_side: int = 2
@@ -88,13 +88,12 @@ class RobotSpec:
     bogie: bool = False
 
     def __post_init__(self) -> None:
-        if self.drive not in DRIVES:
-            raise MtrmapError(f"robot drive must be one of {', '.join(DRIVES)}, got {self.drive!r}")
+        drive_of(self.drive)  # a drive it knows
         if self.wheels_per_side not in (2, 3):
             raise MtrmapError(f"robot wheels_per_side must be 2 or 3, got {self.wheels_per_side}")
         if self.bogie and self.wheels_per_side != 3:
             raise MtrmapError("robot bogie needs wheels_per_side 3 (front and middle on it)")
-        if self.wheels_per_side == 3 and self.drive == "ackermann":
+        if self.wheels_per_side == 3 and self.drivetrain.steered:
             raise MtrmapError(
                 "robot wheels_per_side 3 needs drive skid (or differential): an Ackermann "
                 "robot has a steered front axle and a driven rear one"
@@ -117,6 +116,12 @@ class RobotSpec:
             raise MtrmapError("robot track + wheel width must fit in its overall width")
 
     @property
+    def drivetrain(self) -> Drive:
+        """The drive's object (:mod:`mtrmap.drives`): what a planner, follower and simulation
+        ask of the drive type, never compared by name."""
+        return drive_of(self.drive)
+
+    @property
     def wheels(self) -> tuple[str, ...]:
         """Every wheel's name, front to rear, left before right: the order of the MJCF's wheel
         actuators and so of ``data.ctrl``."""
@@ -126,9 +131,7 @@ class RobotSpec:
     @property
     def driven_wheels(self) -> tuple[str, ...]:
         """The wheels with a motor (of :attr:`wheels`): all of a skid robot's, else the rear."""
-        if self.drive == "skid":
-            return self.wheels
-        return ("rear_left", "rear_right")
+        return self.drivetrain.driven_wheels(self)
 
     def axle_x_m(self, wheel: str) -> float:
         """The body-frame x (m) of ``wheel``'s axle: +-wheelbase / 2, 0 for a middle one."""
@@ -137,10 +140,11 @@ class RobotSpec:
 
     def require_simulated(self) -> None:
         """Refuse a drive type the simulation cannot drive yet."""
-        if self.drive not in SIMULATED_DRIVES:
+        if not self.drivetrain.simulated:
+            simulated = [d.name for d in DRIVES.values() if d.simulated]
             raise MtrmapError(
                 f"robot {self.name!r} has a {self.drive} drive; the simulation drives "
-                f"{' and '.join(SIMULATED_DRIVES)} robots so far"
+                f"{' and '.join(simulated)} robots so far"
             )
 
     @property

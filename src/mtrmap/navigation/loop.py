@@ -379,7 +379,7 @@ class Navigator:
             return "reached", "reached the goal"
         if t >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
-        turns = self.robot.drive == "skid"  # turning on the spot counts as moving
+        turns = self.robot.drivetrain.turns_on_spot  # turning on the spot counts as moving
         stall = _stalled(log.history, t, (x, y, self.vehicle.pose()[2]), self.cfg, turns)
         return ("stall", stall) if stall else ("", "")
 
@@ -436,9 +436,10 @@ class Navigator:
             before = self.vehicle.pose()
             failure = self.vehicle.follow(cycle.path, period, cycle.directions)
             after = self.vehicle.pose()
-            log.moved_m = math.hypot(after[0] - before[0], after[1] - before[1])
-            if self.robot.drive == "skid":  # a turn on the spot moves it too: a radian a metre
-                log.moved_m += abs(math.remainder(after[2] - before[2], 2 * math.pi))
+            log.moved_m = self.robot.drivetrain.motion(
+                math.hypot(after[0] - before[0], after[1] - before[1]),
+                math.remainder(after[2] - before[2], 2 * math.pi),
+            )
         return (_reason_of(failure), failure) if failure else ("", "")
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
@@ -512,7 +513,7 @@ def loop_replanner(
         planning_radius(robot.robot, robot.steering),
         reverse=cfg.reverse,
         max_expansions=cfg.plan_expansions,
-        point_turns=robot.robot.drive == "skid",
+        point_turns=robot.robot.drivetrain.turns_on_spot,
     )
     margin = cost.margin_cells * resolution
     stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)

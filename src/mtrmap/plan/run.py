@@ -81,7 +81,7 @@ def plan_on_map(
         else:
             costmap = DirectionalCostmap.from_mtrmap(mtr, front, cost)
     radius = request.turning_radius_m or planning_radius(robot, robot_file.steering)
-    planner = PlannerConfig(radius, point_turns=robot.drive == "skid")
+    planner = PlannerConfig(radius, point_turns=robot.drivetrain.turns_on_spot)
     return PlanResult(plan_path(costmap, start, goal, planner), costmap, mtr)
 
 

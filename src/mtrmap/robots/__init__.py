@@ -48,7 +48,7 @@ class RobotFile:
     source: str = ""
 
     def __post_init__(self) -> None:
-        if self.drive == "ackermann":
+        if self.robot.drivetrain.steered:
             if self.steering == SteeringSpec() and self.robot.wheelbase_m != _HUNTER_WHEELBASE:
                 # steering left at the Hunter SE's: its angle, the turning radius of this body
                 radius = self.robot.wheelbase_m / math.tan(self.steering.max_steer_rad)
@@ -68,7 +68,8 @@ class RobotFile:
         and (for an Ackermann robot) its steering; the ``source`` text does not count."""
         if to_dict(self.robot) != to_dict(other.robot):
             return False
-        return self.drive != "ackermann" or to_dict(self.steering) == to_dict(other.steering)
+        steered = self.robot.drivetrain.steered
+        return not steered or to_dict(self.steering) == to_dict(other.steering)
 
 
 def robot_from_dict(values: dict, where: str) -> RobotFile:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mtrmap.drives import ACKERMANN, SKID
 from mtrmap.errors import MtrmapError
 from mtrmap.robot import RobotSpec, SteeringSpec
 from mtrmap.robots import RobotFile
@@ -74,7 +75,7 @@ def import_urdf(
     axles = _axles(urdf, wheels)
     steer_deg = urdf.steering_limit_deg(wheels)
     boxes = urdf.chassis_boxes({w.joint for w in wheels}, exclude_links)
-    drive = "ackermann" if steer_deg is not None else "skid"
+    drive = (ACKERMANN if steer_deg is not None else SKID).name
     robot = _robot_spec(urdf, wheels, axles, boxes, drive)
     if len(axles) == 3 and urdf.has_bogies(axles):
         robot = dataclasses.replace(robot, bogie=True)

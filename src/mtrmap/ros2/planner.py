@@ -236,9 +236,10 @@ class PlannerNode:
         on the spot counts, a radian a metre)."""
         if self.last_pose is None:
             return False
-        moved = math.hypot(pose[0] - self.last_pose[0], pose[1] - self.last_pose[1])
-        if self.robot.drive == "skid":
-            moved += abs(math.remainder(pose[2] - self.last_pose[2], 2 * math.pi))
+        moved = self.robot.drivetrain.motion(
+            math.hypot(pose[0] - self.last_pose[0], pose[1] - self.last_pose[1]),
+            math.remainder(pose[2] - self.last_pose[2], 2 * math.pi),
+        )
         return moved < STUCK_M
 
     def _publish(self, path, status: str) -> None:

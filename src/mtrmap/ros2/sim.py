@@ -79,7 +79,7 @@ class SimNode:
         self.caster = TerrainRaycaster(terrain)
         self.rng = np.random.default_rng(opts.seed)
         self.wheelbase = robot.robot.wheelbase_m
-        self.skid = robot.robot.drive == "skid"
+        self.drive = robot.robot.drivetrain
         self.failure = ""
         self._cmd = (0.0, 0.0, -math.inf)  # speed, yaw rate, wall time received
         self._lock = threading.Lock()
@@ -116,11 +116,7 @@ class SimNode:
             speed, rate, when = self._cmd
         if time.monotonic() - when > self.opts.command_timeout_s:
             return 0.0, 0.0
-        if self.skid:
-            return speed, rate
-        if abs(speed) < 1e-3:
-            return speed, 0.0
-        return speed, math.atan(self.wheelbase * rate / speed)
+        return speed, self.drive.second_command(speed, rate, self.wheelbase)
 
     # -- the plant --
 

@@ -13,7 +13,7 @@ centre on the rear-axle line, has radius R = (ld + 2 b cos a) / (2 sin a) at the
 with ld = |P - centre| and a the bearing of P from the body's heading. The steering angle is
 atan(L / R) = atan2(2 L sin a, ld + L cos a); on a circle of the path it is exact.
 
-A skid-steer robot (``RobotSpec.drive == "skid"``) pursues the same look-ahead point about
+A skid-steer robot (:data:`mtrmap.drives.SKID`) pursues the same look-ahead point about
 its centre: the circle through the centre and P has curvature 2 sin(a) / ld, and the robot is
 told the yaw rate speed x curvature (capped at ``max_yaw_rate_deg_s``). Where the path turns
 on the spot (consecutive poses at one (x, y), direction 0 in :mod:`mtrmap.paths`) it stops and
@@ -297,7 +297,7 @@ def drive_physics(robot: RobotSpec) -> PhysicsConfig:
     given none: the labelling defaults, and for a skid robot geared wheels
     (:data:`SKID_DRIVE_ARMATURE`) so that it turns as friction lets it, where its labels, driven
     straight, keep bare ones."""
-    if robot.drive == "skid":
+    if robot.drivetrain.geared:
         return PhysicsConfig(wheel_armature_mass_ratio=SKID_DRIVE_ARMATURE)
     return PhysicsConfig()
 
@@ -340,12 +340,8 @@ def _parts(path: np.ndarray, robot: RobotSpec) -> list | None:
     directions = with_spot_turns(path)
     if not (directions == TURN).any():
         return None
-    if robot.drive != "skid":
-        at = path[int(np.flatnonzero(directions == TURN)[0])]
-        raise MtrmapError(
-            f"the path turns on the spot at ({at[0]:.2f}, {at[1]:.2f}), which a "
-            f"{robot.drive} robot cannot; plan it for this robot (mtrmap plan --robot)"
-        )
+    at = path[int(np.flatnonzero(directions == TURN)[0])]
+    robot.drivetrain.refuse_turns_on_spot(f"({at[0]:.2f}, {at[1]:.2f})")
     parts = []
     for run, direction in direction_runs(directions):
         poses = path[run]
@@ -707,7 +703,7 @@ class Vehicle:
         self.follower.follow(_checked_path(path), directions)
         t_end = d.t + duration_s - 1e-9
         t_turn = d.t + d.cfg.turn_time_s
-        skid = self.robot.drive == "skid"
+        steered = self.robot.drivetrain.steered
         while d.t < t_end:
             xy, yaw = d._centre()
             cmd = self.follower.command(xy, yaw)
@@ -726,7 +722,7 @@ class Vehicle:
                     f"could not turn on the spot at ({xy[0]:.2f}, {xy[1]:.2f}) in "
                     f"{d.cfg.turn_time_s:g} s"
                 )
-            d._step(cmd.speed_mps, cmd.yaw_rate_rad_s if skid else cmd.steer_rad)
+            d._step(cmd.speed_mps, cmd.steer_rad if steered else cmd.yaw_rate_rad_s)
         return ""
 
     def hold(self, duration_s: float) -> str:

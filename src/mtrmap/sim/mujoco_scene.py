@@ -15,7 +15,7 @@ wheel; :meth:`TerrainScene.drive_command` turns one (speed, steering angle) comm
 two Ackermann wheel angles and the two rear-wheel speeds. The labelling scene's MJCF text does
 not depend on the steering code (a test pins its compiled content).
 
-A skid-steer robot (``RobotSpec.drive == "skid"``) has a speed loop on every wheel and no
+A skid-steer robot (:data:`mtrmap.drives.SKID`) has a speed loop on every wheel and no
 steering: its labelling and drive scenes are one, and :meth:`TerrainScene.drive_command`
 reads its second value as a yaw rate, run as one speed per side.
 """
@@ -319,7 +319,7 @@ class TerrainScene:
         self.chassis_map = (
             _pooled_map(self.coarse, elevation.resolution * pool) if self.coarse else elevation
         )
-        if robot.drive != "ackermann":
+        if not robot.drivetrain.steered:
             steering = None  # a skid robot steers with its wheel speeds
         if steering is not None:
             steering.check(robot)
@@ -350,7 +350,7 @@ class TerrainScene:
         track / 2 (the differential-drive model; the wheels slip sideways as the robot turns,
         so the body turns slower than commanded, and the follower's feedback makes it up).
         """
-        if self.robot.drive == "skid":
+        if not self.robot.drivetrain.steered:
             side = turn * self.robot.track_m / 2
             left = (speed_mps - side) / self.robot.wheel_radius_m
             right = (speed_mps + side) / self.robot.wheel_radius_m

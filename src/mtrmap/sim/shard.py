@@ -13,6 +13,7 @@ import numpy as np
 
 from mtrmap.config import require, to_dict
 from mtrmap.data.dataset import cells_near_kinds, load_dataset_tile, write_table
+from mtrmap.drives import DEFAULT_DRIVE
 from mtrmap.labels import LabelThresholds, label_arrays
 from mtrmap.robot import robot_record_dict
 from mtrmap.sim.config import SimConfig
@@ -67,7 +68,7 @@ def plan_record(cfg: SimulateConfig) -> dict:
     record["sim"]["robot"] = robot_record_dict(cfg.sim.robot)
     if cfg.sim.physics.wheel_armature_mass_ratio == 0:  # a later field, at its default
         del record["sim"]["physics"]["wheel_armature_mass_ratio"]
-    if cfg.sim.robot.drive == "ackermann":
+    if cfg.sim.robot.drive == DEFAULT_DRIVE:  # a later field, at its default
         del record["sim"]["robot"]["drive"]
     return record
 

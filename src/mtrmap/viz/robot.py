@@ -8,6 +8,7 @@ import math
 import matplotlib.pyplot as plt
 from matplotlib.patches import Rectangle
 
+from mtrmap.drives import drive_of
 from mtrmap.robot import (
     PRESET_TOKEN_PATCH,
     RobotSpec,
@@ -39,7 +40,7 @@ def derived_figures(robot: RobotSpec, steering: SteeringSpec, drive: str, res: f
         "student_field_cells_needed": receptive_field_for(robot, res),
         "sweep_reach_m": round(sweep_reach(robot, res), 3),
     }
-    if drive == "ackermann":
+    if drive_of(drive).steered:
         out["max_steer_deg"] = steering.max_steer_deg
         out["centre_turning_radius_m"] = round(steering.centre_turning_radius_m(robot), 3)
     return out
@@ -77,7 +78,7 @@ def draw_robot(robot: RobotSpec, steering: SteeringSpec, drive: str, out) -> Non
     side.set(xlim=(-half_l - 0.2, half_l + 0.2), ylim=(-0.05, max(robot.height_m, height) + 0.15),
              aspect="equal", xlabel="x (m, forward)", ylabel="z (m, up)", title="side")  # fmt: skip
     turn = ""
-    if drive == "ackermann":
+    if drive_of(drive).steered:
         turn = f", turns on {steering.centre_turning_radius_m(robot):.2f} m"
     fig.suptitle(f"{robot.name}: {robot.length_m:.2f} x {robot.width_m:.2f} m, {robot.mass_kg:g} "
                  f"kg, {len(robot.wheels)} wheels, {drive}{turn}", fontsize="medium")  # fmt: skip

@@ -18,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from mtrmap import __version__
+from mtrmap.drives import DEFAULT_DRIVE, drive_of
 from mtrmap.errors import MtrmapError
 from mtrmap.evaluation.baseline import attach_baseline
 from mtrmap.fsutil import atomic_write_bytes
@@ -285,7 +286,7 @@ def calibration_lines(temperature: dict | None, unseen: dict | None = None) -> l
 def _downhill_rule(robot: dict) -> str:
     """Who slides down a steep slope and still counts as descending it, for ``robot``'s drive:
     an Ackermann robot brakes only its driven rear wheels, a skid robot every wheel."""
-    if robot.get("drive", "ackermann") == "ackermann":
+    if not drive_of(robot.get("drive", DEFAULT_DRIVE)).all_wheels_driven:
         return "a rear-braked robot that slides slowly down a steep slope"
     return "a robot that slides slowly down a steep slope with every wheel braked"
 
