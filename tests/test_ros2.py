@@ -114,6 +114,21 @@ def wait_in_log(graph, proc, text: str, timeout: float = 20.0) -> None:
         time.sleep(0.05)
 
 
+def send_each_thrice(graph, proc, pub, got: list, bad: list) -> None:
+    """Publish each (message, log text) of ``bad`` three times: each text is logged exactly
+    once and nothing comes out."""
+    for msg, text in bad:
+        for _ in range(3):
+            pub.publish(msg)
+            time.sleep(0.1)
+        wait_in_log(graph, proc, text)
+    time.sleep(0.5)
+    assert not got, "a bad message was answered"
+    log = graph.log(proc)
+    for _, text in bad:
+        assert log.count(text) == 1, (text, log)
+
+
 def test_mapper_logs_each_bad_map_once_publishes_nothing_wrong_and_keeps_running(graph):
     """Rotated, another cell size, the layer missing, no layers, zero size, an old stamp: one
     log line each (each sent three times), nothing published; then an all-NaN map comes out
@@ -153,17 +168,8 @@ def test_mapper_logs_each_bad_map_once_publishes_nothing_wrong_and_keeps_running
     pub.publish(gridmap())
     wait_for(got, 1)
     got.clear()
-    for msg, text in bad + [(gridmap(ns=stamp - 10**9), "older than the last one")]:
-        for _ in range(3):
-            pub.publish(msg)
-            time.sleep(0.1)
-        wait_in_log(graph, proc, text)
-    time.sleep(0.5)
-    assert not got, "a bad map was published"
-    log = graph.log(proc)
-    for _, text in bad:
-        assert log.count(text) == 1, (text, log)
-    assert log.count("older than the last one: dropped") == 1, log
+    old = (gridmap(ns=stamp - 10**9), "older than the last one: dropped")
+    send_each_thrice(graph, proc, pub, got, [*bad, old])
     unknown = np.full(emap.shape, np.nan, np.float32)
     pub.publish(gridmap({"elevation": unknown}, ns=stamp + 2 * 10**9))
     wait_for(got, 1)
@@ -220,16 +226,7 @@ def test_elevation_drops_bad_clouds_and_stale_poses_and_fuses_good_ones(graph):
         (cloud("camera"), "no transform from 'camera'"),
         (cloud(ns=t0 + 5 * 10**9), "within 0.2 s of the clouds' stamps"),
     ]
-    for msg, text in bad:
-        for _ in range(3):
-            cloud_pub.publish(msg)
-            time.sleep(0.1)
-        wait_in_log(graph, proc, text)
-    time.sleep(0.3)
-    assert not got, "a bad cloud was fused and published"
-    log = graph.log(proc)
-    for _, text in bad:
-        assert log.count(text) == 1, (text, log)
+    send_each_thrice(graph, proc, cloud_pub, got, bad)
     cloud_pub.publish(cloud())
     wait_for(got, 1)
     emap = messages.elevation_of(got[0])
