@@ -178,6 +178,23 @@ def test_scan_command_writes_a_map_that_plot_reads(terrain_file, tmp_path, capsy
     assert main(["plot", str(out), "-o", str(png)]) == 0 and png.stat().st_size > 0
 
 
+def test_scan_rides_the_robot_it_is_given(terrain_file, tmp_path):
+    """--robot's body carries the lidar (recorded with the map); without it, the shipped
+    model's robot, as every command takes its robot."""
+    from mtrmap.robots import HUNTER_SE_FILE
+
+    out = tmp_path / "scan.npz"
+    base = ["scan", str(terrain_file), "--out", str(out), "--poses", "1"]
+    assert main([*base, "--robot", str(HUNTER_SE_FILE.with_name("scout_mini.yaml"))]) == 0
+    with np.load(out) as data:
+        robot = json.loads(str(data["config_json"]))["robot"]
+    assert robot["name"] == "scout_mini" and robot["drive"] == "skid"
+    out.unlink()
+    assert main(base) == 0
+    with np.load(out) as data:
+        assert json.loads(str(data["config_json"]))["robot"]["name"] == "hunter_se"
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [

@@ -210,11 +210,17 @@ def resolve_model(name: str | None) -> Path:
 
 def add_robot_args(p, check_model: bool = True) -> None:
     """``--robot FILE`` (and, where a model is used, ``--any-robot``)."""
-    if not check_model:
+    if not check_model:  # the robot alone: --robot, or the robot a model was made for
         p.add_argument(
             "--robot",
             metavar="FILE",
-            help="the robot file to drive (mtrmap robot import; default: the Hunter SE's)",
+            help="the robot file (mtrmap robot import; default: the robot of --model)",
+        )
+        p.add_argument(
+            "--model",
+            default="default",
+            help="without --robot, the robot this student was made for (default: the shipped "
+            "model's)",
         )
         return
     p.add_argument(
@@ -229,6 +235,19 @@ def add_robot_args(p, check_model: bool = True) -> None:
         help="use the model with another robot than its own (--robot): its maps then say "
         "what the model's robot can cross, not yours",
     )
+
+
+def robot_alone_from_args(args):
+    """The :class:`~mtrmap.robots.RobotFile` of a command that uses no model
+    (:func:`add_robot_args` with ``check_model=False``): ``--robot``'s, or ``--model``'s own
+    robot, as every command that uses one takes it."""
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import load_robot, robot_for_model
+
+    if args.robot:
+        return load_robot(args.robot)
+    model = resolve_model(args.model)
+    return robot_for_model(read_meta(model), str(model), None, False)
 
 
 def robot_from_args(args, model: Path):

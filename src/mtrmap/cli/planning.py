@@ -20,6 +20,7 @@ from mtrmap.cli.common import (
     check_output_file,
     load_map_from_args,
     resolve_model,
+    robot_alone_from_args,
     robot_from_args,
 )
 
@@ -80,7 +81,6 @@ def cmd_plan(args: argparse.Namespace) -> None:
 def cmd_drive(args: argparse.Namespace) -> None:
     from mtrmap.config import to_dict
     from mtrmap.fsutil import atomic_write_bytes
-    from mtrmap.robots import HUNTER_SE_FILE, load_robot
     from mtrmap.sim.drive import (
         TRACK_COLUMNS,
         DriveConfig,
@@ -95,7 +95,7 @@ def cmd_drive(args: argparse.Namespace) -> None:
     path = read_path_csv(args.path)
     emap = load_map_from_args(args.elevation, args)
     goal_yaw = None if args.goal_yaw is None else math.radians(args.goal_yaw)
-    robot_file = load_robot(args.robot or HUNTER_SE_FILE)
+    robot_file = robot_alone_from_args(args)
     robot, steering = robot_file.robot, robot_file.steering
     physics = drive_physics(robot)
     result = drive_path(emap, path, cfg, robot, steering, goal_yaw_rad=goal_yaw, physics=physics)
@@ -242,7 +242,8 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--turning-radius",
         type=POSITIVE,
-        help="minimum turning radius of the robot's centre, m (default: the Hunter SE's)",
+        help="minimum turning radius of the robot's centre, m (default: its robot file's, "
+        "with the planner's margin)",
     )
     add_fill_holes_arg(p)
     add_map_reading_args(p)
@@ -252,8 +253,9 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "drive",
         help="follow a path (PATH.csv) in the MuJoCo simulation and say whether it was driven",
-        description="Places the Hunter SE at the path's first pose on the elevation map, lets "
-        "it settle, and follows the path with pure pursuit at --speed. The path is a CSV with "
+        description="Places the robot (--robot, or the one --model was made for: the Hunter "
+        "SE for the shipped model) at the path's first pose on the elevation map, lets it "
+        "settle, and follows the path with pure pursuit at --speed. The path is a CSV with "
         "columns x, y, yaw_deg (at least) of the robot's centre, map frame, metres, degrees "
         "counter-clockwise from +x. Success: within 0.5 m of the last pose (and within 30 deg "
         "of --goal-yaw when given), |roll| and |pitch| never over 45 deg, no stall (under "
@@ -283,7 +285,8 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "navigate",
         help="the closed loop: the robot senses, maps, plans and drives on its own to a goal",
-        description="Places the Hunter SE at --start with an empty map and repeats, at "
+        description="Places the robot (--robot, or the model's own) at --start with an empty "
+        "map and repeats, at "
         "--cycle-hz: one lidar turn from its simulated pose (rolling and pitching with the "
         "ground), fused into its own elevation map (heights with variance, outliers "
         "rejected); the robot-centred 20 m MTrMap window updated with the student; a "

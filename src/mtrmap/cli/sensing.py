@@ -11,8 +11,10 @@ from mtrmap.cli.common import (
     NATURAL,
     MtrmapError,
     add_map_reading_args,
+    add_robot_args,
     check_output_file,
     load_map_from_args,
+    robot_alone_from_args,
 )
 
 
@@ -44,6 +46,7 @@ def cmd_scan(args: argparse.Namespace) -> None:
     if args.trajectory and args.poses is not None:
         raise MtrmapError("give either --trajectory CSV or --poses N, not both")
     lidar = load_lidar(args.sensor)
+    robot = robot_alone_from_args(args).robot
     cfg = ScanConfig(fusion=args.fusion)
     terrain = load_map_from_args(args.terrain, args)
     if args.trajectory:
@@ -54,8 +57,9 @@ def cmd_scan(args: argparse.Namespace) -> None:
     else:
         rng = np.random.default_rng(args.seed)
         poses = random_trajectory(terrain, args.poses or 5, rng)
-    smap = scan_terrain(terrain, poses, lidar, cfg, np.random.default_rng(args.seed + 1))
-    meta = {"terrain": str(args.terrain), "seed": args.seed, "lidar": to_dict(lidar)}
+    smap = scan_terrain(terrain, poses, lidar, cfg, np.random.default_rng(args.seed + 1), robot)
+    meta = {"terrain": str(args.terrain), "seed": args.seed, "lidar": to_dict(lidar),
+            "robot": to_dict(robot)}  # fmt: skip
     meta["scan"] = to_dict(cfg)
     save_npz(args.out, {**smap.arrays(), "config_json": np.array(json.dumps(meta))})
     print(
@@ -86,4 +90,5 @@ def add_parsers(sub) -> None:
         "--fusion", choices=("mean", "max"), default="mean", help="per-cell height (mean)"
     )
     add_map_reading_args(p)
+    add_robot_args(p, check_model=False)  # the body the lidar rides on, tilting with the ground
     p.set_defaults(func=cmd_scan)
