@@ -279,13 +279,12 @@ def test_a_skid_robot_turns_round_on_the_spot_to_a_goal_behind_it(tmp_path):
     track = np.asarray(result["track"])
     assert np.abs(track[:, 2]).max() < 0.5  # no loop: the turn was on the spot
     assert abs(math.remainder(math.radians(result["final_yaw_deg"]) - math.pi, 2 * math.pi)) < 0.6
-    with pytest.raises(MtrmapError, match="not 'scout_mini'"):  # without --any-robot: refused
-        Navigator(flat(8.0), pretrained_student(), lidar_preset("vlp16"),
-                  robot=robot_for_model_of(pretrained_student(), mini))  # fmt: skip
+    from mtrmap.robots import load_robot
 
-
-def robot_for_model_of(model, robot_path):
-    from mtrmap.models.checkpoint import read_meta
-    from mtrmap.robots import load_robot, robot_for_model
-
-    return robot_for_model(read_meta(model), str(model), load_robot(robot_path))
+    # the library checks the robot against its model too: refused without any_robot
+    with pytest.raises(MtrmapError, match="not 'scout_mini'"):
+        Navigator(flat(8.0), pretrained_student(), lidar_preset("vlp16"), robot=load_robot(mini))
+    with pytest.warns(UserWarning, match="used for 'scout_mini'"):
+        nav = Navigator(flat(8.0), pretrained_student(), lidar_preset("vlp16"),
+                        robot=load_robot(mini), any_robot=True)  # fmt: skip
+    assert nav.robot.name == "scout_mini" and nav.robot.drivetrain.turns_on_spot

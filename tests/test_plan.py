@@ -394,3 +394,23 @@ def test_a_plans_cost_counts_its_turns_and_a_forbidden_turn_makes_it_infinite():
     trav[2, 195:215, 200:220] = 0.05  # north is forbidden where the robot turns (front centre)
     assert cm.path_cost(poses, turns, 1.0) < math.inf
     assert costmap(trav).path_cost(poses, turns, 1.0) == math.inf
+
+
+def test_plan_on_map_checks_the_robot_against_its_model():
+    """A library caller's robot file is checked as the CLI's --robot is: another robot than
+    the model's is refused unless any_robot, and then planned for (a skid robot may turn on
+    the spot)."""
+    from mtrmap.grid import ElevationMap
+    from mtrmap.plan.run import PlanRequest, plan_on_map
+    from mtrmap.pretrained import pretrained_student
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
+
+    emap = ElevationMap.from_array(np.zeros((200, 200), np.float32), RES, (0.0, 0.0))
+    mini = load_robot(HUNTER_SE_FILE.with_name("scout_mini.yaml"))
+    start, goal = (2.0, 4.0, 0.0), (6.0, 4.0, None)
+    with pytest.raises(MtrmapError, match="not 'scout_mini'"):
+        plan_on_map(emap, start, goal, PlanRequest(), pretrained_student(), robot_file=mini)
+    with pytest.warns(UserWarning, match="used for 'scout_mini'"):
+        result = plan_on_map(emap, start, goal, PlanRequest(), pretrained_student(),
+                             robot_file=mini, any_robot=True)  # fmt: skip
+    assert np.hypot(*(result.plan.poses[-1, :2] - goal[:2])) < 0.5

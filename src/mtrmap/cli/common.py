@@ -250,6 +250,14 @@ def robot_alone_from_args(args):
     return robot_for_model(read_meta(model), str(model), None, False)
 
 
+def given_robot(args):
+    """``--robot``'s :class:`~mtrmap.robots.RobotFile`, or None: for the library entry points
+    that check it against their model themselves (``plan_on_map``, ``Navigator``)."""
+    from mtrmap.robots import load_robot
+
+    return load_robot(args.robot) if getattr(args, "robot", None) else None
+
+
 def robot_from_args(args, model: Path):
     """The :class:`~mtrmap.robots.RobotFile` to use with ``model``: ``--robot``'s, checked
     against the model's robot (``--any-robot`` to skip), or the model's own."""

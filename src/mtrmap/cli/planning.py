@@ -18,10 +18,10 @@ from mtrmap.cli.common import (
     add_map_reading_args,
     add_robot_args,
     check_output_file,
+    given_robot,
     load_map_from_args,
     resolve_model,
     robot_alone_from_args,
-    robot_from_args,
 )
 
 
@@ -62,8 +62,8 @@ def cmd_plan(args: argparse.Namespace) -> None:
     )
     mtr_path = Path(args.mtrmap) if args.mtrmap else None
     model = resolve_model(args.model)
-    robot = robot_from_args(args, model)
-    result = plan_on_map(emap, start, goal, request, model, mtr_path, robot)
+    result = plan_on_map(emap, start, goal, request, model, mtr_path, given_robot(args),
+                         args.any_robot)  # fmt: skip
     write_path_csv(Path(args.out), result.plan.poses)
     p = result.plan
     print(
@@ -145,7 +145,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     model = resolve_model(args.model)
-    navigator = Navigator(terrain, model, lidar, cfg, robot=robot_from_args(args, model))
+    navigator = Navigator(terrain, model, lidar, cfg, robot=given_robot(args),
+                          any_robot=args.any_robot)  # fmt: skip
     frames = _frame_writer(Path(args.frames), goal) if args.frames else None
     result = navigator.run(start, goal, frames)
     record = {

@@ -43,7 +43,7 @@ from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotr
 from mtrmap.plan.hybrid_astar import PlannerConfig
 from mtrmap.plan.run import geometric_baseline, planning_radius
 from mtrmap.robot import RobotSpec, SteeringSpec
-from mtrmap.robots import RobotFile, model_robot
+from mtrmap.robots import RobotFile, robot_for_model
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
 from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
@@ -260,9 +260,11 @@ class Navigator:
         cfg: NavigateConfig = NavigateConfig(),
         fusion: FusionConfig | None = None,
         robot: RobotFile | None = None,
+        any_robot: bool = False,
     ):
         meta = read_meta(model)
-        robot = robot or model_robot(meta, str(model))  # robot_for_model checks a given one
+        # the model's robot, or ``robot`` if it is the same one (any_robot: any, with a warning)
+        robot = robot_for_model(meta, str(model), robot, any_robot)
         self.robot: RobotSpec = robot.robot
         self.steering: SteeringSpec = robot.steering
         self.terrain, self.lidar, self.cfg = terrain, lidar, cfg

@@ -21,7 +21,7 @@ from mtrmap.plan.costmap import (
 )
 from mtrmap.plan.hybrid_astar import Plan, PlannerConfig, plan_path
 from mtrmap.robot import RobotSpec
-from mtrmap.robots import RobotFile, model_robot
+from mtrmap.robots import RobotFile, robot_for_model
 
 
 @dataclass(frozen=True)
@@ -57,12 +57,17 @@ def plan_on_map(
     model: Path,
     mtrmap_path: Path | None = None,
     robot_file: RobotFile | None = None,
+    any_robot: bool = False,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` on ``emap`` with the student at ``model`` (or the MTrMap
-    in ``mtrmap_path``), for ``robot_file`` (default: the robot the student was trained for;
-    :func:`mtrmap.robots.robot_for_model` checks a given one)."""
+    in ``mtrmap_path``), for ``robot_file`` (default: the robot the student was trained for).
+
+    Raises:
+        MtrmapError: ``robot_file`` is another robot than the model's, unless ``any_robot``
+            (:func:`mtrmap.robots.robot_for_model`).
+    """
     meta = read_meta(model)
-    robot_file = robot_file or model_robot(meta, str(model))
+    robot_file = robot_for_model(meta, str(model), robot_file, any_robot)
     robot = robot_file.robot
     cost = CostConfig(
         request.min_probability, request.weight, request.unknown_cost, request.margin_cells
