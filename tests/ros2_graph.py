@@ -115,6 +115,56 @@ def wait_for(got: list, n: int = 1, timeout: float = 30.0) -> list:
     return got
 
 
+class RtpsSniffer:
+    """Counts DDS packets (UDP payloads that start with RTPS's magic, ``b"RTPS"``) sent or
+    received on every interface but loopback, from an AF_PACKET socket (root, or
+    CAP_NET_RAW). Other traffic on the machine does not count, so the check holds on a machine
+    that talks to the network for other reasons while the test runs."""
+
+    def __init__(self):
+        import socket
+
+        self.sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+        self.sock.settimeout(0.2)
+        self.leaks: list[str] = []
+        self.seen = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+
+        while not self._stop.is_set():
+            try:
+                frame, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            if addr[0] == "lo":
+                continue
+            self.seen += 1
+            port = rtps_port(frame)
+            if port is not None:
+                self.leaks.append(f"{addr[0]}: RTPS to port {port}")
+
+    def close(self) -> list[str]:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.sock.close()
+        return self.leaks
+
+
+def rtps_port(frame: bytes) -> int | None:
+    """The UDP destination port of an Ethernet frame carrying an RTPS message (IPv4, UDP,
+    payload starting b"RTPS"), else None."""
+    if len(frame) < 14 + 20 + 8 + 4 or frame[12:14] != b"\x08\x00":  # IPv4 only
+        return None
+    ip = frame[14:]
+    header = (ip[0] & 0x0F) * 4
+    if ip[9] != 17 or ip[header + 8 : header + 12] != b"RTPS":  # UDP, RTPS's magic
+        return None
+    return int.from_bytes(ip[header + 2 : header + 4], "big")
+
+
 def tx_packets() -> dict[str, int]:
     """Packets sent so far per network interface other than loopback."""
     out = {}

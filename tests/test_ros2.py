@@ -22,7 +22,14 @@ from mtrmap.io.gridmap_stream import mtrmap_layers  # noqa: E402
 from mtrmap.mapping.mtrmapper import MTrMapper  # noqa: E402
 from mtrmap.pretrained import pretrained_student  # noqa: E402
 from mtrmap.ros2 import interfaces, messages  # noqa: E402
-from ros2_graph import Graph, assert_close_nan, tx_packets, wait_for  # noqa: E402
+from ros2_graph import (  # noqa: E402
+    Graph,
+    RtpsSniffer,
+    assert_close_nan,
+    rtps_port,
+    tx_packets,
+    wait_for,
+)
 
 FAST = ("--backend", "torch", "--threads", "1", "--precision", "fp32")
 STAMP = (1_700_000_000, 250_000_000)
@@ -553,7 +560,13 @@ def test_planner_plans_round_a_wall_from_pose_and_goal_topics(graph):
 
 
 def test_every_node_shows_in_a_stock_graph_and_nothing_left_loopback(graph):
-    before = tx_packets()
+    """No DDS packet on any interface but lo: watched by a packet socket where the test may
+    open one (other traffic of the machine does not count), else by the interfaces' transmit
+    counters (any packet counts)."""
+    try:
+        sniffer, before = RtpsSniffer(), None
+    except PermissionError:
+        sniffer, before = None, tx_packets()
     procs = {name: graph.start("ros2", name, name=f"show_{name}") for name in
              ("mapper", "elevation", "planner", "follower")}  # fmt: skip
     for name, proc in procs.items():
@@ -561,8 +574,28 @@ def test_every_node_shows_in_a_stock_graph_and_nothing_left_loopback(graph):
     time.sleep(1.0)
     for proc in procs.values():
         assert graph.stop(proc) < 1.5 and proc.returncode == 0, graph.log(proc)
-    after = tx_packets()
-    assert after == before, f"packets left on other interfaces: {before} -> {after}"
+    if sniffer is not None:
+        assert not sniffer.close(), "DDS packets left loopback"
+    else:
+        after = tx_packets()
+        assert after == before, f"packets left on other interfaces: {before} -> {after}"
+
+
+def test_the_packet_check_knows_an_rtps_datagram():
+    """rtps_port on a hand-made Ethernet/IPv4/UDP frame: RTPS to port 7400 is found, another
+    payload or protocol is not."""
+    import struct
+
+    def frame(payload: bytes, proto: int = 17, ethertype: bytes = b"\x08\x00") -> bytes:
+        udp = struct.pack(">HHHH", 40000, 7400, 8 + len(payload), 0) + payload
+        ip = bytes([0x45, 0]) + struct.pack(">H", 20 + len(udp)) + bytes(5) + bytes([proto])
+        ip += bytes(2) + bytes([10, 0, 0, 1, 239, 255, 0, 1])
+        return bytes(12) + ethertype + ip + udp
+
+    assert rtps_port(frame(b"RTPS\x02\x03" + bytes(14))) == 7400
+    assert rtps_port(frame(b"HTTP/1.1 200")) is None
+    assert rtps_port(frame(b"RTPS" + bytes(16), proto=6)) is None
+    assert rtps_port(frame(b"RTPS" + bytes(16), ethertype=b"\x86\xdd")) is None
 
 
 @pytest.mark.slow
