@@ -12,6 +12,7 @@ import struct
 
 import numpy as np
 import pytest
+import yaml
 
 from mtrmap.cli import main
 from mtrmap.config import to_dict
@@ -547,15 +548,27 @@ def test_a_run_folder_made_for_one_robot_is_refused_for_another(tmp_path):
     assert with_robot(cfg, mini).simulate.sim.robot == mini.robot
 
 
-def test_a_bare_robotspec_file_of_another_body_reads_with_its_own_turning_radius(tmp_path):
-    """Files of `mtrmap simulate --robot` before robot files: RobotSpec fields at the top, with
-    or without a drive. The Hunter SE's steering angle is kept and its radius follows the
-    body (0.4 m / tan 22 deg), rather than refusing a radius made for another wheelbase."""
+def test_a_robot_file_that_leaves_fields_out_is_refused_naming_them(tmp_path, capsys):
+    """No silent Hunter SE: a field left out would be the Hunter SE's, so it is an error that
+    names it, for a robot file and for a bare RobotSpec file (mtrmap simulate --robot's older
+    format) alike, and a command exits 2 writing nothing. The layout fields (wheels_per_side,
+    bogie) keep their stated defaults, and a skid robot needs no steering section."""
     path = tmp_path / "spec.yaml"
     path.write_text("name: small\nwheelbase_m: 0.4\nlength_m: 0.6\ndrive: ackermann\n")
+    with pytest.raises(MtrmapError, match=r"leaves out robot\.width_m, .*steering\.max_steer_deg"):
+        load_robot(path)
+    assert main(["robot", "show", str(path), "--png", str(tmp_path / "r.png")]) == 2
+    assert "they would be the Hunter SE's" in capsys.readouterr().err
+    assert not (tmp_path / "r.png").exists()
+    skid = dataclasses.replace(RobotSpec(), name="small_skid", drive="skid")
+    body = {k: v for k, v in to_dict(skid).items() if k not in ("wheels_per_side", "bogie")}
+    path.write_text(yaml.safe_dump(body))
     robot = load_robot(path)
-    assert robot.robot.wheelbase_m == 0.4 and robot.robot.name == "small"
-    assert robot.steering.min_turning_radius_m == pytest.approx(0.4 / math.tan(math.radians(22)))
+    assert robot.robot == skid and robot.robot.wheels_per_side == 2
+    del body["tyre_friction"]
+    path.write_text(yaml.safe_dump({"robot": body}))
+    with pytest.raises(MtrmapError, match=r"leaves out robot\.tyre_friction: they"):
+        load_robot(path)
 
 
 @pytest.mark.parametrize(

@@ -25,7 +25,7 @@ import hashlib
 import json
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import yaml
@@ -86,16 +86,50 @@ def robot_from_dict(values: dict, where: str) -> RobotFile:
 SECTIONS = ("robot", "steering", "source")  # a file without any is a bare RobotSpec
 
 
+# RobotSpec fields a file may leave out: the body's layout, whose defaults are stated (two axles,
+# no bogies) and are nobody's numbers. Every other field is the robot's own.
+LAYOUT_DEFAULTS = ("wheels_per_side", "bogie")
+
+
 def load_robot(path: str | Path) -> RobotFile:
     """Read a ``robot.yaml`` (or JSON), or a bare ``RobotSpec`` file (its fields at the top,
     as ``mtrmap simulate --robot`` took before robot files); MtrmapError naming the file and
-    field if it is wrong."""
+    field if it is wrong.
+
+    A file is complete or refused: a ``RobotSpec`` field it leaves out (but the layout's,
+    :data:`LAYOUT_DEFAULTS`), or a steered robot's ``SteeringSpec`` field, would silently be
+    the Hunter SE's, so it is an error that names them.
+    """
     if not Path(path).is_file():
         raise MtrmapError(f"robot file {path} does not exist (make one with mtrmap robot import)")
     values = read_config_file(path)
     if values and not set(values) & set(SECTIONS):
         values = {"robot": values}
-    return robot_from_dict(values, where=str(path))
+    robot = robot_from_dict(values, where=str(path))  # unknown or bad fields first
+    _refuse_missing(_given_sections(values), robot, path)
+    return robot
+
+
+def _given_sections(values: dict) -> dict:
+    """The robot and steering sections a file gave, a top-level ``drive`` moved in."""
+    robot = dict(values.get("robot") or {})
+    if "drive" in values:
+        robot["drive"] = values["drive"]
+    return {"robot": robot, "steering": dict(values.get("steering") or {})}
+
+
+def _refuse_missing(given: dict, robot: RobotFile, path) -> None:
+    needed = [f.name for f in fields(RobotSpec) if f.name not in LAYOUT_DEFAULTS]
+    missing = [f"robot.{n}" for n in needed if n not in given["robot"]]
+    if robot.robot.drivetrain.steered:
+        missing += [f"steering.{f.name}" for f in fields(SteeringSpec)
+                    if f.name not in given["steering"]]  # fmt: skip
+    if missing:
+        raise MtrmapError(
+            f"robot file {path} leaves out {', '.join(missing)}: they would be the Hunter SE's. "
+            "Give every field (mtrmap robot import writes them all from a URDF; "
+            f"{HUNTER_SE_FILE} is a complete example), with the units in their names"
+        )
 
 
 ROBOT_FILE = "robot.yaml"  # the robot file a dataset or a pipeline run keeps beside its data
@@ -123,7 +157,8 @@ HEADER = """\
 # An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
 # drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
-# _s seconds. A field left out takes the Hunter SE's value; `mtrmap robot show` draws it.
+# _s seconds. Every field is required but wheels_per_side (2) and bogie (false); `mtrmap robot
+# show` draws the robot.
 """
 
 
