@@ -558,7 +558,8 @@ def test_a_robot_file_that_leaves_fields_out_is_refused_naming_them(tmp_path, ca
     with pytest.raises(MtrmapError, match=r"leaves out robot\.width_m, .*steering\.max_steer_deg"):
         load_robot(path)
     assert main(["robot", "show", str(path), "--png", str(tmp_path / "r.png")]) == 2
-    assert "they would be the Hunter SE's" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "they would be the Hunter SE's" in err and "with robot: and steering: sections" in err
     assert not (tmp_path / "r.png").exists()
     skid = dataclasses.replace(RobotSpec(), name="small_skid", drive="skid")
     body = {k: v for k, v in to_dict(skid).items() if k not in ("wheels_per_side", "bogie")}

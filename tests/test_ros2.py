@@ -280,6 +280,29 @@ def test_launch_file_starts_commands_mtrmap_accepts():
     assert "generate_launch_description" in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}  # noqa: E501
 
 
+def test_stamp_order_drops_old_messages_until_the_clock_went_back():
+    """A message older than the last handled one is dropped and logged once; one that failed
+    moves nothing; five older in a row are the clock going back and are taken."""
+    import logging
+
+    from mtrmap.ros2.node import Complaints, StampOrder
+
+    lines: list[str] = []
+    logger = logging.getLogger("stamp-order-test")
+    logger.warning = logger.info = lines.append  # type: ignore[method-assign]
+    order = StampOrder(Complaints(logger), "map")
+    assert order.accept(100)
+    order.done(100)
+    assert order.accept(150)  # accepted but failed: done() not called, last stays 100
+    assert order.accept(120)
+    assert [order.accept(90) for _ in range(4)] == [False] * 4
+    assert sum("older than the last one" in line for line in lines) == 1
+    assert order.accept(90)  # the fifth in a row: the clock went back
+    order.done(90)
+    assert order.accept(95) and not order.accept(80)
+    assert any("the clock went back" in line for line in lines)
+
+
 def test_rclpy_messages_round_trip_through_rosbags():
     """Our rclpy GridMap and PointCloud2 builders against rosbags' decoder, and back."""
     from rclpy.serialization import deserialize_message, serialize_message

@@ -103,10 +103,11 @@ def load_robot(path: str | Path) -> RobotFile:
     if not Path(path).is_file():
         raise MtrmapError(f"robot file {path} does not exist (make one with mtrmap robot import)")
     values = read_config_file(path)
-    if values and not set(values) & set(SECTIONS):
+    bare = bool(values) and not set(values) & set(SECTIONS)
+    if bare:
         values = {"robot": values}
     robot = robot_from_dict(values, where=str(path))  # unknown or bad fields first
-    _refuse_missing(_given_sections(values), robot, path)
+    _refuse_missing(_given_sections(values), robot, path, bare)
     return robot
 
 
@@ -118,17 +119,23 @@ def _given_sections(values: dict) -> dict:
     return {"robot": robot, "steering": dict(values.get("steering") or {})}
 
 
-def _refuse_missing(given: dict, robot: RobotFile, path) -> None:
+def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
     needed = [f.name for f in fields(RobotSpec) if f.name not in LAYOUT_DEFAULTS]
     missing = [f"robot.{n}" for n in needed if n not in given["robot"]]
     if robot.robot.drivetrain.steered:
         missing += [f"steering.{f.name}" for f in fields(SteeringSpec)
                     if f.name not in given["steering"]]  # fmt: skip
     if missing:
+        sections = (
+            " A bare RobotSpec file has no steering section: write a robot file with robot: "
+            "and steering: sections."
+            if bare and any(m.startswith("steering.") for m in missing)
+            else ""
+        )
         raise MtrmapError(
             f"robot file {path} leaves out {', '.join(missing)}: they would be the Hunter SE's. "
             "Give every field (mtrmap robot import writes them all from a URDF; "
-            f"{HUNTER_SE_FILE} is a complete example), with the units in their names"
+            f"{HUNTER_SE_FILE} is a complete example), with the units in their names.{sections}"
         )
 
 

@@ -165,6 +165,7 @@ class ElevationNode:
             window, messages.header(odom.header.frame_id, stamp),
         )  # fmt: skip
         self.publisher.publish(msg)
+        self.order.done(stamp)
         self.timings.add(time.perf_counter() - start)
 
     def _to_map(self, frame: str, odom) -> tuple[np.ndarray, np.ndarray]:

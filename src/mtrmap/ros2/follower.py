@@ -89,7 +89,8 @@ class FollowerNode:
             try:
                 self.follower.follow(poses, directions_of(poses))
             except MtrmapError as err:
-                self.complaints.warn("path", f"path on {self.opts.path} not followed: {err}")
+                self.complaints.warn("path", f"path on {self.opts.path} not followed",
+                                     f": {err}")  # the pose it names changes per path  # fmt: skip
                 self.has_path = False
                 return
             self.complaints.clear("path")

@@ -78,7 +78,8 @@ class MapperNode:
         self.latest.put(msg)
 
     def _map(self, msg) -> None:
-        if not self.order.accept(messages.stamp_ns(msg.header.stamp)):
+        stamp = messages.stamp_ns(msg.header.stamp)
+        if not self.order.accept(stamp):
             return
         try:
             start = time.perf_counter()
@@ -93,13 +94,13 @@ class MapperNode:
         else:
             self.complaints.warn("unknown", "the elevation layer is all NaN: published as unknown")
         self.publisher.publish(out)
-        stats = self.rolling.stats
-        self.timings.add(
-            time.perf_counter() - start,
-            recomputed_fraction=stats.recomputed_fraction,
-            changed_fraction=stats.changed_fraction,
-            new_fraction=stats.new_fraction,
-        )
+        self.order.done(stamp)
+        stats, figures = self.rolling.stats, {}
+        if np.isfinite(emap.heights).any():  # an all-unknown map ran no network
+            figures = {"recomputed_fraction": stats.recomputed_fraction,
+                       "changed_fraction": stats.changed_fraction,
+                       "new_fraction": stats.new_fraction}  # fmt: skip
+        self.timings.add(time.perf_counter() - start, **figures)
 
     def _mtrmap(self, emap) -> MTrMap:
         """The rolling mapper's MTrMap, or an all-unknown one for a map with no known height

@@ -107,19 +107,28 @@ class StampOrder:
         self.older = 0
 
     def accept(self, stamp_ns: int) -> bool:
-        if stamp_ns < self.last:
-            self.older += 1
-            if self.older < self.jump_after:
-                self.complaints.warn("stamp", f"a {self.what} older than the last one: dropped",
-                                     f" ({(self.last - stamp_ns) / 1e9:.3f} s older)")  # fmt: skip
-                return False
-            self.complaints.logger.info(
-                f"{self.jump_after} {self.what}s in a row older than the last one: the clock "
-                "went back, taking them from here"
-            )
+        """Whether to handle a message stamped ``stamp_ns``; call :meth:`done` once it was
+        handled (a message that then fails moves nothing)."""
+        if stamp_ns >= self.last:
+            return True
+        self.older += 1
+        if self.older < self.jump_after:
+            self.complaints.warn("stamp", f"a {self.what} older than the last one: dropped",
+                                 f" ({(self.last - stamp_ns) / 1e9:.3f} s older)")  # fmt: skip
+            return False
+        self.complaints.logger.info(
+            f"{self.jump_after} {self.what}s in a row older than the last one: the clock went "
+            "back, taking them from here"
+        )
+        return True
+
+    def done(self, stamp_ns: int) -> None:
+        """A message stamped ``stamp_ns`` was handled: the newest from now."""
         self.complaints.clear("stamp")
         self.last, self.older = stamp_ns, 0
-        return True
+
+
+RUN_STEPS = 20_000  # the steps /diagnostics' run-wide figures cover (33 min at 10 Hz)
 
 
 class Timings:
@@ -127,19 +136,23 @@ class Timings:
 
     Published as ``diagnostic_msgs/DiagnosticArray`` (what ``rqt_robot_monitor`` and
     ``diagnostic_aggregator`` read) with one status named ``"<node>: <part>"`` whose values
-    are the steps done, the inputs received, the median and p95 ms over the whole run and over
-    the last 100 steps, the input period, and the median of each figure passed to
-    :meth:`add` (the rolling mapper's recomputed share, for one). The level is WARN, and the
-    log says so once, while the recent median exceeds the input period: inputs are then
-    dropped (the newest wins) and the output rate is the node's, not the sensor's.
+    are the steps done, the inputs received, the median and p95 ms over the run (its last
+    :data:`RUN_STEPS` steps) and over the last 100 steps, the input period (or a timer's,
+    ``period_s``), and the median of each figure passed to :meth:`add` (the rolling mapper's
+    recomputed share, for one). The level is WARN, and the log says so once, while the recent
+    median exceeds the period: inputs are then dropped (the newest wins) and the output rate
+    is the node's, not the sensor's.
     """
 
-    def __init__(self, node, part: str, complaints: Complaints, fix: str = ""):
+    def __init__(self, node, part: str, complaints: Complaints, fix: str = "",
+                 period_s: float | None = None):  # fmt: skip
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node, self.part, self.complaints, self.fix = node, part, complaints, fix
-        self.seconds: list[float] = []
-        self.figures: dict[str, list[float]] = {}
+        self.fixed_period = period_s  # a timer's period, in place of the inputs'
+        # bounded: a node runs for days; "the run" is its last RUN_STEPS steps
+        self.seconds: deque[float] = deque(maxlen=RUN_STEPS)
+        self.figures: dict[str, deque[float]] = {}
         self.arrivals: deque[float] = deque(maxlen=20)
         self.received = 0
         self._lock = threading.Lock()
@@ -157,17 +170,21 @@ class Timings:
         with self._lock:
             self.seconds.append(seconds)
             for key, value in figures.items():
-                self.figures.setdefault(key, []).append(value)
-        self._check()
+                self.figures.setdefault(key, deque(maxlen=1000)).append(value)
+            recent = float(np.median(list(self.seconds)[-100:]))
+        self._check(recent)
 
     def period_s(self) -> float | None:
-        """The median interval between the last 20 inputs, None before two came."""
+        """The fixed period, or the median interval between the last 20 inputs (None before
+        two came)."""
+        if self.fixed_period is not None:
+            return self.fixed_period
         with self._lock:
             t = np.array(self.arrivals)
         return float(np.median(np.diff(t))) if len(t) > 1 else None
 
-    def _check(self) -> None:
-        recent, period = np.median(self.seconds[-100:]), self.period_s()
+    def _check(self, recent: float) -> None:
+        period = self.period_s()
         if period is not None and recent > 1.1 * period:
             self.complaints.warn(
                 "slow", f"{self.part} is slower than its input: the newest wins, the rest are "
@@ -183,8 +200,9 @@ class Timings:
         with self._lock:
             s = np.array(self.seconds) * 1000.0
             received = self.received
-            figures = {k: float(np.median(f)) for k, v in self.figures.items()
-                       if (f := [x for x in v if np.isfinite(x)])}  # fmt: skip
+            arrays = {k: np.array(v) for k, v in self.figures.items()}
+        figures = {k: float(np.median(v[np.isfinite(v)])) for k, v in arrays.items()
+                   if np.isfinite(v).any()}  # fmt: skip
         period = self.period_s()
         values = {"steps": len(s), "received": received}
         values.update({k: round(v, 4) for k, v in figures.items()})
@@ -194,11 +212,11 @@ class Timings:
                 values[f"{label}p95_ms"] = round(float(np.percentile(v, 95)), 2)
         if period is not None:
             values["input_period_ms"] = round(1000.0 * period, 1)
-        slow = "slow" in self.complaints.active
+        slow = self.complaints.active.get("slow")  # one read: the worker may clear it
         return DiagnosticStatus(
             level=DiagnosticStatus.WARN if slow else DiagnosticStatus.OK,
             name=f"{self.node.get_name()}: {self.part}",
-            message=self.complaints.active["slow"] if slow else f"{len(s)} steps",
+            message=slow or f"{len(s)} steps",
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
         )
 
@@ -208,6 +226,22 @@ class Timings:
         msg = DiagnosticArray(status=[self.status()])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(msg)
+
+
+def die(node, thread: str) -> None:
+    """A worker thread's unexpected exception ends the whole process, with the traceback in
+    the log and exit status 1, as an exception in an executor callback does: a node whose
+    work thread died must not stay in the graph looking alive (``mtrmap ros2 navigate`` and
+    launch files watch the processes)."""
+    import os
+    import traceback
+
+    text = f"{thread} failed, the node stops:\n{traceback.format_exc()}"
+    if node is not None:
+        node.get_logger().fatal(text)
+    else:
+        print(text, flush=True)
+    os._exit(1)
 
 
 class Latest:
@@ -247,7 +281,7 @@ class Latest:
             except Exception:
                 if self._node is not None and not self._node.context.ok():
                     return  # shutting down: the publisher's context went first
-                raise
+                die(self._node, self._thread.name)
 
 
 class Periodic:
@@ -269,7 +303,7 @@ class Periodic:
             except Exception:
                 if self._node is not None and not self._node.context.ok():
                     return  # shutting down: the publisher's context went first
-                raise
+                die(self._node, self._thread.name)
             next_at += self._period
             if next_at < time.monotonic():  # late: the next tick from now
                 next_at = time.monotonic() + self._period

@@ -122,7 +122,8 @@ class PlannerNode:
         self.robot = robot.robot
         self.log = node.get_logger()
         self.complaints = Complaints(self.log)
-        self.timings = Timings(node, "plan", self.complaints, "; lower --cycle-hz")
+        self.timings = Timings(node, "plan", self.complaints, "; lower --cycle-hz",
+                               period_s=1.0 / cfg.cycle_hz)  # fmt: skip
         # the stand area's margin at the students' cell size, the MTrMaps' (4 cm)
         self.cost, self.replanner = loop_replanner(robot, cfg, 0.04)
         self.canvas = Canvas(9)  # the 8 directions' P(traversable) and the fused elevation
@@ -159,7 +160,6 @@ class PlannerNode:
     # -- one cycle --
 
     def _cycle(self) -> None:
-        self.timings.arrived()
         with self._lock:
             msg, elevation, odom, goal = self._map, self._elevation, self._odom, self._goal
             self._map = self._elevation = None
