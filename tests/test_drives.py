@@ -43,9 +43,11 @@ def test_the_command_law_inverts(drive):
 
 
 def test_a_turn_on_the_spot_counts_as_motion_only_where_the_drive_makes_one():
-    assert SKID.motion(0.0, -0.3) == pytest.approx(0.3)
-    assert ACKERMANN.motion(0.0, -0.3) == 0.0
-    assert ACKERMANN.motion(0.2, 0.3) == pytest.approx(0.2)
+    assert SKID.motion((1.0, 2.0, 0.1), (1.0, 2.0, -0.2)) == pytest.approx(0.3)
+    assert ACKERMANN.motion((1.0, 2.0, 0.1), (1.0, 2.0, -0.2)) == 0.0
+    assert ACKERMANN.motion((0.0, 0.0, 0.0), (0.12, 0.16, 0.3)) == pytest.approx(0.2)
+    # across the +-pi seam: a small turn, not a whole one
+    assert SKID.motion((0.0, 0.0, 3.1), (0.0, 0.0, -3.1)) == pytest.approx(2 * math.pi - 6.2)
 
 
 def test_drives_refuse_what_they_cannot_do():

@@ -83,10 +83,14 @@ class Drive:
             return 0.0
         return math.atan(yaw_rate * wheelbase_m / speed_mps)
 
-    def motion(self, distance_m: float, turned_rad: float) -> float:
-        """The motion a stall rule counts: the distance, plus the turn (a radian a metre) for a
-        robot that turns on the spot, which can be working while it stands."""
-        return distance_m + (abs(turned_rad) if self.turns_on_spot else 0.0)
+    def motion(self, before, after) -> float:
+        """The motion a stall rule counts from pose ``before`` to ``after`` ((x m, y m, yaw
+        rad)): the distance, plus the turn (a radian a metre) for a robot that turns on the
+        spot, which can be working while it stands."""
+        distance = math.hypot(after[0] - before[0], after[1] - before[1])
+        if not self.turns_on_spot:
+            return distance
+        return distance + abs(math.remainder(after[2] - before[2], 2 * math.pi))
 
     def refuse_turns_on_spot(self, where: str = "") -> None:
         """MtrmapError if this drive cannot turn on the spot (``where``: the path's pose)."""

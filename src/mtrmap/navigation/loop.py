@@ -438,10 +438,7 @@ class Navigator:
             before = self.vehicle.pose()
             failure = self.vehicle.follow(cycle.path, period, cycle.directions)
             after = self.vehicle.pose()
-            log.moved_m = self.robot.drivetrain.motion(
-                math.hypot(after[0] - before[0], after[1] - before[1]),
-                math.remainder(after[2] - before[2], 2 * math.pi),
-            )
+            log.moved_m = self.robot.drivetrain.motion(before, after)
         return (_reason_of(failure), failure) if failure else ("", "")
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:

@@ -159,7 +159,7 @@ class ElevationNode:
             self.fusion = self._grid(x, y, odom.header.frame_id)
         self.fusion.add(world, translation)
         window = self.fusion.window(x, y, self.opts.window_m)
-        variance = self._window_variance(window)
+        variance = self.fusion.window_variance(x, y, self.opts.window_m)
         msg = messages.gridmap_msg(
             {"elevation": window.heights, "variance": variance},
             window, messages.header(odom.header.frame_id, stamp),
@@ -178,14 +178,6 @@ class ElevationNode:
             p = pose.position
             r, t = r_base @ r, r_base @ t + np.array([p.x, p.y, p.z])
         return r, t
-
-    def _window_variance(self, window: ElevationMap) -> np.ndarray:
-        f = self.fusion
-        c0 = int(round((window.origin[0] - f.origin[0]) / f.resolution))
-        r0 = int(round((window.origin[1] - f.origin[1]) / f.resolution))
-        rows, cols = window.shape
-        v = f.variance[r0 : r0 + rows, c0 : c0 + cols].astype(np.float32)
-        return np.where(np.isfinite(v), v, np.nan)
 
     def close(self) -> None:
         self.latest.stop()

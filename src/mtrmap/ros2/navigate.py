@@ -379,8 +379,7 @@ class MapCoverage:
         except MtrmapError:
             return
         t = self.terrain
-        c0 = int(round((window.origin[0] - t.origin[0]) / t.resolution))
-        r0 = int(round((window.origin[1] - t.origin[1]) / t.resolution))
+        r0, c0 = (int(v) for v in t.world_to_index(*window.cell_to_world(0, 0)))
         rows, cols = window.shape
         # the window's part that lies on the terrain
         tr, tc = slice(max(r0, 0), min(r0 + rows, t.shape[0])), slice(max(c0, 0), min(c0 + cols, t.shape[1]))  # noqa: E501

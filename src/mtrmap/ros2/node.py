@@ -228,13 +228,17 @@ class Timings:
         self.publisher.publish(msg)
 
 
-def die(node, thread: str) -> None:
+def die_unless_shutting_down(node, thread: str) -> None:
     """A worker thread's unexpected exception ends the whole process, with the traceback in
     the log and exit status 1, as an exception in an executor callback does: a node whose
     work thread died must not stay in the graph looking alive (``mtrmap ros2 navigate`` and
-    launch files watch the processes)."""
+    launch files watch the processes). While the node shuts down (its context went before the
+    thread's publisher), the thread just ends."""
     import os
     import traceback
+
+    if node is not None and not node.context.ok():
+        return
 
     text = f"{thread} failed, the node stops:\n{traceback.format_exc()}"
     if node is not None:
@@ -279,9 +283,8 @@ class Latest:
             try:
                 self._handle(item)
             except Exception:
-                if self._node is not None and not self._node.context.ok():
-                    return  # shutting down: the publisher's context went first
-                die(self._node, self._thread.name)
+                die_unless_shutting_down(self._node, self._thread.name)
+                return
 
 
 class Periodic:
@@ -301,9 +304,8 @@ class Periodic:
             try:
                 self._step()
             except Exception:
-                if self._node is not None and not self._node.context.ok():
-                    return  # shutting down: the publisher's context went first
-                die(self._node, self._thread.name)
+                die_unless_shutting_down(self._node, self._thread.name)
+                return
             next_at += self._period
             if next_at < time.monotonic():  # late: the next tick from now
                 next_at = time.monotonic() + self._period

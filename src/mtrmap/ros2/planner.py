@@ -236,11 +236,7 @@ class PlannerNode:
         on the spot counts, a radian a metre)."""
         if self.last_pose is None:
             return False
-        moved = self.robot.drivetrain.motion(
-            math.hypot(pose[0] - self.last_pose[0], pose[1] - self.last_pose[1]),
-            math.remainder(pose[2] - self.last_pose[2], 2 * math.pi),
-        )
-        return moved < STUCK_M
+        return self.robot.drivetrain.motion(self.last_pose, pose) < STUCK_M
 
     def _publish(self, path, status: str) -> None:
         from std_msgs.msg import String

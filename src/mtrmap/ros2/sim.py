@@ -33,6 +33,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.grid import ElevationMap
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
+from mtrmap.ros2.node import die_unless_shutting_down
 from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
 from mtrmap.sensing.scan import scan_points
@@ -124,8 +125,7 @@ class SimNode:
         try:
             self._loop()
         except Exception:
-            if self.node.context.ok():
-                raise  # a bug; at shutdown the publishers' context goes first
+            die_unless_shutting_down(self.node, "the sim's plant thread")
 
     def _loop(self) -> None:
         dt = 1.0 / self.opts.control_hz

@@ -144,12 +144,22 @@ class ElevationFusion:
     def window(self, x: float, y: float, side_m: float) -> ElevationMap:
         """The ``side_m`` square of the map centred as near ``(x, y)`` as whole cells allow
         (so successive windows differ by whole cells), clipped to the grid."""
+        rows, cols = self._window_cells(x, y, side_m)
+        origin = (self.origin[0] + cols.start * self.resolution,
+                  self.origin[1] + rows.start * self.resolution)  # fmt: skip
+        heights = self.height[rows, cols].astype(np.float32)
+        return ElevationMap.from_array(heights, self.resolution, origin, self.frame_id)
+
+    def window_variance(self, x: float, y: float, side_m: float) -> np.ndarray:
+        """The fused variance (m^2, float32, NaN where never measured) on :meth:`window`'s
+        cells."""
+        v = self.variance[self._window_cells(x, y, side_m)].astype(np.float32)
+        return np.where(np.isfinite(v), v, np.nan)
+
+    def _window_cells(self, x: float, y: float, side_m: float) -> tuple[slice, slice]:
         n = int(round(side_m / self.resolution))
         r0 = int(round((y - self.origin[1]) / self.resolution)) - n // 2
         c0 = int(round((x - self.origin[0]) / self.resolution)) - n // 2
         r0 = min(max(r0, 0), max(self.shape[0] - n, 0))
         c0 = min(max(c0, 0), max(self.shape[1] - n, 0))
-        rows, cols = slice(r0, r0 + n), slice(c0, c0 + n)
-        origin = (self.origin[0] + c0 * self.resolution, self.origin[1] + r0 * self.resolution)
-        heights = self.height[rows, cols].astype(np.float32)
-        return ElevationMap.from_array(heights, self.resolution, origin, self.frame_id)
+        return slice(r0, r0 + n), slice(c0, c0 + n)
