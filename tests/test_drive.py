@@ -326,6 +326,41 @@ def test_a_path_the_robot_cannot_drive_fails_with_the_physical_reason(terrain, p
     assert result.goal_distance_m > 1.0
 
 
+def test_a_hairpin_the_robot_cannot_turn_is_left_as_such_with_its_offset():
+    """A 0.5 m radius U-turn for a robot that turns no tighter than 1.4 m: it strays wide and
+    the drive ends "left the path" at the 1 m limit, its progress where it left, not the
+    whole path's length (the projection once ran along the path to its end)."""
+    turn = np.linspace(0, math.pi, 40)
+    out = np.c_[np.linspace(-4, 1, 100), np.full(100, -0.5), np.zeros(100)]
+    bend = np.c_[1 + 0.5 * np.sin(turn), -0.5 * np.cos(turn), turn]
+    back = np.c_[np.linspace(1, -4, 100), np.full(100, 0.5), np.full(100, math.pi)]
+    path = np.concatenate([out, bend[1:], back[1:]])
+    result = drive_path(flat(300, 300, (-6.0, -6.0)), path, DriveConfig(), ROBOT, STEERING)
+    assert not result.success and result.reason.startswith("left the path at"), result.reason
+    assert "1.00 m from it (limit 1 m)" in result.reason
+    assert result.progress_m < 5.0 + math.pi * 0.5 + 0.5 < result.path_length_m
+    assert result.track[:, 6].max() == pytest.approx(result.progress_m, abs=0.05)
+
+
+def test_progress_stays_where_a_robot_far_from_its_path_stands():
+    """Standing 8 m off an L-shaped path, beside its far leg, a robot's projection must not
+    walk along it: each window's far end is nearer, and an unbounded projection went round the
+    corner to the point abreast of the robot (13 m along)."""
+    from mtrmap.follower import PathTrack
+
+    up = np.c_[np.zeros(50), np.linspace(0, 5, 50)]
+    east = np.c_[np.linspace(0, 10, 100), np.full(100, 5.0)]
+    robot = np.array([8.0, 6.0])
+    bounded = PathTrack(np.vstack([up, east[1:]]), extend_m=0.5)
+    free = PathTrack(np.vstack([up, east[1:]]), extend_m=0.5)
+    for _ in range(200):
+        s, offset = bounded.project(robot)
+        s_free, _ = free.project(robot, bounded=False)
+    assert s == pytest.approx(1.5, abs=0.2)  # the first projection's: its window's end
+    assert abs(offset) == pytest.approx(math.hypot(8.0, 6.0 - s), abs=0.01)
+    assert s_free == pytest.approx(13.0, abs=0.11)  # what it did before: never driven
+
+
 def test_a_path_that_leaves_the_map_fails_instead_of_crashing():
     result = drive_path(flat(150, 100, (0.0, -2.0)), line(1.0, 8.0), DriveConfig(), ROBOT, STEERING)
     assert not result.success and result.reason.startswith("left the map"), result.reason

@@ -40,6 +40,7 @@ class PathTrack:
         self.xy = np.vstack([xy, xy[-1] + tail * max(extend_m, 1e-3)])
         self.s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1))]
         self._segment = 0
+        self._last: tuple[np.ndarray, float] | None = None  # the last point projected, its s
 
     @functools.cached_property
     def curvature(self) -> np.ndarray:
@@ -50,25 +51,40 @@ class PathTrack:
     def end(self) -> np.ndarray:
         return self.xy[-2]
 
-    def project(self, p: np.ndarray, window_m: float = 1.5) -> tuple[float, float]:
+    def project(
+        self, p: np.ndarray, window_m: float = 1.5, bounded: bool = True
+    ) -> tuple[float, float]:
         """(arc length, signed offset to the left) of the point on the path nearest ``p``,
-        searched from the last projection on (so a path that crosses itself is followed in
-        order); arc length is capped at the path's length."""
-        s0 = self.s[self._segment]
+        searched from the last projection on, ``window_m`` ahead (so a path that crosses
+        itself is followed in order); arc length is capped at the path's length.
+
+        ``bounded``: the arc length advances by at most twice the distance ``p`` moved since
+        the last projection. The foot of the perpendicular runs faster than the
+        robot only inside a bend, by R / (R - offset): twice at half the radius. Unbounded, a
+        robot far from its path had its progress run along the path (the window's far end
+        was nearest, and the next window began there) to the end, never having driven it."""
+        p = np.asarray(p, np.float64)
         lo = max(self._segment - 2, 0)
-        hi = int(np.searchsorted(self.s, s0 + window_m)) + 1
+        hi = int(np.searchsorted(self.s, self.s[self._segment] + window_m)) + 1
         hi = min(max(hi, lo + 2), len(self.xy) - 1)
         a, b = self.xy[lo:hi], self.xy[lo + 1 : hi + 1]
         d = b - a
-        seg_len2 = np.maximum((d**2).sum(axis=1), 1e-12)
-        u = np.clip(((p - a) * d).sum(axis=1) / seg_len2, 0.0, 1.0)
+        length = np.sqrt(np.maximum((d**2).sum(axis=1), 1e-12))
+        u = np.clip(((p - a) * d).sum(axis=1) / length**2, 0.0, 1.0)
+        start = self.s[lo:hi]
+        reachable = np.ones(len(a), bool)
+        if bounded and self._last is not None:
+            most = self._last[1] + 2 * float(np.hypot(*(p - self._last[0])))
+            reachable = start <= most
+            u = np.minimum(u, np.maximum(most - start, 0.0) / length)
         foot = a + u[:, None] * d
-        dist = np.linalg.norm(p - foot, axis=1)
+        dist = np.where(reachable, np.linalg.norm(p - foot, axis=1), np.inf)
         k = int(np.argmin(dist))
         self._segment = lo + k
-        s = self.s[lo + k] + u[k] * np.sqrt(seg_len2[k])
+        s = float(start[k] + u[k] * length[k])
+        self._last = (p.copy(), s)
         cross = d[k, 0] * (p[1] - a[k, 1]) - d[k, 1] * (p[0] - a[k, 0])
-        return min(float(s), self.length_m), float(math.copysign(dist[k], cross))
+        return min(s, self.length_m), float(math.copysign(dist[k], cross))
 
     def max_curvature(self, s0: float, s1: float) -> float:
         """The largest |curvature| (1/m) of the path between arc lengths s0 and s1."""
@@ -166,6 +182,17 @@ def segments(path: np.ndarray, gears: np.ndarray):
             len(poses) >= 2 and np.hypot(*np.diff(poses[:, :2], axis=0).T).sum() >= 0.05
         ):
             yield poses, float(gear)
+
+
+def left_path(cfg, xy, offset_m: float) -> str:
+    """Why a robot at ``xy`` (2,), ``offset_m`` from the path it follows, has left it (farther
+    than ``cfg.max_cross_track_m``, a :class:`~mtrmap.sim.drive.DriveConfig`), or ""."""
+    if abs(offset_m) <= cfg.max_cross_track_m:
+        return ""
+    return (
+        f"left the path at ({xy[0]:.2f}, {xy[1]:.2f}): {abs(offset_m):.2f} m from it "
+        f"(limit {cfg.max_cross_track_m:g} m)"
+    )
 
 
 def wrap(angle: float) -> float:

@@ -38,7 +38,8 @@ from mtrmap.grid import ElevationMap, MTrMap
 from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.mapping.rolling import RollingMTrMapper
 from mtrmap.models.checkpoint import read_meta
-from mtrmap.navigation.replanner import Replanner
+from mtrmap.navigation.replanner import MAX_EXPANSIONS, Decision, Replanner
+from mtrmap.navigation.verdict import Judge
 from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotropic
 from mtrmap.plan.hybrid_astar import PlannerConfig
 from mtrmap.plan.run import geometric_baseline, planning_radius
@@ -50,14 +51,14 @@ from mtrmap.sensing.raycast import TerrainRaycaster
 from mtrmap.sensing.scan import register, scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
 
-REASONS = ("reached", "no path", "stall", "tilt", "time out", "left the map", "physics")
+REASONS = (
+    "reached", "no path", "stall", "tilt", "time out", "left the map", "left the path", "physics"
+)  # fmt: skip
 PARTS = ("scan", "fuse", "map", "plan")
-# Following a plan for a cycle and moving less than this means the robot is stuck against
-# something: the next cycle plans afresh (1 cm: a 0.5 s cycle at 0.2 m/s moves 10 cm).
+# Following a plan for a cycle and moving less than this means the robot is held by something:
+# a bump is recorded there and the next cycle plans afresh (1 cm: a 0.5 s cycle at 0.2 m/s
+# moves 10 cm).
 STUCK_M = 0.01
-# Cycles without a plan because the search spent its budget, per give_up_cycles, before the
-# robot gives up although nothing was proved (4: 6 s at 2 Hz).
-BUDGET_CYCLES = 4
 
 
 @dataclass(frozen=True)
@@ -78,12 +79,23 @@ class NavigateConfig:
         replan_gain: a new plan replaces the current one only below (1 - gain) of its cost.
         goal_tolerance_m: the robot's centre this close to the goal is success.
         time_limit_s: None: 3 x the start-goal distance / speed + 30 s.
-        stall_time_s, stall_distance_m: moving less than this in that long is a stall.
+        stall_time_s, stall_distance_m: moving less than this in that long, while following
+            a plan (commanded to move), is a stall (:mod:`mtrmap.navigation.verdict`).
         give_up_cycles: this many cycles in a row in which the planner proves the goal out
-            of reach (on what is known, unknown cells at their cost) is "no path".
-        plan_expansions: the search's budget per cycle; a cycle that spends it without a
-            plan keeps the current one (or brakes) and tries again next cycle with twice the
-            budget, up to mtrmap plan's 50,000.
+            of reach (on what is known, unknown cells at their cost), or finds the goal's own
+            cells forbidden from within ``look_m``, is "no path".
+        plan_expansions, plan_time_s: one cycle's search budget, in poses expanded and in
+            seconds of compute (None: no time limit). A search that spends it goes on next
+            cycle where it stopped, while the robot follows its current plan or, without one,
+            stands (:class:`~mtrmap.navigation.replanner.Replanner`); one search spends at
+            most mtrmap plan's 50,000 expansions. 0.25 s: half the 2 Hz cycle, the rest is
+            the map's.
+        plan_wait_s: standing this long without a plan while the search runs on, or until
+            the search has spent its whole budget, is "no path" (not a proof: the detail
+            says so). 30 s: the whole budget takes about 25 s of 2 Hz cycles.
+        look_m: a goal whose own cells the robot's map forbids is a verdict only once the
+            robot has come this near it; until then they count as unknown and the robot
+            drives nearer to look (3 m: a VLP-16 0.65 m up returns rings every 0.2 m there).
         reverse: plans may back up (penalised, at the reverse speed): a dead end the robot
             could not see from afar is left backward.
         commit_tilt_deg: while the robot rolls or pitches more than this, it is crossing
@@ -124,6 +136,9 @@ class NavigateConfig:
     stall_distance_m: float = 0.15
     give_up_cycles: int = 3
     plan_expansions: int = 6000
+    plan_time_s: float | None = 0.25
+    plan_wait_s: float = 30.0
+    look_m: float = 3.0
     reverse: bool = True
     commit_tilt_deg: float = 15.0
     max_reverse_climb_deg: float = 15.0
@@ -146,6 +161,8 @@ class NavigateConfig:
             stall_distance_m="[0, inf)",
             give_up_cycles="[1, 1000]",
             plan_expansions="[100, 10000000]",
+            plan_wait_s="(0, inf)",
+            look_m="[0, inf)",
             max_reverse_climb_deg="[0, 90]",
             commit_tilt_deg="[0, 90]",
             max_reverse_descent_deg="[0, 90]",
@@ -158,6 +175,8 @@ class NavigateConfig:
             require(self, time_limit_s="(0, inf)")
         if self.unseen_penalty is not None:
             require(self, unseen_penalty="[0, inf)")
+        if self.plan_time_s is not None:
+            require(self, plan_time_s="(0, 60]")
 
     def time_limit_for(self, distance_m: float) -> float:
         if self.time_limit_s is not None:
@@ -237,16 +256,15 @@ class NavigationResult:
 @dataclass
 class _Log:
     """What a run accumulates: per-cycle compute (s) and recomputed share, the plans adopted,
-    the (t, x, y) history for the stall check, cycles in a row without a plan."""
+    the give-up rule's state, the nearest the robot came to the goal."""
 
+    judge: Judge
     timings: list = field(default_factory=list)
     recomputed: list = field(default_factory=list)
     plans: list = field(default_factory=list)
-    history: list = field(default_factory=list)
-    without_plan: int = 0
-    over_budget: int = 0
-    last_reason: str = ""
+    decision: Decision | None = None  # this cycle's
     moved_m: float | None = None  # how far the robot moved following last cycle's plan
+    nearest_m: float = math.inf  # to the goal
 
 
 class Navigator:
@@ -352,7 +370,7 @@ class Navigator:
         check_task(self.terrain, self.robot, start, goal, self.cfg.goal_tolerance_m)
         failure = self._start(start)
         limit = self.cfg.time_limit_for(math.hypot(goal[0] - start[0], goal[1] - start[1]))
-        log = _Log()
+        log = _Log(Judge.of(self.cfg, self.robot.drivetrain.turns_on_spot))
         reason, detail = (_reason_of(failure), failure) if failure else ("", "")
         while not reason:
             reason, detail = self._verdict(goal, limit, log)
@@ -361,7 +379,7 @@ class Navigator:
             cycle = self._cycle(len(log.timings), goal, log)
             if on_cycle is not None:
                 on_cycle(cycle)
-            reason, detail = self._drive(cycle, log)
+            reason, detail = self._drive(cycle, goal, log)
         return self._result(reason, detail, log)
 
     def _start(self, start) -> str:
@@ -376,14 +394,13 @@ class Navigator:
     def _verdict(self, goal, limit: float, log: _Log) -> tuple[str, str]:
         """("", "") to go on, or the reason and detail to stop before this cycle."""
         x, y, _ = self.vehicle.pose()
-        t = self.vehicle.time_s
-        if math.hypot(goal[0] - x, goal[1] - y) <= self.cfg.goal_tolerance_m:
+        distance = math.hypot(goal[0] - x, goal[1] - y)
+        log.nearest_m = min(log.nearest_m, distance)
+        if distance <= self.cfg.goal_tolerance_m:
             return "reached", "reached the goal"
-        if t >= limit:
+        if self.vehicle.time_s >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
-        turns = self.robot.drivetrain.turns_on_spot  # turning on the spot counts as moving
-        stall = _stalled(log.history, t, (x, y, self.vehicle.pose()[2]), self.cfg, turns)
-        return ("stall", stall) if stall else ("", "")
+        return "", ""
 
     def _cycle(self, index: int, goal, log: _Log) -> Cycle:
         """Sense, fuse, map and plan from the robot's pose now, timing each."""
@@ -396,10 +413,9 @@ class Navigator:
         fused, window = self.map(x, y)
         t3 = time.perf_counter()
         stuck = log.moved_m is not None and log.moved_m < STUCK_M
-        scale = 2**log.over_budget  # each cycle without a plan doubles the next one's budget
         roll, pitch = self.vehicle.attitude()
         committed = max(abs(roll), abs(pitch)) > math.radians(self.cfg.commit_tilt_deg)
-        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck, scale, committed)
+        decision = self.replanner.update(self.costmap(), (x, y, yaw), goal, stuck, committed)
         t4 = time.perf_counter()
         compute = {"scan": t1 - t0, "fuse": t2 - t1, "map": t3 - t2, "plan": t4 - t3}
         log.timings.append(compute)
@@ -409,37 +425,48 @@ class Navigator:
         )
         if decision.replanned:
             log.plans.append(decision.path)
-        log.last_reason = decision.reason
+        log.decision = decision
         cycle = Cycle(
             index, self.vehicle.time_s, (x, y, yaw), fused, window, decision.path,
             decision.directions, decision.replanned, compute,
         )  # fmt: skip
         return cycle
 
-    def _drive(self, cycle: Cycle, log: _Log) -> tuple[str, str]:
+    def _drive(self, cycle: Cycle, goal, log: _Log) -> tuple[str, str]:
         """Follow the cycle's plan (or brake without one) for one period; the reason and
-        detail to stop, or ("", "")."""
+        detail to stop (the plant's failure, or the give-up rule's), or ("", "")."""
         period = 1.0 / self.cfg.cycle_hz
         log.moved_m = None
+        decision = log.decision
         if cycle.path is None:
-            budget = log.last_reason == "search budget"
-            log.without_plan = 0 if budget else log.without_plan + 1
-            log.over_budget = log.over_budget + 1 if budget else 0
-            if log.without_plan >= self.cfg.give_up_cycles:
-                return "no path", f"no path to the goal: {log.last_reason}"
-            if log.over_budget >= BUDGET_CYCLES * self.cfg.give_up_cycles:
-                return "no path", (
-                    f"no plan within the search budget in {log.over_budget} cycles in a row "
-                    "(not a proof: the goal may be reachable by a way the budget did not reach)"
-                )
+            why = log.judge.standing(self.vehicle.time_s, decision.reason, decision.expansions)
+            if why:
+                return "no path", self._seen(why, goal, log) if decision.goal_forbidden else why
             failure = self.vehicle.hold(period)
         else:
-            log.without_plan = log.over_budget = 0
             before = self.vehicle.pose()
             failure = self.vehicle.follow(cycle.path, period, cycle.directions)
             after = self.vehicle.pose()
             log.moved_m = self.robot.drivetrain.motion(before, after)
+            if not failure:
+                stall = log.judge.following(period, after)
+                if stall:
+                    return "stall", stall
         return (_reason_of(failure), failure) if failure else ("", "")
+
+    def _seen(self, why: str, goal, log: _Log) -> str:
+        """A forbidden goal's verdict with how well its cells were seen: the share of the
+        robot's stand area there that the fused map measured, and from how near."""
+        half = math.hypot(self.robot.length_m, self.robot.width_m) / 2
+        known = self.fusion.known
+        r0, c0 = (int(round(v)) for v in self.terrain.world_to_cell(goal[0] - half, goal[1] - half))
+        r1, c1 = (int(round(v)) for v in self.terrain.world_to_cell(goal[0] + half, goal[1] + half))
+        r0, c0 = max(r0, 0), max(c0, 0)
+        share = float(known[r0 : r1 + 1, c0 : c1 + 1].mean()) if r1 >= r0 and c1 >= c0 else 0.0
+        return (
+            f"{why}; its cells {100 * share:.0f} % measured, seen from {log.nearest_m:.1f} m "
+            f"(nearest the robot came)"
+        )
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
         x, y, yaw = self.vehicle.pose()
@@ -511,12 +538,13 @@ def loop_replanner(
     planner = PlannerConfig(
         planning_radius(robot.robot, robot.steering),
         reverse=cfg.reverse,
-        max_expansions=cfg.plan_expansions,
+        max_expansions=MAX_EXPANSIONS,
         point_turns=robot.robot.drivetrain.turns_on_spot,
     )
     margin = cost.margin_cells * resolution
     stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)
-    return cost, Replanner(planner, cfg.replan_gain, stand)
+    budget = dict(cycle_expansions=cfg.plan_expansions, cycle_s=cfg.plan_time_s, look_m=cfg.look_m)
+    return cost, Replanner(planner, cfg.replan_gain, stand, **budget)
 
 
 def check_task(terrain: ElevationMap, robot: RobotSpec, start, goal, tolerance_m: float) -> None:
@@ -546,30 +574,10 @@ def _reason_of(failure: str) -> str:
     """The :data:`REASONS` word of a vehicle's failure text."""
     if failure.startswith("tipped over"):
         return "tilt"
-    if failure.startswith("left the map"):
-        return "left the map"
+    for reason in ("left the map", "left the path"):
+        if failure.startswith(reason):
+            return reason
     return "physics"
-
-
-# Turning less than this on the spot in stall_time_s, as well as moving less than
-# stall_distance_m, is a stall (a skid robot turning round moves little).
-STALL_TURN_RAD = math.radians(30.0)
-
-
-def _stalled(history, t: float, pose, cfg: NavigateConfig, turns: bool = False) -> str:
-    """Why the robot counts as stalled, or "": it moved less than ``stall_distance_m`` (and,
-    where it ``turns`` on the spot, turned less than :data:`STALL_TURN_RAD`) in the last
-    ``stall_time_s``. ``history`` (t, x, y, yaw) is appended to and trimmed here."""
-    history.append((t, *pose))
-    while len(history) > 1 and history[1][0] <= t - cfg.stall_time_s:
-        history.pop(0)
-    t0, x0, y0, yaw0 = history[0]
-    moved = math.hypot(pose[0] - x0, pose[1] - y0)
-    turned = abs(math.remainder(pose[2] - yaw0, 2 * math.pi)) if turns else 0.0
-    if t - t0 >= cfg.stall_time_s and moved < cfg.stall_distance_m and turned < STALL_TURN_RAD:
-        moved = f"under {100 * cfg.stall_distance_m:.0f} cm in {cfg.stall_time_s:g} s"
-        return f"stalled at ({pose[0]:.2f}, {pose[1]:.2f}): {moved}"
-    return ""
 
 
 def uncertain_as_unknown(

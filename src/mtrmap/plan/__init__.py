@@ -8,7 +8,7 @@
 """
 
 from mtrmap.plan.costmap import CostConfig, DirectionalCostmap, geometric_costmap, isotropic
-from mtrmap.plan.hybrid_astar import NoPathError, Plan, PlannerConfig, plan_path
+from mtrmap.plan.hybrid_astar import NoPathError, Plan, PlannerConfig, Search, plan_path
 
 __all__ = [
     "CostConfig",
@@ -16,6 +16,7 @@ __all__ = [
     "NoPathError",
     "Plan",
     "PlannerConfig",
+    "Search",
     "geometric_costmap",
     "isotropic",
     "plan_path",

@@ -137,8 +137,9 @@ class DirectionalCostmap:
         front centre is on an unknown cell, or the centre is where the map has no value at any
         heading (within 22 cells of the edge, or of unknown input); 0 where the centre or the
         front centre is off the map: the robot cannot drive off it, even where unknown cells
-        are allowed. ``backward``: ``yaw`` is the direction of travel of a robot backing up,
-        and the slopes :meth:`limit_reverse_slopes` forbids are 0."""
+        are allowed. ``backward`` (a bool, or bools broadcast against ``x``): ``yaw`` is the
+        direction of travel of a robot backing up, and the slopes
+        :meth:`limit_reverse_slopes` forbids are 0."""
         x, y, yaw = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (x, y, yaw)))
         fx = x + self.front_offset_m * np.cos(yaw)
         fy = y + self.front_offset_m * np.sin(yaw)
@@ -147,9 +148,10 @@ class DirectionalCostmap:
         k0 = np.floor(k).astype(np.int64) % NUM_DIRECTIONS
         w = (k - np.floor(k)).astype(np.float32)
         p = (1 - w) * self.trav[k0, row, col] + w * self.trav[(k0 + 1) % NUM_DIRECTIONS, row, col]
-        if backward and self.reverse_forbidden is not None:
+        backward = np.asarray(backward)
+        if self.reverse_forbidden is not None and backward.any():
             nearest = np.round(k).astype(np.int64) % NUM_DIRECTIONS
-            p = np.where(self.reverse_forbidden[nearest, row, col], 0.0, p)
+            p = np.where(backward & self.reverse_forbidden[nearest, row, col], 0.0, p)
         crow, ccol, centre_inside = self.cells(x, y)
         on_map = inside & centre_inside
         return np.where(on_map, np.where(self.known[crow, ccol], p, np.nan), 0.0)
@@ -183,8 +185,34 @@ class DirectionalCostmap:
         under = (np.abs(along) <= half_length_m) & (np.abs(across) <= half_width_m)
         out.trav = self.trav.copy()
         out.trav[:, r0 : r1 + 1, c0 : c1 + 1][:, under] = np.nan
+        # the centre may stand there (the robot does): a pose's P is then its front's, unknown
+        # inside the footprint and as mapped beyond it (marking the centre unknown made every
+        # pose centred in the footprint unknown, and the plan's first half metre could push
+        # the bumper into a wall just ahead)
         out.known = self.known.copy()
-        out.known[r0 : r1 + 1, c0 : c1 + 1][under] = False
+        out.known[r0 : r1 + 1, c0 : c1 + 1][under] = True
+        return out
+
+    def forbidding(
+        self, points: list[tuple[float, float, float]], radius_m: float, half_angle_rad: float
+    ) -> DirectionalCostmap:
+        """A copy in which the poses whose front centre (the point a pose's P is read at)
+        lies within ``radius_m`` of a point (x, y) of ``points`` at a heading within
+        ``half_angle_rad`` of its heading are forbidden (P 0): every heading bin within the
+        half angle, so that the headings between two forbidden bins are forbidden too."""
+        out = copy.copy(self)
+        out.trav = self.trav.copy()
+        bins = np.arange(NUM_DIRECTIONS) * (2 * np.pi / NUM_DIRECTIONS)
+        for x, y, heading in points:
+            r0, c0, _ = self.cells(x - radius_m, y - radius_m)
+            r1, c1, _ = self.cells(x + radius_m, y + radius_m)
+            rows, cols = np.ogrid[r0 : r1 + 1, c0 : c1 + 1]
+            dx = self.origin[0] + (cols + 0.5) * self.resolution - x
+            dy = self.origin[1] + (rows + 0.5) * self.resolution - y
+            disc = np.hypot(dx, dy) <= radius_m
+            near = np.abs(np.angle(np.exp(1j * (bins - heading)))) <= half_angle_rad
+            for k in np.flatnonzero(near):
+                out.trav[k, r0 : r1 + 1, c0 : c1 + 1][disc] = 0.0
         return out
 
     def path_cost(

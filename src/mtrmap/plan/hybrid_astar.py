@@ -142,17 +142,76 @@ def plan_path(
 
     Raises:
         MtrmapError: a start or goal off the map, unknown or forbidden.
-        NoPathError: the search exhausted every allowed pose (no path on this map).
+        NoPathError: the search exhausted every allowed pose (no path on this map), or spent
+            ``cfg.max_expansions`` (``exhausted``: no proof).
     """
-    t0 = time.perf_counter()
-    check_endpoints(costmap, start, goal)
-    search = _Search(costmap, cfg, start, goal)
-    if not math.isfinite(search._h(start)):  # the goal is cut off even ignoring kinematics
-        raise NoPathError("no path from the start to the goal on this map")
-    samples, cost, expansions = search.run()
-    poses, directions = resample_directed(samples, cfg.sample_m)
-    length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
-    return Plan(poses, cost, length, expansions, time.perf_counter() - t0, directions)
+    search = Search(costmap, start, goal, cfg)
+    plan = search.step()
+    if plan is None:
+        raise NoPathError(
+            f"no path from the start to the goal on this map within {search.expansions} expansions",
+            exhausted=True,
+        )
+    return plan
+
+
+class Search:
+    """A Hybrid A* search that can stop and go on: the anytime planner's unit of work.
+
+    :meth:`step` expands until it finds the goal (a :class:`Plan`), reaches its budget of this
+    call (None: call it again, the open list kept) or empties the open list (a proof:
+    :class:`NoPathError`). The costmap is the one it was made with: a caller that goes on
+    with a search while its map changes checks the plan on the new map
+    (:meth:`DirectionalCostmap.path_cost`) before it trusts it.
+
+    Raises (from the constructor): MtrmapError for a start or goal off the map, unknown or
+    forbidden; NoPathError when the goal is cut off from the start even ignoring kinematics.
+    """
+
+    def __init__(
+        self,
+        costmap: DirectionalCostmap,
+        start: tuple[float, float, float],
+        goal: tuple[float, float, float | None],
+        cfg: PlannerConfig = PlannerConfig(),
+    ):
+        t0 = time.perf_counter()
+        check_endpoints(costmap, start, goal)
+        self.costmap, self.start, self.goal, self.cfg = costmap, tuple(start), goal, cfg
+        self._search = _Search(costmap, cfg, start, goal)
+        if not math.isfinite(self._search._h(start)):  # cut off even ignoring kinematics
+            raise NoPathError("no path from the start to the goal on this map")
+        self.seconds = time.perf_counter() - t0
+
+    @property
+    def expansions(self) -> int:
+        """Poses expanded so far, over every call."""
+        return self._search.expansions
+
+    def step(self, max_expansions: int | None = None, deadline: float | None = None):
+        """Go on searching until the goal (the :class:`Plan`), ``max_expansions`` more
+        expansions (default: up to ``cfg.max_expansions`` in all) or the
+        ``time.perf_counter()`` ``deadline`` (None: paused).
+
+        Raises:
+            NoPathError: every allowed pose was expanded (a proof, ``exhausted`` False).
+        """
+        t0 = time.perf_counter()
+        total = self.cfg.max_expansions
+        limit = total if max_expansions is None else min(total, self.expansions + max_expansions)
+        found = self._search.run(limit, deadline)
+        self.seconds += time.perf_counter() - t0
+        if found is None:
+            return None
+        samples, cost = found
+        poses, directions = resample_directed(samples, self.cfg.sample_m)
+        length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
+        return Plan(poses, cost, length, self.expansions, self.seconds, directions)
+
+    @property
+    def spent(self) -> bool:
+        """The search has used its whole budget (``cfg.max_expansions``)."""
+        return self.expansions >= self.cfg.max_expansions
 
 
 def check_endpoints(costmap: DirectionalCostmap, start, goal) -> None:
@@ -214,39 +273,43 @@ class _Search:
         self.s = np.linspace(0, cfg.step_m, n + 1)[1:]  # arc-length samples of a primitive
         self.heuristic = _heuristic_grid(costmap, goal, cfg)
         self.gears = (1, -1) if cfg.reverse else (1,)
+        self._primitives()
+        # the search's state, kept between calls of run()
+        self.open = [(0.0, 0.0, 0, tuple(start), _START)]  # f, g, node, pose, last gear
+        self.parents: dict[int, tuple[int, np.ndarray]] = {}
+        self.closed: set[tuple[int, int, int]] = set()
+        self.count, self.expansions = 1, 0
 
-    def run(self) -> tuple[np.ndarray, float, int]:
-        """((M, 4) samples x, y, yaw, direction from the start to the goal, cost, expansions)."""
-        cfg, start = self.cfg, self.start
-        open_heap = [(0.0, 0.0, 0, start, _START)]  # f, g, node, pose, gear of the last move
-        parents: dict[int, tuple[int, np.ndarray]] = {}
-        closed: set[tuple[int, int, int]] = set()
-        count, expansions = 1, 0
-        while open_heap and expansions < cfg.max_expansions:
+    def run(self, limit: int, deadline: float | None = None):
+        """((M, 4) samples x, y, yaw, direction from the start to the goal, cost), or None
+        once ``limit`` expansions in all or the ``deadline`` are reached (the state kept)."""
+        cfg, open_heap, closed, parents = self.cfg, self.open, self.closed, self.parents
+        while open_heap and self.expansions < limit:
+            if deadline is not None and time.perf_counter() >= deadline:
+                return None
             _, g, node, pose, gear = heapq.heappop(open_heap)
             key = (*self._bin(pose), gear)
             if key in closed:
                 continue
             closed.add(key)
-            expansions += 1
+            self.expansions += 1
             final = self._finish(pose)
             if final is not None:
                 tail, tail_cost = final
-                return self._trace(parents, node, tail), g + tail_cost, expansions
+                return self._trace(parents, node, tail), g + tail_cost
             for end, samples, cost, move in self._expand(pose, gear):
                 if (*self._bin(end), move) in closed:
                     continue
                 h = self._h(end)
                 if not math.isfinite(h):
                     continue
-                parents[count] = (node, samples)
-                heapq.heappush(
-                    open_heap, (g + cost + cfg.heuristic_weight * h, g + cost, count, end, move)
-                )
-                count += 1
-        exhausted = expansions >= cfg.max_expansions
-        limit = f" within {expansions} expansions" if exhausted else ""
-        raise NoPathError(f"no path from the start to the goal on this map{limit}", exhausted)
+                parents[self.count] = (node, samples)
+                f = g + cost + cfg.heuristic_weight * h
+                heapq.heappush(open_heap, (f, g + cost, self.count, end, move))
+                self.count += 1
+        if open_heap:
+            return None
+        raise NoPathError("no path from the start to the goal on this map")
 
     def _bin(self, pose) -> tuple[int, int, int]:
         b = self.cfg.xy_bin_m
@@ -258,9 +321,7 @@ class _Search:
         reached in ``gear``: +1 forward, -1 backward, ``_START``, or a turn on the spot after
         either (:func:`_after_turn`: a turn keeps the gear before it, so that forward, a turn
         and backward still pay the switch)."""
-        out = []
-        for move in self.gears:
-            out += self._arcs(pose, move, gear)
+        out = self._arcs(pose, gear)
         if self.cfg.point_turns:  # turns chain: 45 degrees per expansion, any number of them
             out += self._spot_turns(pose, gear)
         return out
@@ -318,28 +379,46 @@ class _Search:
             cost += last[1]
         return np.concatenate(parts), cost
 
-    def _arcs(self, pose, move: int, gear: int):
-        x, y, yaw = pose
-        kappa = self.curvatures[:, None]
-        s = move * self.s[None, :]
-        yaws = yaw + kappa * s
+    def _primitives(self) -> None:
+        """Each arc of every gear, in the frame of the pose it starts from: (A, n) offsets
+        along and across the heading and the heading's change, and each arc's move (+1, -1)."""
+        kappa = np.tile(self.curvatures, len(self.gears))[:, None]
+        self.moves = np.repeat(np.array(self.gears), len(self.curvatures))
+        s = self.moves[:, None] * self.s[None, :]
+        turn = kappa * s
         straight = np.abs(kappa) < 1e-12
         safe = np.where(straight, 1.0, kappa)
-        dx = np.where(straight, s * np.cos(yaw), (np.sin(yaws) - np.sin(yaw)) / safe)
-        dy = np.where(straight, s * np.sin(yaw), (np.cos(yaw) - np.cos(yaws)) / safe)
-        xs, ys = x + dx, y + dy
-        moving = yaws if move > 0 else yaws + np.pi  # the heading the robot travels in
-        per_metre = self.map.cost_per_metre(self.map.probability(xs, ys, moving, move < 0))
+        self.along = np.where(straight, s, np.sin(turn) / safe)
+        self.across = np.where(straight, 0.0, (1 - np.cos(turn)) / safe)
+        self.turns = turn
+        self.backward = (self.moves < 0)[:, None]
+        self.travel = np.where(self.backward, np.pi, 0.0)  # heading of travel: yaw (+ pi back)
+
+    def _arcs(self, pose, gear: int):
+        """(end pose, (n, 4) samples, cost, move) of each allowed arc of every gear from
+        ``pose``: one costmap read for all of them."""
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        xs = x + c * self.along - s * self.across
+        ys = y + s * self.along + c * self.across
+        yaws = yaw + self.turns
+        per_metre = self.map.cost_per_metre(
+            self.map.probability(xs, ys, yaws + self.travel, self.backward)
+        )
+        ok = np.isfinite(per_metre).all(axis=1)
+        if not ok.any():
+            return []
         cfg = self.cfg
-        scale = 1.0 if move > 0 else cfg.reverse_cost
         last = _last_move(gear)
-        switch = cfg.switch_cost_m if last and last != move else 0.0
+        samples = np.stack([xs, ys, yaws, np.broadcast_to(self.moves[:, None], xs.shape)], axis=2)
+        mean = per_metre[ok].sum(axis=1) / per_metre.shape[1]
         out = []
-        for i in range(len(self.curvatures)):
-            if np.isfinite(per_metre[i]).all():
-                samples = np.stack([xs[i], ys[i], yaws[i], np.full(len(xs[i]), move)], axis=1)
-                cost = cfg.step_m * scale * per_metre[i].mean() + switch
-                out.append((tuple(samples[-1, :3]), samples, cost, move))
+        for i, m in zip(np.flatnonzero(ok), mean, strict=True):
+            move = int(self.moves[i])
+            scale = 1.0 if move > 0 else cfg.reverse_cost
+            switch = cfg.switch_cost_m if last and last != move else 0.0
+            end = (float(xs[i, -1]), float(ys[i, -1]), float(yaws[i, -1]))
+            out.append((end, samples[i], cfg.step_m * scale * float(m) + switch, move))
         return out
 
     def _h(self, pose) -> float:

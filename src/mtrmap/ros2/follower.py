@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtrmap.errors import MtrmapError
-from mtrmap.follower import Follower
+from mtrmap.follower import Follower, left_path
 from mtrmap.paths import TURN
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
@@ -118,4 +118,9 @@ class FollowerNode:
             cmd = self.follower.command(np.array([x, y]), yaw)
         if cmd is None:
             return 0.0, 0.0
+        off = left_path(self.follower.cfg, (x, y), cmd.offset_m)
+        if off:  # it stands until a path from where it is comes (the planner's next)
+            self.complaints.warn("off", "stopped", f": {off}")
+            return 0.0, 0.0
+        self.complaints.clear("off")
         return cmd.speed_mps, cmd.yaw_rate_rad_s

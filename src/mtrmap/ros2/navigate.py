@@ -6,10 +6,9 @@ caller's environment already sets them), waits until each shows in the graph, se
 (``geometry_msgs/PoseStamped`` on ``/goal_pose``, repeated every second for late joiners) and
 judges the run from the outside, on the simulated robot's odometry and the planner's status,
 by ``mtrmap navigate``'s rules (:data:`mtrmap.navigation.loop.REASONS`): reached within the
-goal tolerance; no path after ``give_up_cycles`` statuses in a row that say so (or the budget
-spent four times as often); a stall when the robot moved less than ``stall_distance_m`` in
-``stall_time_s``; a tilt past 45 degrees; the sim's own verdict (left the map, physics); or the
-time limit. Time is the simulation's (the odometry's stamps).
+goal tolerance; the give-up rule of :mod:`mtrmap.navigation.verdict` (no path, stall) fed
+with each planner status and the pose then; a tilt past 45 degrees; the sim's own verdict
+(left the map, physics); or the time limit. Time is the simulation's (the odometry's stamps).
 
 With ``record``, every topic of the loop is written into a ROS 2 bag (MCAP) as it arrives, in
 a hidden sibling renamed onto the path when the run ends. The children get SIGTERM if this
@@ -33,7 +32,9 @@ import numpy as np
 
 from mtrmap.errors import MtrmapError
 from mtrmap.mapping.rolling import TOLERANCE_M
-from mtrmap.navigation.loop import BUDGET_CYCLES, NavigateConfig
+from mtrmap.navigation.loop import NavigateConfig
+from mtrmap.navigation.replanner import BUDGET, PROVED, SEARCHING
+from mtrmap.navigation.verdict import Judge
 from mtrmap.ros2 import messages
 from mtrmap.ros2.loop import LoopOptions, sim_start
 from mtrmap.ros2.loop import node_commands as node_commands_of
@@ -75,6 +76,18 @@ class Task:
     # every map equal to mtrmap map's)
     mapper_args: tuple[str, ...] = ("--tolerance", str(TOLERANCE_M))
     any_robot: bool = False
+
+
+def task_robot(task: Task):
+    """The task's :class:`~mtrmap.robots.RobotFile`: its robot file, or its model's robot."""
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.pretrained import pretrained_student
+    from mtrmap.robots import load_robot, robot_for_model
+
+    if task.robot:
+        return load_robot(task.robot)
+    model = pretrained_student() if task.model == "default" else Path(task.model)
+    return robot_for_model(read_meta(model), str(model))
 
 
 def private_environment() -> dict[str, str]:
@@ -120,6 +133,8 @@ class Run:
         self.offsets: list[float] = []
         self.seen = MapCoverage(task.terrain)
         self._lock = threading.Lock()
+        self.judge = Judge.of(task.cfg, task_robot(task).robot.drivetrain.turns_on_spot)
+        self._judged, self._judged_t = 0, None  # statuses fed to the judge, and when
 
     # -- processes --
 
@@ -158,8 +173,10 @@ class Run:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        os.environ.update(ROS_DOMAIN_ID=self.env["ROS_DOMAIN_ID"],
-                          ROS_AUTOMATIC_DISCOVERY_RANGE=self.env["ROS_AUTOMATIC_DISCOVERY_RANGE"])  # noqa: E501
+        os.environ.update(
+            ROS_DOMAIN_ID=self.env["ROS_DOMAIN_ID"],
+            ROS_AUTOMATIC_DISCOVERY_RANGE=self.env["ROS_AUTOMATIC_DISCOVERY_RANGE"],
+        )
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=int(self.env["ROS_DOMAIN_ID"]))
         node = rclpy.create_node("mtrmap_navigate", context=context)
@@ -277,36 +294,37 @@ class Run:
         if math.hypot(goal[0] - x, goal[1] - y) <= cfg.goal_tolerance_m:
             return "reached", "reached the goal"
         if max(abs(roll), abs(pitch)) > math.radians(DriveConfig().max_tilt_deg):
-            return "tilt", f"tipped over: roll {math.degrees(roll):.0f}°, pitch {math.degrees(pitch):.0f}°"  # noqa: E501
+            return (
+                "tilt",
+                f"tipped over: roll {math.degrees(roll):.0f}°, pitch {math.degrees(pitch):.0f}°",
+            )
         if self.sim_status:
             from mtrmap.navigation.loop import _reason_of
 
             return _reason_of(self.sim_status), self.sim_status
         if t >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
-        run = _trailing(statuses, lambda s: s.startswith("no path"))
-        if run >= cfg.give_up_cycles:
-            return "no path", f"no path to the goal: {statuses[-1][len('no path: '):]}"
-        if _trailing(statuses, lambda s: s == "budget spent") >= BUDGET_CYCLES * cfg.give_up_cycles:  # noqa: E501
-            return "no path", "no plan within the search budget (not a proof)"
-        return ("stall", self._stall(t)) if self._stall(t) else ("", "")
+        for status in statuses[self._judged :]:
+            self._judged += 1
+            verdict = self._judge_status(status, t, (x, y, yaw))
+            if verdict[0]:
+                return verdict
+        return "", ""
 
-    def _stall(self, t: float) -> str:
-        cfg = self.task.cfg
-        with self._lock:
-            track = [row for row in self.odom if row[0] >= t - cfg.stall_time_s]
-            first_t = self.odom[0][0]
-        if t - first_t < cfg.stall_time_s or not track:
-            return ""
-        x0, y0 = track[0][1], track[0][2]
-        far = max(math.hypot(r[1] - x0, r[2] - y0) for r in track)
-        turned = abs(math.remainder(track[-1][3] - track[0][3], 2 * math.pi))
-        if far < cfg.stall_distance_m and turned < cfg.stall_distance_m:
-            return (
-                f"stalled at ({track[-1][1]:.2f}, {track[-1][2]:.2f}): {100 * far:.0f} cm in "
-                f"the last {cfg.stall_time_s:g} s"
-            )
-        return ""
+    def _judge_status(self, status: str, t: float, pose) -> tuple[str, str]:
+        """Feed one planner status (:mod:`mtrmap.ros2.planner`'s words) at simulated time
+        ``t`` and ``pose`` to the give-up rule."""
+        since, self._judged_t = self._judged_t, t
+        if status in ("following", "replanned"):
+            stall = self.judge.following(t - since if since is not None else 0.0, pose)
+            return ("stall", stall) if stall else ("", "")
+        why = {"searching": SEARCHING, "budget spent": BUDGET}.get(status)
+        if why is None and status.startswith("no path: "):
+            why = status[len("no path: ") :]
+        if why is None:  # waiting, reached: the judge has nothing to weigh
+            return "", ""
+        detail = self.judge.standing(t, why if why != "no path" else PROVED)
+        return ("no path", detail) if detail else ("", "")
 
     def _result(self, reason: str, detail: str) -> dict:
         with self._lock:
@@ -322,7 +340,9 @@ class Run:
             "final_y": round(y, 4),
             "final_yaw_deg": round(math.degrees(yaw), 4),
             "time_s": round(t - (odom[0][0] if odom else 0.0), 4),
-            "distance_m": round(float(np.hypot(*np.diff(track, axis=0).T).sum()), 4) if len(track) > 1 else 0.0,  # noqa: E501
+            "distance_m": round(float(np.hypot(*np.diff(track, axis=0).T).sum()), 4)
+            if len(track) > 1
+            else 0.0,  # noqa: E501
             "max_roll_deg": round(math.degrees(float(rp[:, 0].max())), 4),
             "max_pitch_deg": round(math.degrees(float(rp[:, 1].max())), 4),
             "detail": detail,
@@ -337,7 +357,6 @@ class Run:
             **self._recomputed(),
             "track": [[round(v, 4) for v in row] for row in odom[:: max(1, len(odom) // 2000)]],
         }
-
 
     def _compute(self) -> dict:
         """compute_ms per part from the nodes' last /diagnostics (median and p95 ms over the
@@ -382,7 +401,10 @@ class MapCoverage:
         r0, c0 = (int(v) for v in t.world_to_index(*window.cell_to_world(0, 0)))
         rows, cols = window.shape
         # the window's part that lies on the terrain
-        tr, tc = slice(max(r0, 0), min(r0 + rows, t.shape[0])), slice(max(c0, 0), min(c0 + cols, t.shape[1]))  # noqa: E501
+        tr, tc = (
+            slice(max(r0, 0), min(r0 + rows, t.shape[0])),
+            slice(max(c0, 0), min(c0 + cols, t.shape[1])),
+        )
         if tr.start >= tr.stop or tc.start >= tc.stop:
             return
         part = window.heights[tr.start - r0 : tr.stop - r0, tc.start - c0 : tc.stop - c0]
@@ -411,15 +433,6 @@ def offset_from(xy: np.ndarray, path: np.ndarray) -> float:
     ab = b - a
     t = np.clip(((xy - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
     return float(np.hypot(*(a + t[:, None] * ab - xy).T).min())
-
-
-def _trailing(items: list[str], test) -> int:
-    n = 0
-    for item in reversed(items):
-        if not test(item):
-            break
-        n += 1
-    return n
 
 
 class Recorder:

@@ -12,9 +12,11 @@ as in ``navigate``.
 
 It publishes the plan as ``nav_msgs/Path`` in the map's frame every cycle (an empty Path when it
 has none, so a follower stops) and a ``std_msgs/String`` status: ``following``, ``replanned``,
-``reached``, ``no path: WHY`` (the search proved the goal out of reach on what is known),
-``budget spent`` (the search stopped at its budget: no proof, it tries again with twice the
-budget, up to mtrmap plan's), or ``waiting: WHAT``. A status change is also logged. A path
+``reached``, ``no path: WHY`` (the search proved the goal out of reach on what is known, or
+the goal's own cells are forbidden seen from near), ``searching`` (this cycle's budget ran
+out: the search goes on next cycle, :class:`~mtrmap.navigation.replanner.Replanner`),
+``budget spent`` (a search spent mtrmap plan's whole budget without a plan: no proof), or
+``waiting: WHAT``. A status change is also logged. A path
 through forbidden cells is never published: a plan is only ever the search's, on this cycle's
 costmap, or the kept rest of the last one, checked on it.
 """
@@ -36,6 +38,7 @@ from mtrmap.navigation.loop import (
     loop_replanner,
     uncertain_as_unknown,
 )
+from mtrmap.navigation.replanner import BUDGET, SEARCHING
 from mtrmap.plan.costmap import DirectionalCostmap
 from mtrmap.robots import RobotFile
 from mtrmap.ros2 import messages
@@ -132,7 +135,6 @@ class PlannerNode:
         self._odom_at = -math.inf
         self.frame = "map"
         self.status = ""
-        self.over_budget = 0
         self.last_pose: tuple[float, float, float] | None = None
         self.path_pub = node.create_publisher(Path, opts.path, qos)
         self.status_pub = node.create_publisher(String, opts.status, qos)
@@ -220,15 +222,11 @@ class PlannerNode:
         rotation = messages.rotation_of(odom.pose.pose.orientation)
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, rotation[2, 2]))))
         committed = tilt > self.cfg.commit_tilt_deg
-        decision = self.replanner.update(
-            costmap, pose, goal, stuck, 2**self.over_budget, committed
-        )
+        decision = self.replanner.update(costmap, pose, goal, stuck, committed)
         self.last_pose = pose if decision.path is not None else None
         if decision.path is None:
-            budget = decision.reason == "search budget"
-            self.over_budget = self.over_budget + 1 if budget else 0
-            return self._publish(None, "budget spent" if budget else f"no path: {decision.reason}")
-        self.over_budget = 0
+            words = {SEARCHING: "searching", BUDGET: "budget spent"}
+            return self._publish(None, words.get(decision.reason, f"no path: {decision.reason}"))
         self._publish(decision.path, "replanned" if decision.replanned else "following")
 
     def _stuck(self, pose) -> bool:

@@ -22,7 +22,8 @@ turns to the pose's yaw first.
 A drive succeeds iff it ends within ``goal_tolerance_m`` of the last pose (and within
 ``goal_yaw_tolerance_deg`` of the goal heading when one is given), |roll| and |pitch| never
 exceed ``max_tilt_deg``, it never stalls (progress along the path < ``stall_distance_m`` in
-``stall_time_s``), and it ends within the time limit.
+``stall_time_s``), it never strays more than ``max_cross_track_m`` from the path, and it ends
+within the time limit.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.follower import (  # noqa: F401  (PathTrack and pursuit: their old home)
     Follower,
     PathTrack,
+    left_path,
     pure_pursuit_curvature,
     pure_pursuit_steer,
     pursuit_command,
@@ -81,6 +83,11 @@ class DriveConfig:
         max_tilt_deg: |roll| or |pitch| beyond this ends the drive as a failure.
         stall_distance_m, stall_time_s: less progress than this along the path in this long
             is a stall.
+        max_cross_track_m: the centre farther than this from the path ends the drive ("left
+            the path", with the offset): the ground beside the path is not what the plan
+            checked. 1 m: 30 times the follower's largest tracking error on the planner's
+            bends (3.3 cm, benchmarks/follower.py), and over the 0.25 m at which the closed
+            loop replans from where the robot is.
         time_limit_s: None: 1.5 x path length / speed + 10 s.
         settle_time_s: the longest hold with zero command before driving (it ends early once
             the robot is at rest).
@@ -121,6 +128,7 @@ class DriveConfig:
     max_tilt_deg: float = 45.0
     stall_distance_m: float = 0.05
     stall_time_s: float = 3.0
+    max_cross_track_m: float = 1.0
     time_limit_s: float | None = None
     settle_time_s: float = 1.0
     control_hz: float = 50.0
@@ -149,6 +157,7 @@ class DriveConfig:
             max_tilt_deg="(0, 90]",
             stall_distance_m="[0, inf)",
             stall_time_s="(0, inf)",
+            max_cross_track_m="(0, inf)",
             settle_time_s="[0, inf)",
             control_hz="(0, 1000]",
             record_hz="(0, 1000]",
@@ -474,7 +483,7 @@ class _Drive:
             self.offsets.append(abs(offset))
             if tick % self.record_every == 0:
                 self._record(xy, yaw, self.done_m + s, offset)
-            failure = self._failure(xy, s, history)
+            failure = self._failure(xy, s, history, offset)
             if failure:
                 return failure
             if self._arrived(xy, s):
@@ -524,7 +533,7 @@ class _Drive:
         xy, yaw = self._centre()
         # after parts, the whole path's projection never moved: search all of it
         window = 1.5 if self.parts is None else self.track.length_m + 1.0
-        s, offset = self.track.project(xy, window)
+        s, offset = self.track.project(xy, window, bounded=False)
         self._record(xy, yaw, s, offset)
         miss = float(np.hypot(*(xy - self.track.end)))
         if miss > cfg.goal_tolerance_m:
@@ -553,9 +562,9 @@ class _Drive:
             return f"left the map at ({xy[0]:.2f}, {xy[1]:.2f})"
         return ""
 
-    def _failure(self, xy, s, history) -> str:
+    def _failure(self, xy, s, history, offset: float = 0.0) -> str:
         """Why the drive must end now, or ""."""
-        hard = self._hard_failure(xy)
+        hard = self._hard_failure(xy) or left_path(self.cfg, xy, offset)
         if hard:
             return hard
         history.append((self.t, s))
@@ -714,7 +723,7 @@ class Vehicle:
             if self._ticks % d.record_every == 0:
                 d._record(xy, yaw, cmd.progress_m, cmd.offset_m)
             self._ticks += 1
-            failure = d._hard_failure(xy)
+            failure = d._hard_failure(xy) or left_path(d.cfg, xy, cmd.offset_m)
             if failure:
                 return failure
             if cmd.turning and d.t >= t_turn:
