@@ -237,6 +237,14 @@ def test_a_read_only_folder_is_refused_for_another_user(flat_map):
         mtrmap = Path(sys.executable).with_name("mtrmap")
         nobody = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", str(mtrmap)]
         env = {**os.environ, "HOME": str(base), "MTRMAP_CACHE_DIR": str(base / "cache")}
+        # the environment may sit where user nobody cannot read it (a clone in /root)
+        can_run = subprocess.run(
+            nobody[:-1] + [sys.executable, "-c", "import mtrmap"], cwd=base, env=env,
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        if can_run.returncode != 0:
+            pytest.skip(f"user nobody cannot run this environment's Python ({sys.executable}): "
+                        f"{can_run.stderr.strip().splitlines()[-1:]}")  # fmt: skip
         for argv in (
             ["map", "flat.npz", "--out", "ro/o.npz"],
             ["terrain", "--out", "ro/T", "--count", "1", "--size-m", "3"],

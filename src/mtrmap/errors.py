@@ -36,5 +36,6 @@ def missing_extra(package: str, extra: str | None = None) -> MtrmapError:
     extra = extra or EXTRAS[package]
     return MtrmapError(
         f"this feature needs the optional package '{package}': "
-        f"install it with  pip install 'mtrmap[{extra}]'"
+        f"install it with  pip install 'mtrmap[{extra}]'  (in a clone of mtrmap: "
+        f"pip install '.[{extra}]')"
     )

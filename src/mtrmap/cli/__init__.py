@@ -59,7 +59,8 @@ def require_layer(command: str) -> None:
             if importlib.util.find_spec(package) is None:
                 raise MtrmapError(
                     f"this command needs the '{layer}' layer ({package} is missing): install "
-                    f"it with  pip install 'mtrmap[{layer}]'"
+                    f"it with  pip install 'mtrmap[{layer}]'  (in a clone of mtrmap: "
+                    f"pip install '.[{layer}]')"
                 )
 
 

@@ -141,7 +141,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     given = {"seed": args.seed, "time_limit_s": args.time_limit, "isotropic": args.isotropic}
     given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed,
               "max_reverse_climb_deg": args.max_reverse_climb,
-              "max_reverse_descent_deg": args.max_reverse_descent}  # fmt: skip
+              "max_reverse_descent_deg": args.max_reverse_descent,
+              "plan_time_s": args.plan_time, "plan_wait_s": args.plan_wait}  # fmt: skip
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     model = resolve_model(args.model)
@@ -294,7 +295,8 @@ def add_parsers(sub) -> None:
         "Hybrid A* replan from its pose, unknown cells allowed at a cost, kept unless a new "
         "plan is clearly cheaper; one cycle of pure pursuit in MuJoCo. RESULT.json holds "
         "mtrmap drive's keys (success, reason, final pose, time, distance, tilt) and reason "
-        "(reached, no path, stall, tilt, time out), replans, cycles, the observed share of "
+        "(reached, no path, stall, tilt, time out, left the path; the give-up rule is in "
+        "docs/guide/navigation.md), replans, cycles, the observed share of "
         "the terrain, compute per cycle (scan, fuse, map, plan: median and p95 ms) and "
         "keeps_up (whether that compute fits a cycle on this machine). Exit 0 whether or "
         "not the robot arrived; 2 for bad input (a start or goal off the map, on unknown "
@@ -331,6 +333,20 @@ def add_parsers(sub) -> None:
         metavar="DEG",
         help="never back down a slope steeper than this (default 35; a 25 cm step's "
         "smoothed slope is steeper: the Hunter SE tipped over backing down 30 cm)",
+    )
+    p.add_argument(
+        "--plan-time",
+        type=POSITIVE,
+        metavar="S",
+        help="a cycle's search stops after this much compute and goes on next cycle where it "
+        "stopped (default 0.25: half the 2 Hz cycle; lower it on a slower computer)",
+    )
+    p.add_argument(
+        "--plan-wait",
+        type=POSITIVE,
+        metavar="S",
+        help="standing this long without a plan while the search runs on is 'no path', not "
+        "a proof (default 30)",
     )
     add_map_reading_args(p)
     add_robot_args(p)
