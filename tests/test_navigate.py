@@ -233,13 +233,20 @@ def test_a_goal_that_cannot_be_reached_ends_in_no_path_or_a_time_out_never_succe
         (["--start=-3,0,0", "--goal=-2.8,0"], "under the robot"),
         (["--start=-3,0", "--goal", "3,0"], "X,Y,YAW_DEG"),
         (["--start=-3,0,0", "--goal", "3,0", "--sensor", "no_such_lidar.yaml"], "neither a preset"),
+        (["--start=-3,0,0", "--goal", "3,0", "--pose", "gps"], "invalid choice: 'gps'"),
+        (["--start=-3,0,0", "--goal", "3,0", "--drift", "70"], "a percentage in [0, 50]"),
+        (["--start=-3,0,0", "--goal", "3,0", "--drift=-1"], "a percentage in [0, 50]"),
     ],
 )
 def test_bad_input_is_refused_with_exit_2_and_no_result_file(
     walled, tmp_path, capsys, extra, message
 ):
     out = tmp_path / "result.json"
-    assert main(["navigate", str(walled), *extra, "--out", str(out)]) == 2
+    try:
+        code = main(["navigate", str(walled), *extra, "--out", str(out)])
+    except SystemExit as err:  # argparse's own refusals
+        code = err.code
+    assert code == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
 

@@ -186,6 +186,8 @@ def test_driving_and_not_moving_is_a_stall_counted_in_driving_time():
     assert j.following(0.5, pose).startswith("stalled at (1.00, 2.00)")
     moving = judge(stall_time_s=2.0, stall_distance_m=0.15)
     assert all(moving.following(0.5, (0.1 * i, 0.0, 0.0)) == "" for i in range(20))
+    to_and_fro = judge(stall_time_s=2.0, stall_distance_m=0.15)  # moving, if going nowhere
+    assert all(to_and_fro.following(0.5, (0.1 * (i % 2), 0.0, 0.0)) == "" for i in range(20))
 
 
 def test_a_proof_gives_up_after_give_up_cycles_and_a_spent_budget_at_once():

@@ -41,6 +41,7 @@ COUNT = _number(int, lambda v: v >= 1, "an integer >= 1")
 NATURAL = _number(int, lambda v: v >= 0, "an integer >= 0")
 NON_NEGATIVE = _number(float, lambda v: v >= 0, "a number >= 0")
 SHARE = _number(float, lambda v: 0 <= v <= 1, "a share in [0, 1]")
+DRIFT_PERCENT = _number(float, lambda v: 0 <= v <= 50, "a percentage in [0, 50]")
 
 
 # --- outputs: checked before any work, so a bad path fails in a second, not after an hour ----

@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 
 from mtrmap.cli.common import (
+    DRIFT_PERCENT,
     FINITE,
     NATURAL,
     POSITIVE,
@@ -142,7 +143,9 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed,
               "max_reverse_climb_deg": args.max_reverse_climb,
               "max_reverse_descent_deg": args.max_reverse_descent,
-              "plan_time_s": args.plan_time, "plan_wait_s": args.plan_wait}  # fmt: skip
+              "plan_time_s": args.plan_time, "plan_wait_s": args.plan_wait,
+              "pose": args.pose, "drift": None if args.drift is None else args.drift / 100,
+              "fix_every_s": args.fix_every}  # fmt: skip
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     model = resolve_model(args.model)
@@ -340,6 +343,26 @@ def add_parsers(sub) -> None:
         metavar="S",
         help="a cycle's search stops after this much compute and goes on next cycle where it "
         "stopped (default 0.25: half the 2 Hz cycle; lower it on a slower computer)",
+    )
+    p.add_argument(
+        "--pose",
+        choices=("odometry", "true"),
+        help="the pose the robot registers, maps, plans and follows with: odometry (default; "
+        "its wheels and gyro, slip included, drift growing on slopes and rough ground) or "
+        "true (the simulator's)",
+    )
+    p.add_argument(
+        "--drift",
+        type=DRIFT_PERCENT,
+        metavar="PCT",
+        help="odometry error beyond slip, %% of the distance driven (0..50, default 0): the "
+        "wheels' scale and a gyro bias that each stray a 10 m drive by this much",
+    )
+    p.add_argument(
+        "--fix-every",
+        type=POSITIVE,
+        metavar="S",
+        help="a localisation corrects the odometry this often, with a jump (default never)",
     )
     p.add_argument(
         "--plan-wait",

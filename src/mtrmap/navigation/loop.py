@@ -45,14 +45,16 @@ from mtrmap.plan.hybrid_astar import PlannerConfig
 from mtrmap.plan.run import geometric_baseline, planning_radius
 from mtrmap.robot import RobotSpec, SteeringSpec
 from mtrmap.robots import RobotFile, robot_for_model
-from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
+from mtrmap.sensing.fusion import ElevationFusion, FusionConfig, height_error
 from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
 from mtrmap.sensing.scan import register, scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
+from mtrmap.sim.odometry import POSE_SOURCES, OdometryConfig
 
 REASONS = (
-    "reached", "no path", "stall", "tilt", "time out", "left the map", "left the path", "physics"
+    "reached", "no path", "stall", "tilt", "time out", "left the map", "left the path", "lost",
+    "physics",
 )  # fmt: skip
 PARTS = ("scan", "fuse", "map", "plan")
 # Following a plan for a cycle and moving less than this means the robot is held by something:
@@ -120,7 +122,15 @@ class NavigateConfig:
             cycle, forbidding them made the partly seen frontier worse than the unseen ground
             beyond it: a step's edge, whose foot a lidar above it never sees, was forbidden
             while the unknown was not, and the robot could not go down the step.
-        seed: the lidar's noise and dropout.
+        pose: "odometry": the robot registers its returns, maps, plans and follows with the
+            pose it estimates (:mod:`mtrmap.sim.odometry`: its wheels and gyro, slip
+            included); "true": with the simulator's pose. Success, tilt and the map's error
+            are judged on the true pose either way.
+        drift: the odometry's error beyond slip, as a fraction of the distance driven
+            (:meth:`~mtrmap.sim.odometry.OdometryConfig.for_drift`: 0.01 is 1 %).
+        fix_every_s: a localisation corrects the estimate this often, with a jump (None:
+            never).
+        seed: the lidar's noise and dropout, and the odometry's gyro noise and fixes.
     """
 
     cycle_hz: float = 2.0
@@ -145,6 +155,9 @@ class NavigateConfig:
     max_reverse_descent_deg: float = 35.0
     unseen_penalty: float | None = None
     uncertain_as_unknown: bool = True
+    pose: str = "odometry"
+    drift: float = 0.0
+    fix_every_s: float | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -177,6 +190,20 @@ class NavigateConfig:
             require(self, unseen_penalty="[0, inf)")
         if self.plan_time_s is not None:
             require(self, plan_time_s="(0, 60]")
+        if self.pose not in POSE_SOURCES:
+            raise MtrmapError(
+                f"pose must be one of {', '.join(POSE_SOURCES)} (the robot's estimate, or the "
+                f"simulator's), got {self.pose!r}"
+            )
+        require(self, drift="[0, 0.5]")
+        if self.fix_every_s is not None:
+            require(self, fix_every_s="(0, inf)")
+
+    def odometry(self) -> OdometryConfig | None:
+        """The robot's odometry, or None where it uses the true pose."""
+        if self.pose == "true":
+            return None
+        return OdometryConfig.for_drift(self.drift, fix_every_s=self.fix_every_s, seed=self.seed)
 
     def time_limit_for(self, distance_m: float) -> float:
         if self.time_limit_s is not None:
@@ -213,7 +240,11 @@ class NavigationResult:
     the median share of the window the rolling mapper recomputed per cycle;
     ``changed_fraction`` and ``new_fraction``: the median shares of the window's cells whose
     fused height moved past the mapper's tolerance, and that the robot saw for the first
-    time (each dirties the 45 x 45 cells its receptive field reaches).
+    time (each dirties the 45 x 45 cells its receptive field reaches). ``pose``: the pose the
+    robot worked with ("odometry" or "true"); ``pose_error_m``: the distance between its
+    estimate and the truth per cycle (median, p95, max, final); ``map_error_m``: its fused
+    map's |height - terrain| over the cells it measured (median, p95), which the estimate's
+    error moves. The final pose is the true one.
     """
 
     success: bool
@@ -237,6 +268,9 @@ class NavigationResult:
     recomputed_fraction: float
     changed_fraction: float
     new_fraction: float
+    pose: str = "true"
+    pose_error_m: dict = field(default_factory=dict)
+    map_error_m: dict = field(default_factory=dict)
     plans: list = field(repr=False, default_factory=list)
     track: np.ndarray = field(repr=False, default=None)
     observed: ElevationMap = field(repr=False, default=None)
@@ -265,6 +299,7 @@ class _Log:
     decision: Decision | None = None  # this cycle's
     moved_m: float | None = None  # how far the robot moved following last cycle's plan
     nearest_m: float = math.inf  # to the goal
+    pose_errors: list = field(default_factory=list)  # |estimated - true| (m) per cycle
 
 
 class Navigator:
@@ -299,7 +334,7 @@ class Navigator:
             self.geometric = geometric_baseline(meta, model, terrain.resolution)
         self.rng = np.random.default_rng(cfg.seed)
         drive = DriveConfig(speed_mps=cfg.speed_mps)
-        self.vehicle = Vehicle(terrain, drive, self.robot, self.steering)
+        self.vehicle = Vehicle(terrain, drive, self.robot, self.steering, None, cfg.odometry())
         self._mount_height = 0.0
         self._reverse_limits = (cfg.max_reverse_climb_deg, cfg.max_reverse_descent_deg)
 
@@ -312,8 +347,11 @@ class Navigator:
         mount = np.array([lidar.mount_x_m, lidar.mount_y_m, lidar.mount_z_m - self._mount_height])
         origin, rotation = position + body @ mount, body @ lidar.mount_rotation()
         ranges = scan_points(self.caster, lidar, origin, rotation, self.rng)
-        pose = np.array(self.vehicle.pose())
-        return register(ranges, lidar, self.caster, (origin, rotation), pose, pose), origin
+        # placed where the robot believes it is: the true frame's offset applied to its estimate
+        true, believed = np.array(self.vehicle.pose()), np.array(self.vehicle.estimated_pose())
+        dz = self.vehicle.estimated_height() - float(position[2])
+        points = register(ranges, lidar, self.caster, (origin, rotation), true, believed, dz)
+        return points, _believed_point(origin, true, believed, dz)
 
     def map(self, x: float, y: float) -> tuple[ElevationMap, MTrMap]:
         """The fused window around (x, y) and its MTrMap, which is pasted into the robot's
@@ -398,13 +436,21 @@ class Navigator:
         log.nearest_m = min(log.nearest_m, distance)
         if distance <= self.cfg.goal_tolerance_m:
             return "reached", "reached the goal"
+        bx, by, _ = self.vehicle.estimated_pose()
+        if math.hypot(goal[0] - bx, goal[1] - by) <= self.cfg.goal_tolerance_m:
+            off = math.hypot(bx - x, by - y)
+            return "lost", (
+                f"stopped where it believed the goal was, {distance:.2f} m from it: its pose "
+                f"estimate was {off:.2f} m off"
+            )
         if self.vehicle.time_s >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
         return "", ""
 
     def _cycle(self, index: int, goal, log: _Log) -> Cycle:
-        """Sense, fuse, map and plan from the robot's pose now, timing each."""
-        x, y, yaw = self.vehicle.pose()
+        """Sense, fuse, map and plan from the pose the robot believes it has, timing each."""
+        x, y, yaw = self.vehicle.estimated_pose()
+        log.pose_errors.append(_distance(self.vehicle.pose(), (x, y)))
         t0 = time.perf_counter()
         points, origin = self.sense()
         t1 = time.perf_counter()
@@ -444,12 +490,11 @@ class Navigator:
                 return "no path", self._seen(why, goal, log) if decision.goal_forbidden else why
             failure = self.vehicle.hold(period)
         else:
-            before = self.vehicle.pose()
+            before = self.vehicle.estimated_pose()  # what the robot itself can tell
             failure = self.vehicle.follow(cycle.path, period, cycle.directions)
-            after = self.vehicle.pose()
-            log.moved_m = self.robot.drivetrain.motion(before, after)
-            if not failure:
-                stall = log.judge.following(period, after)
+            log.moved_m = self.robot.drivetrain.motion(before, self.vehicle.estimated_pose())
+            if not failure:  # judged on the truth
+                stall = log.judge.following(period, self.vehicle.pose())
                 if stall:
                     return "stall", stall
         return (_reason_of(failure), failure) if failure else ("", "")
@@ -470,6 +515,7 @@ class Navigator:
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
         x, y, yaw = self.vehicle.pose()
+        believed = self.vehicle.estimated_pose()
         timings, recomputed = log.timings, log.recomputed
         parts = {p: [t[p] for t in timings] for p in PARTS}
         parts["total"] = [sum(t.values()) for t in timings]
@@ -508,6 +554,9 @@ class Navigator:
             recomputed_fraction=_median_of(recomputed, 0),
             changed_fraction=_median_of(recomputed, 1),
             new_fraction=_median_of(recomputed, 2),
+            pose=self.cfg.pose,
+            pose_error_m=_error_stats([*log.pose_errors, _distance((x, y), believed)]),
+            map_error_m=height_error(self.fusion.elevation().heights, self.terrain.heights),
             plans=log.plans,
             track=self.vehicle.track(),
             observed=self.fusion.elevation(),
@@ -601,10 +650,30 @@ def uncertain_as_unknown(
     return out
 
 
+def _distance(a, b) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def _error_stats(errors: list[float]) -> dict[str, float]:
+    """The median, 95th percentile and largest of ``errors`` (m), and the last."""
+    e = np.asarray(errors, np.float64)
+    return {"median": round(float(np.median(e)), 4), "p95": round(float(np.percentile(e, 95)), 4),
+            "max": round(float(e.max()), 4), "final": round(float(e[-1]), 4)}  # fmt: skip
+
+
 def _median_of(rows: list[tuple], i: int) -> float:
     """The median of field ``i`` over the cycles that have it (a first frame has no change)."""
     values = [r[i] for r in rows if math.isfinite(r[i])]
     return float(np.median(values)) if values else math.nan
+
+
+def _believed_point(point: np.ndarray, true: np.ndarray, believed: np.ndarray, dz: float):
+    """(3,) map-frame ``point`` of the robot's body where the robot believes it: its offset
+    from the true pose (x, y, yaw) applied to the believed one, ``dz`` added."""
+    dyaw = float(believed[2] - true[2])
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    rx, ry = point[0] - true[0], point[1] - true[1]
+    return np.array([believed[0] + c * rx - s * ry, believed[1] + s * rx + c * ry, point[2] + dz])
 
 
 def _corner_centre(emap: ElevationMap) -> tuple[float, float]:

@@ -4,9 +4,10 @@
 Each cycle the judge is told where the robot is and what the planner decided. A run ends:
 
 - **stall**: the robot was following a plan, was commanded to move, and in ``stall_time_s``
-  of such commanded time moved less than ``stall_distance_m`` (a robot that turns on the spot
-  also turned less than :data:`STALL_TURN_RAD`): the physics held it. Time spent standing
-  without a plan is never a stall;
+  of such commanded time travelled less than ``stall_distance_m`` (a robot that turns on the
+  spot also turned less than :data:`STALL_TURN_RAD`): the physics held it. Time spent
+  standing without a plan is never a stall, and neither is driving to and fro (the distance
+  is the one travelled, not the displacement): that ends, if nothing else does, in a time out;
 - **no path**: the planner proved the goal out of reach on what the robot knows (unknown
   cells at their cost) in ``give_up_cycles`` cycles in a row, or found the goal's own cells
   forbidden after looking at them from near enough (:class:`~mtrmap.navigation.replanner.
@@ -44,7 +45,8 @@ class Judge:
     plan_wait_s: float
     turns_on_spot: bool = False
     commanded_s: float = 0.0  # time spent following a plan
-    history: list = field(default_factory=list)  # (commanded_s, x, y, yaw) while following
+    # (commanded_s, distance travelled, angle turned, pose) while following
+    history: list = field(default_factory=list)
     refusals: int = 0  # cycles in a row in which the planner proved or refused
     standing_since: float | None = None  # when the robot last began to stand without a plan
     expansions: int = 0  # the standing robot's search so far
@@ -60,14 +62,17 @@ class Judge:
         stalled."""
         self.refusals, self.standing_since, self.expansions = 0, None, 0
         if not self.history:
-            self.history.append((self.commanded_s, *pose))
+            self.history.append((self.commanded_s, 0.0, 0.0, pose))
+        _, travelled, turned, last = self.history[-1]
+        travelled += math.hypot(pose[0] - last[0], pose[1] - last[1])
+        turned += abs(math.remainder(pose[2] - last[2], 2 * math.pi))
         self.commanded_s += period_s
-        self.history.append((self.commanded_s, *pose))
+        self.history.append((self.commanded_s, travelled, turned, pose))
         while len(self.history) > 1 and self.history[1][0] <= self.commanded_s - self.stall_time_s:
             self.history.pop(0)
-        t0, x0, y0, yaw0 = self.history[0]
-        moved = math.hypot(pose[0] - x0, pose[1] - y0)
-        turned = abs(math.remainder(pose[2] - yaw0, 2 * math.pi)) if self.turns_on_spot else 0.0
+        t0, travelled0, turned0, _ = self.history[0]
+        moved, turned = travelled - travelled0, turned - turned0
+        turned = turned if self.turns_on_spot else 0.0
         long_enough = self.commanded_s - t0 >= self.stall_time_s - 1e-9
         if long_enough and moved < self.stall_distance_m and turned < STALL_TURN_RAD:
             return (

@@ -38,6 +38,7 @@ from mtrmap.navigation.verdict import Judge
 from mtrmap.ros2 import messages
 from mtrmap.ros2.loop import LoopOptions, sim_start
 from mtrmap.ros2.loop import node_commands as node_commands_of
+from mtrmap.sensing.fusion import height_error
 from mtrmap.sim.drive import DriveConfig
 
 NODES = ("mtrmap_sim", "mtrmap_elevation", "mtrmap_mapper", "mtrmap_planner", "mtrmap_follower")
@@ -419,12 +420,7 @@ class MapCoverage:
     def error(self) -> dict[str, float]:
         """Median and p95 of |fused - true| (m) over the cells observed."""
         with self._lock:
-            err = np.abs(self.fused - self.terrain.heights)
-        err = err[np.isfinite(err)]
-        if not err.size:
-            return {"median": math.nan, "p95": math.nan}
-        return {"median": round(float(np.median(err)), 4),
-                "p95": round(float(np.percentile(err, 95)), 4)}  # fmt: skip
+            return height_error(self.fused, self.terrain.heights)
 
 
 def offset_from(xy: np.ndarray, path: np.ndarray) -> float:

@@ -19,6 +19,7 @@ spread at its range: var = (sigma_r * sin(elevation))^2 + (range * sigma_angle)^
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,3 +164,15 @@ class ElevationFusion:
         r0 = min(max(r0, 0), max(self.shape[0] - n, 0))
         c0 = min(max(c0, 0), max(self.shape[1] - n, 0))
         return slice(r0, r0 + n), slice(c0, c0 + n)
+
+
+def height_error(fused: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Median and 95th percentile of |fused - truth| (m) over the cells both know: a fused
+    map's height error against the terrain it was made of (same grid)."""
+    with np.errstate(invalid="ignore"):
+        err = np.abs(np.asarray(fused, np.float64) - truth)
+    err = err[np.isfinite(err)]
+    if not err.size:
+        return {"median": math.nan, "p95": math.nan}
+    return {"median": round(float(np.median(err)), 4),
+            "p95": round(float(np.percentile(err, 95)), 4)}  # fmt: skip

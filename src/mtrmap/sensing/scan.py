@@ -225,10 +225,12 @@ def register(
     true_frame: tuple[np.ndarray, np.ndarray],
     true_pose: np.ndarray,
     estimated_pose: np.ndarray,
+    dz_m: float = 0.0,
 ) -> np.ndarray:
     """(M, 3) map-frame points of the returns, placed with the estimated pose: the sensor
-    frame's offset from the true pose is applied to the estimate (x, y, yaw error). Returns
-    that truly landed on an unknown terrain cell are dropped (nothing is known there)."""
+    frame's offset from the true pose is applied to the estimate (x, y, yaw error, and
+    ``dz_m``, the estimate's height error). Returns that truly landed on an unknown terrain
+    cell are dropped (nothing is known there)."""
     ok = np.isfinite(ranges)
     local = ranges[ok][:, None] * lidar.directions()[ok]  # sensor frame
     origin, rotation = true_frame
@@ -238,7 +240,7 @@ def register(
     c, s = math.cos(dyaw), math.sin(dyaw)
     rel = points[:, :2] - true_pose[:2]
     xy = rel @ np.array([[c, s], [-s, c]]) + estimated_pose[:2]
-    return np.column_stack([xy, points[:, 2]])
+    return np.column_stack([xy, points[:, 2] + dz_m])
 
 
 def fuse(terrain: ElevationMap, points: np.ndarray, fusion: str, noise_std_m: float):

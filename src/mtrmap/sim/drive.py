@@ -55,6 +55,7 @@ from mtrmap.paths import TURN, direction_runs, with_spot_turns
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
 from mtrmap.sim.config import PhysicsConfig
 from mtrmap.sim.mujoco_scene import TerrainScene, import_mujoco
+from mtrmap.sim.odometry import Odometry, OdometryConfig
 from mtrmap.sim.placement import Placement, footprint_has_unknown, place
 
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad", "roll_rad", "pitch_rad", "progress_m", "offset_m")
@@ -419,6 +420,7 @@ class _Drive:
         self.offsets: list[float] = []
         self.progress = 0.0
         self.part_t0 = 0.0
+        self.odometry = None  # the robot's pose estimate, where it has one (start_odometry)
 
     # -- the phases --
 
@@ -610,11 +612,36 @@ class _Drive:
         self.scene.drive_command(speed, steer, self.dt)
         self.mujoco.mj_step(self.scene.model, self.scene.data, nstep=self.nstep)
         self.t += self.dt
+        if self.odometry is not None:
+            self._sense_odometry()
         after, _ = self._centre()
         step = float(np.hypot(*(after - before)))
         self.distance += step
         if np.isnan(self.emap.sample_bilinear(after[0], after[1])):
             self.unknown += step
+
+    def _sense_odometry(self) -> None:
+        """One control step of the robot's odometry: its driven wheels, its gyro, its IMU."""
+        data, body = self.scene.data, self.scene.base_body
+        rotation = data.xmat[body].reshape(3, 3)
+        xy, yaw = self._centre()
+        truth = (np.array([*xy, data.xpos[body][2]]), yaw)
+        wheels = data.qvel[self._wheel_dofs]
+        self.odometry.step(self.dt, wheels, rotation, data.qvel[3:6], truth)
+
+    def start_odometry(self, odometry) -> None:
+        """Let ``odometry`` (:class:`~mtrmap.sim.odometry.Odometry`) estimate the pose from
+        here, starting at the true one."""
+        m, data, body = self.scene.model, self.scene.data, self.scene.base_body
+        joints = [m.joint(name).id for name in self.scene.robot.driven_wheels]
+        self._wheel_dofs = np.array([m.jnt_dofadr[j] for j in joints])
+        # the centre's lever ahead of the driven wheels (an Ackermann robot's rear axle)
+        rotation = data.xmat[body].reshape(3, 3)
+        wheels = data.xpos[[m.jnt_bodyid[j] for j in joints]] - data.xpos[body]
+        odometry.lever = -float((wheels @ rotation)[:, 0].mean())
+        _, yaw = self._centre()
+        odometry.reset(data.xpos[body].copy(), yaw)
+        self.odometry = odometry
 
     def _centre(self) -> tuple[np.ndarray, float]:
         d, body = self.scene.data, self.scene.base_body
@@ -675,12 +702,14 @@ class Vehicle:
         robot: RobotSpec,
         steering: SteeringSpec,
         physics: PhysicsConfig | None = None,
+        odometry: OdometryConfig | None = None,
     ):
         robot.require_simulated()
         scene = TerrainScene(_filled(emap), robot, physics or drive_physics(robot), steering)
         self._drive = _Drive(emap, scene, None, cfg, None)
         self.follower = Follower(cfg, robot)
         self.emap, self.robot = emap, robot
+        self.odometry_cfg = odometry
         self._ticks = 0
 
     def start(self, pose: tuple[float, float, float]) -> str:
@@ -698,6 +727,8 @@ class Vehicle:
         reason = d._settle()
         d.scene.steer_ref_rad = 0.0
         d.t = 0.0
+        if self.odometry_cfg is not None:  # the robot's estimate starts where it stands
+            d.start_odometry(Odometry(self.odometry_cfg, self.robot.wheel_radius_m))
         return reason
 
     def follow(
@@ -715,7 +746,7 @@ class Vehicle:
         steered = self.robot.drivetrain.steered
         while d.t < t_end:
             xy, yaw = d._centre()
-            cmd = self.follower.command(xy, yaw)
+            cmd = self.follower.command(*self._believed(xy, yaw))
             if cmd is None:
                 break
             if not cmd.turning:
@@ -733,6 +764,13 @@ class Vehicle:
                 )
             d._step(cmd.speed_mps, cmd.steer_rad if steered else cmd.yaw_rate_rad_s)
         return ""
+
+    def _believed(self, xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
+        """The pose the robot's follower works with: its estimate, or the true one."""
+        if self._drive.odometry is None:
+            return xy, yaw
+        x, y, est_yaw = self._drive.odometry.pose()
+        return np.array([x, y]), est_yaw
 
     def hold(self, duration_s: float) -> str:
         """Brake with the wheels straight for ``duration_s``; "" or why it failed."""
@@ -762,6 +800,19 @@ class Vehicle:
         """(x m, y m, yaw rad) of the robot's centre (the base body) in the map frame."""
         xy, yaw = self._drive._centre()
         return float(xy[0]), float(xy[1]), yaw
+
+    def estimated_pose(self) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad) the robot believes it has (its odometry's; the true pose
+        without one)."""
+        odometry = self._drive.odometry
+        return self.pose() if odometry is None else odometry.pose()
+
+    def estimated_height(self) -> float:
+        """The base's height the robot believes it has (m, map frame)."""
+        odometry = self._drive.odometry
+        if odometry is None:
+            return float(self._drive.scene.data.xpos[self._drive.scene.base_body][2])
+        return float(odometry.position[2])
 
     def attitude(self) -> tuple[float, float]:
         """(roll left-side-up, pitch nose-up) of the base now, radians."""
