@@ -87,11 +87,11 @@ def tasks(tiles: int, pairs_per_tile: int, folder: Path, batches: int = 1) -> li
     return out
 
 
-def random_pairs(emap, n: int, rng: np.random.Generator) -> list:
-    """``n`` (start, goal) pairs 8..18 m apart, 1.5 m or more inside the map, the start
-    allowed at its heading and the goal at some heading by the directional map of the clean
-    terrain (a robot cannot start where it cannot stand); feasibility is decided later, by
-    planning and driving."""
+def random_pairs(emap, n: int, rng: np.random.Generator, distance_m=(8.0, 18.0)) -> list:
+    """``n`` (start, goal) pairs ``distance_m`` apart (8..18 m), 1.5 m or more inside the map,
+    the start allowed at its heading and the goal at some heading by the directional map of
+    the clean terrain (a robot cannot start where it cannot stand); feasibility is decided
+    later, by planning and driving."""
     robot = RobotSpec()
     mtr = MTrMapper.from_pretrained(backend="torch", precision="fp32")(emap)
     costmap = DirectionalCostmap.from_mtrmap(mtr, robot.length_m / 2, CostConfig())
@@ -103,7 +103,7 @@ def random_pairs(emap, n: int, rng: np.random.Generator) -> list:
         s = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
         g = rng.uniform((x0 + 1.5, y0 + 1.5), (x1 - 1.5, y1 - 1.5))
         yaw = float(rng.uniform(-math.pi, math.pi))
-        if not 8 <= math.hypot(*(g - s)) <= 18:
+        if not distance_m[0] <= math.hypot(*(g - s)) <= distance_m[1]:
             continue
         start_ok = np.isfinite(costmap.cost_per_metre(costmap.probability(s[0], s[1], yaw)))
         headings = np.arange(8) * math.pi / 4
