@@ -622,3 +622,78 @@ def test_a_pipeline_for_another_robot_records_it_and_its_models_refuse_the_hunte
     assert main([*args, str(tmp_path / "other.npz"), *hunter]) == 2
     assert "made for the robot 'scout_v2'" in capsys.readouterr().err
     assert not (tmp_path / "other.npz").exists()
+
+
+# --- sensors in the robot file (issue 40) ----------------------------------------------------
+
+
+def _with_sensors(tmp_path, sensors: dict | None, base: str = "scout_mini.yaml"):
+    from mtrmap.robots import HUNTER_SE_FILE
+
+    values = yaml.safe_load(HUNTER_SE_FILE.with_name(base).read_text())
+    if sensors is not None:
+        values["sensors"] = sensors
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(values))
+    return path
+
+
+def flat_map():
+    from mtrmap.grid import ElevationMap
+
+    return ElevationMap.from_array(np.zeros((150, 150), np.float32), 0.04, (-3.0, -3.0))
+
+
+LOW_LIDAR = {"lidar": "os1-32", "x_m": 0.1, "y_m": 0.0, "z_m": 0.35, "pitch_deg": 5.0}
+
+
+def test_a_robot_file_s_lidar_is_the_one_every_part_uses(tmp_path):
+    """The Scout Mini with an OS1-32 0.35 m up, 10 cm ahead, pitched 5 deg: the loop's lidar is
+    that one and its scans come from that height; --sensor changes the model, not the mount."""
+    from mtrmap.navigation.loop import Navigator
+    from mtrmap.robots import load_robot
+
+    robot = load_robot(_with_sensors(tmp_path, LOW_LIDAR))
+    lidar = robot.lidar()
+    assert (lidar.name, lidar.mount_x_m, lidar.mount_z_m, lidar.mount_pitch_deg) == (
+        "os1-32", 0.1, 0.35, 5.0)  # fmt: skip
+    assert robot.lidar("vlp16").name == "vlp16" and robot.lidar("vlp16").mount_z_m == 0.35
+    from mtrmap.pretrained import pretrained_student
+
+    nav = Navigator(flat_map(), pretrained_student(), None, robot=robot, any_robot=True)
+    assert nav.lidar.mount_z_m == 0.35 and nav.lidar.name == "os1-32"
+    nav._start((0.0, 0.0, 0.0))
+    _, origin = nav.sense()
+    assert origin[2] == pytest.approx(0.35, abs=0.02)  # above the flat ground at z = 0
+    assert origin[0] == pytest.approx(0.1, abs=0.01)
+
+
+def test_a_robot_file_without_sensors_has_its_lidar_on_top():
+    from mtrmap.robots import HUNTER_SE_FILE, LIDAR_BELOW_TOP_M, load_robot
+
+    hunter = load_robot(HUNTER_SE_FILE)
+    assert hunter.sensors is None and hunter.lidar().mount_z_m == 0.645  # as always
+    scout = load_robot(HUNTER_SE_FILE.with_name("scout_mini.yaml"))
+    # its height is its chassis': the lidar half a housing above the chassis top
+    assert scout.lidar().mount_z_m == pytest.approx(
+        scout.robot.chassis_height_m + LIDAR_BELOW_TOP_M)  # fmt: skip
+    assert scout.lidar().mount_z_m != 0.645
+
+
+@pytest.mark.parametrize(
+    ("sensors", "message"),
+    [
+        ({**LOW_LIDAR, "z_m": -0.1}, "sensors.z_m is -0.1 m: the lidar must sit above the ground"),
+        ({**LOW_LIDAR, "z_m": 0.15, "x_m": 0.0}, "is inside the chassis"),
+        ({"lidar": "vlp16", "z_m": 0.5}, "leaves out sensors.x_m, sensors.y_m"),
+        ({**LOW_LIDAR, "lidar": "no_such_lidar"}, "neither a preset"),
+        ({**LOW_LIDAR, "height_m": 1.0}, "height_m"),
+    ],
+)
+def test_a_bad_sensors_section_is_refused_naming_the_field(tmp_path, capsys, sensors, message):
+    from mtrmap.io import save_elevation
+
+    path, terrain, out = _with_sensors(tmp_path, sensors), tmp_path / "t.npz", tmp_path / "s.npz"
+    save_elevation(flat_map(), terrain)
+    assert main(["scan", str(terrain), "--robot", str(path), "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()

@@ -84,7 +84,6 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def _evaluate_sensor(args: argparse.Namespace) -> None:
-    from mtrmap.cli.sensing import load_lidar
     from mtrmap.evaluation.sensor_eval import (
         SensorEvalConfig,
         evaluate_sensor,
@@ -97,7 +96,11 @@ def _evaluate_sensor(args: argparse.Namespace) -> None:
             "--sensor scores students and the baseline they carry; it takes no "
             "--plot, --teacher or --baseline-fit"
         )
-    lidar = load_lidar(args.sensor)
+    from mtrmap.robots import robot_for_model
+
+    # --sensor's lidar, mounted where the model's robot file puts its own
+    model = resolve_model(args.model)
+    lidar = robot_for_model(read_meta(model), str(model)).lidar(args.sensor)
     students = {}
     for i, spec in enumerate([args.model, *args.compare]):
         path = resolve_model(spec)

@@ -128,7 +128,6 @@ def cmd_drive(args: argparse.Namespace) -> None:
 
 
 def cmd_navigate(args: argparse.Namespace) -> None:
-    from mtrmap.cli.sensing import load_lidar
     from mtrmap.config import to_dict
     from mtrmap.fsutil import atomic_write_bytes
     from mtrmap.hardware import machine_summary
@@ -138,7 +137,6 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     goal = parse_pose(args.goal, "--goal", yaw_required=False)
     for path, option in ((args.out, "--out"), (args.plot, "--plot")):
         check_output_file(path, option)
-    lidar = load_lidar(args.sensor)
     given = {"seed": args.seed, "time_limit_s": args.time_limit, "isotropic": args.isotropic}
     given |= {"cycle_hz": args.cycle_hz, "speed_mps": args.speed,
               "max_reverse_climb_deg": args.max_reverse_climb,
@@ -149,7 +147,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     cfg = NavigateConfig(**{k: v for k, v in given.items() if v is not None})
     terrain = load_map_from_args(args.terrain, args)
     model = resolve_model(args.model)
-    navigator = Navigator(terrain, model, lidar, cfg, robot=given_robot(args),
+    # the lidar: --sensor's model (a preset or file), where the robot file mounts it
+    navigator = Navigator(terrain, model, args.sensor, cfg, robot=given_robot(args),
                           any_robot=args.any_robot)  # fmt: skip
     frames = _frame_writer(Path(args.frames), goal) if args.frames else None
     result = navigator.run(start, goal, frames)

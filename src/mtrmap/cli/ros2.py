@@ -242,14 +242,14 @@ def _robot(args: argparse.Namespace):
 
 def cmd_sim(args: argparse.Namespace) -> None:
     from mtrmap.cli.planning import parse_pose
-    from mtrmap.cli.sensing import load_lidar
     from mtrmap.io import load_elevation
     from mtrmap.ros2 import node as ros_node
     from mtrmap.ros2.sim import NODE_NAME, SimNode, SimOptions
 
     x, y, yaw = parse_pose(args.start, "--start", yaw_required=True)
     terrain = load_elevation(args.terrain)
-    robot, lidar = _robot(args), load_lidar(args.lidar)
+    robot = _robot(args)
+    lidar = robot.lidar(args.lidar)  # --lidar's model (or the robot's), mounted as it says
 
     def build(node):
         ros_node.declare_options(node, args, ["cmd_vel", "odom", "points", "lidar_hz"])

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from mtrmap.cli.common import (
     COUNT,
@@ -18,22 +17,6 @@ from mtrmap.cli.common import (
 )
 
 
-def load_lidar(spec: str | None):
-    """A lidar from a preset name, or a YAML/JSON file of SpinningLidar fields."""
-    from mtrmap.config import load_config
-    from mtrmap.sensing.lidar import LIDAR_PRESETS, SpinningLidar, lidar_preset
-
-    if spec is None:
-        return lidar_preset("vlp16")
-    if spec in LIDAR_PRESETS:
-        return lidar_preset(spec)
-    if not Path(spec).is_file():
-        raise MtrmapError(
-            f"--sensor {spec} is neither a preset ({', '.join(LIDAR_PRESETS)}) nor a file"
-        )
-    return load_config(SpinningLidar, spec)
-
-
 def cmd_scan(args: argparse.Namespace) -> None:
     import numpy as np
 
@@ -45,8 +28,9 @@ def cmd_scan(args: argparse.Namespace) -> None:
     check_output_file(args.out, "--out")
     if args.trajectory and args.poses is not None:
         raise MtrmapError("give either --trajectory CSV or --poses N, not both")
-    lidar = load_lidar(args.sensor)
-    robot = robot_alone_from_args(args).robot
+    robot_file = robot_alone_from_args(args)
+    # --sensor's model (or the robot's own), mounted where the robot file says
+    lidar, robot = robot_file.lidar(args.sensor), robot_file.robot
     cfg = ScanConfig(fusion=args.fusion)
     terrain = load_map_from_args(args.terrain, args)
     if args.trajectory:

@@ -309,7 +309,7 @@ class Navigator:
         self,
         terrain: ElevationMap,
         model: Path,
-        lidar: SpinningLidar,
+        lidar: SpinningLidar | str | None = None,
         cfg: NavigateConfig = NavigateConfig(),
         fusion: FusionConfig | None = None,
         robot: RobotFile | None = None,
@@ -320,6 +320,9 @@ class Navigator:
         robot = robot_for_model(meta, str(model), robot, any_robot)
         self.robot: RobotSpec = robot.robot
         self.steering: SteeringSpec = robot.steering
+        # a SpinningLidar as given; a preset or file (or None: the robot's own) where the
+        # robot file mounts its lidar
+        lidar = robot.lidar(lidar)
         self.terrain, self.lidar, self.cfg = terrain, lidar, cfg
         self.fusion = ElevationFusion(
             terrain, fusion or FusionConfig(range_noise_std_m=lidar.range_noise_std_m)

@@ -9,10 +9,15 @@ A robot file holds what mtrmap needs of a robot, in three sections:
 - ``steering``: the front-wheel steering of an Ackermann robot
   (:class:`~mtrmap.robot.SteeringSpec`: angle limit, turning radius, servo), degrees and
   metres; a skid robot ignores it;
+- ``sensors``: the lidar, a preset or a file, and where it sits on the body
+  (:class:`SensorSpec`); a file without it has its lidar on top of the body centre
+  (:func:`default_sensors`). The lidar simulation, ``scan``,
+  ``navigate``, the training's lidar views and the ROS 2 sim read it;
 - ``source``: where the numbers came from (the URDF's path and what was defaulted).
 
-Every field has a default (the Hunter SE's), so a file names only what differs; an unknown
-field, a value of the wrong type or out of range is refused with the field named
+A file is complete or refused (:func:`load_robot`): a field it leaves out would be the Hunter
+SE's, so it is an error naming it, but for the layout's stated defaults and the sensors'. An
+unknown field, a value of the wrong type or out of range is refused with the field named
 (:func:`mtrmap.config.from_dict`). The Hunter SE's own file is shipped:
 :data:`HUNTER_SE_FILE`, and reading it gives exactly the defaults the simulation has always
 used.
@@ -37,6 +42,68 @@ from mtrmap.robot import RobotSpec, SteeringSpec, robot_record_dict
 
 HUNTER_SE_FILE = Path(__file__).with_name("hunter_se.yaml")
 _HUNTER_WHEELBASE = RobotSpec().wheelbase_m
+# A robot file without a sensors section: one lidar on top of the body centre, its optical
+# centre half a housing (a VLP-16's sits 37.7 mm above the base of its 71.7 mm housing) under
+# the robot's overall height where that includes the lidar (the Hunter SE's 0.68 m: 0.645 m),
+# and never lower than half a housing above the chassis top (the Scout Mini's height is its
+# chassis': 0.286 m).
+LIDAR_BELOW_TOP_M = 0.035
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """The robot's lidar: its model and where it sits on the body (the ``sensors`` section).
+
+    Attributes:
+        lidar: a preset (``vlp16``, ``os1-32``) or a YAML/JSON file of
+            :class:`~mtrmap.sensing.lidar.SpinningLidar` fields (a relative path is the
+            robot file's folder's).
+        x_m, y_m: the optical centre ahead of and left of the robot centre (body frame, m).
+        z_m: the optical centre above the ground under the robot centre (m).
+        roll_deg, pitch_deg: the sensor's tilt on the body (deg).
+    """
+
+    lidar: str = "vlp16"
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.645
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise MtrmapError(f"robot file sensors.{name} must be a finite number")
+        if not self.z_m > 0:
+            raise MtrmapError(
+                f"robot file sensors.z_m is {self.z_m:g} m: the lidar must sit above the "
+                "ground (z_m > 0, its optical centre's height above the ground under the "
+                "robot centre)"
+            )
+        for name in ("roll_deg", "pitch_deg"):
+            if not -90 <= getattr(self, name) <= 90:
+                raise MtrmapError(f"robot file sensors.{name} must be in [-90, 90] degrees")
+
+    def check(self, robot: RobotSpec) -> None:
+        """Refuse a lidar inside the chassis (a box of the robot's length and chassis width
+        from its ground clearance to its chassis height), where it would see only the
+        chassis."""
+        inside = (abs(self.x_m) < robot.length_m / 2 and abs(self.y_m) < robot.chassis_width_m / 2
+                  and robot.ground_clearance_m < self.z_m < robot.chassis_height_m)  # fmt: skip
+        if inside:
+            raise MtrmapError(
+                f"robot file sensors: the lidar at x {self.x_m:g}, y {self.y_m:g}, z "
+                f"{self.z_m:g} m is inside the chassis (x within +-{robot.length_m / 2:g}, y "
+                f"within +-{robot.chassis_width_m / 2:g}, z between ground_clearance_m "
+                f"{robot.ground_clearance_m:g} and chassis_height_m {robot.chassis_height_m:g}):"
+                " mount it on top (z_m above chassis_height_m) or outside the body"
+            )
+
+
+def default_sensors(robot: RobotSpec) -> SensorSpec:
+    """The sensors of a robot file that has none (:data:`LIDAR_BELOW_TOP_M`)."""
+    top = max(robot.height_m - LIDAR_BELOW_TOP_M, robot.chassis_height_m + LIDAR_BELOW_TOP_M)
+    return SensorSpec(z_m=round(top, 6))
 
 
 @dataclass(frozen=True)
@@ -45,9 +112,11 @@ class RobotFile:
 
     robot: RobotSpec = field(default_factory=RobotSpec)
     steering: SteeringSpec = field(default_factory=SteeringSpec)
+    sensors: SensorSpec | None = None  # None: default_sensors(robot), a lidar on top
     source: str = ""
 
     def __post_init__(self) -> None:
+        self.lidar_mount().check(self.robot)
         if self.robot.drivetrain.steered:
             if self.steering == SteeringSpec() and self.robot.wheelbase_m != _HUNTER_WHEELBASE:
                 # steering left at the Hunter SE's: its angle, the turning radius of this body
@@ -59,6 +128,27 @@ class RobotFile:
     @property
     def drive(self) -> str:
         return self.robot.drive
+
+    def lidar_mount(self) -> SensorSpec:
+        """The robot's lidar and its mount: the file's ``sensors``, or the stated default."""
+        return self.sensors if self.sensors is not None else default_sensors(self.robot)
+
+    def lidar(self, override=None, folder: Path | None = None):
+        """The robot's :class:`~mtrmap.sensing.lidar.SpinningLidar`, mounted where the file
+        says: its ``sensors.lidar`` model, or ``override`` (a preset name, a file, or a
+        SpinningLidar: ``--sensor``), whose own mount is kept only where it states one (a
+        file naming ``mount_*`` fields). ``folder``: where a relative lidar file is."""
+        from mtrmap.sensing.lidar import SpinningLidar
+
+        mount = self.lidar_mount()
+        lidar, own_mount = load_lidar(override if override is not None else mount.lidar,
+                                      folder)  # fmt: skip
+        if isinstance(override, SpinningLidar) or own_mount:
+            return lidar
+        return dataclasses.replace(
+            lidar, mount_x_m=mount.x_m, mount_y_m=mount.y_m, mount_z_m=mount.z_m,
+            mount_roll_deg=mount.roll_deg, mount_pitch_deg=mount.pitch_deg,
+        )  # fmt: skip
 
     def require_simulated(self) -> None:
         self.robot.require_simulated()
@@ -83,7 +173,28 @@ def robot_from_dict(values: dict, where: str) -> RobotFile:
     return from_dict(RobotFile, values, where=where)
 
 
-SECTIONS = ("robot", "steering", "source")  # a file without any is a bare RobotSpec
+SECTIONS = ("robot", "steering", "sensors", "source")  # none: a bare RobotSpec file
+
+
+def load_lidar(spec, folder: Path | None = None):
+    """(SpinningLidar, whether it states its own mount) of a preset name, a YAML/JSON file of
+    SpinningLidar fields, or a SpinningLidar."""
+    from mtrmap.config import load_config
+    from mtrmap.sensing.lidar import LIDAR_PRESETS, SpinningLidar, lidar_preset
+
+    if isinstance(spec, SpinningLidar):
+        return spec, True
+    if spec in LIDAR_PRESETS:
+        return lidar_preset(spec), False
+    path = Path(spec)
+    if not path.is_absolute() and folder is not None and not path.is_file():
+        path = folder / path
+    if not path.is_file():
+        raise MtrmapError(
+            f"lidar {spec} is neither a preset ({', '.join(LIDAR_PRESETS)}) nor a file"
+        )
+    own = any(str(k).startswith("mount_") for k in read_config_file(path))
+    return load_config(SpinningLidar, path), own
 
 
 # RobotSpec fields a file may leave out: the body's layout, whose defaults are stated (two axles,
@@ -116,7 +227,9 @@ def _given_sections(values: dict) -> dict:
     robot = dict(values.get("robot") or {})
     if "drive" in values:
         robot["drive"] = values["drive"]
-    return {"robot": robot, "steering": dict(values.get("steering") or {})}
+    sensors = values.get("sensors")
+    return {"robot": robot, "steering": dict(values.get("steering") or {}),
+            "sensors": None if sensors is None else dict(sensors)}  # fmt: skip
 
 
 def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
@@ -125,6 +238,9 @@ def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
     if robot.robot.drivetrain.steered:
         missing += [f"steering.{f.name}" for f in fields(SteeringSpec)
                     if f.name not in given["steering"]]  # fmt: skip
+    if given["sensors"] is not None:  # a sensors section is whole: only the tilt defaults to 0
+        missing += [f"sensors.{n}" for n in ("lidar", "x_m", "y_m", "z_m")
+                    if n not in given["sensors"]]  # fmt: skip
     if missing:
         sections = (
             " A bare RobotSpec file has no steering section: write a robot file with robot: "
@@ -162,7 +278,8 @@ def dataset_robot(root: Path, spec: RobotSpec) -> RobotFile:
 
 HEADER = """\
 # An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
-# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), source.
+# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), sensors
+# (mtrmap.robots.SensorSpec: the lidar and its mount; none: on top of the body), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
 # _s seconds. Every field is required but wheels_per_side (2) and bogie (false); `mtrmap robot
 # show` draws the robot.
@@ -171,12 +288,16 @@ HEADER = """\
 
 def save_robot(robot: RobotFile, path: str | Path) -> None:
     """Write ``robot`` as YAML with a header naming its sections and units (JSON for a
-    ``.json`` suffix), atomically."""
+    ``.json`` suffix), atomically; no ``sensors`` section where it has none (the stated
+    default, a lidar on top)."""
     path = Path(path)
     if path.suffix == ".json":
         save_config(robot, path)
         return
-    text = HEADER + yaml.safe_dump(to_dict(robot), sort_keys=False)
+    values = to_dict(robot)
+    if values.get("sensors") is None:
+        values.pop("sensors", None)
+    text = HEADER + yaml.safe_dump(values, sort_keys=False)
     atomic_write_bytes(path, text.encode())
 
 
@@ -187,6 +308,8 @@ def robot_record(robot: RobotFile) -> dict:
     """What a dataset or checkpoint records of its robot: the file's content as a dict and
     the SHA-256 of its canonical JSON (``source`` left out: two imports of one robot match)."""
     content = {**to_dict(robot), "robot": robot_record_dict(robot.robot)}
+    if robot.sensors is None:  # the default mount: as records made before sensors read
+        content.pop("sensors")
     body = {k: v for k, v in content.items() if k != "source"}
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     return {"file": content, "sha256": digest}

@@ -571,7 +571,9 @@ def distill(
     val = _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds, cfg.model.receptive_field)
     views = None
     if cfg.sensor.enabled:
-        views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha})
+        mount = dataset_robot(ds.root, ds.robot()).lidar_mount()  # where its lidar sits
+        views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha},
+                            mount)  # fmt: skip
         views.build(ds, training_tiles(ds), cfg.train.seed, robot)
     crops = distillation_crops(ds, cfg, cfg.train.seed, views, robot, teacher.cfg.patch_cells)
     key = {

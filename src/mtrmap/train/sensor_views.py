@@ -106,15 +106,22 @@ class SensorTrainingConfig:
         return self.fraction > 0
 
 
-def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator):
-    """(lidar, scan config, pose count, step) of one randomised view."""
-    from mtrmap.sensing.lidar import lidar_preset
+def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator, mount=None):
+    """(lidar, scan config, pose count, step) of one randomised view. ``mount`` (the robot
+    file's :class:`~mtrmap.robots.SensorSpec`; None: the Hunter SE's, 0.645 m up at the
+    centre) places the lidar: ``cfg.mount_z_m`` is a range about the Hunter SE's height,
+    scaled by the robot's own, and the offset and tilt are the robot's."""
+    from mtrmap.sensing.lidar import ROBOT_LIDAR_HEIGHT_M, lidar_preset
     from mtrmap.sensing.scan import ScanConfig
 
     base = lidar_preset(str(rng.choice(cfg.lidars)))
+    scale = 1.0 if mount is None else mount.z_m / ROBOT_LIDAR_HEIGHT_M
+    if mount is not None:
+        base = replace(base, mount_x_m=mount.x_m, mount_y_m=mount.y_m,
+                       mount_roll_deg=mount.roll_deg, mount_pitch_deg=mount.pitch_deg)  # fmt: skip
     lidar = replace(
         base,
-        mount_z_m=float(rng.uniform(*cfg.mount_z_m)),
+        mount_z_m=float(rng.uniform(*cfg.mount_z_m)) * scale,
         range_noise_std_m=base.range_noise_std_m * float(rng.uniform(*cfg.noise_scale)),
         dropout_prob=float(rng.uniform(*cfg.dropout)),
     )
@@ -127,15 +134,16 @@ def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator):
 
 
 def view_heights(
-    terrain: ElevationMap, cfg: SensorTrainingConfig, seed: int, tile: int, view: int, robot
+    terrain: ElevationMap, cfg: SensorTrainingConfig, seed: int, tile: int, view: int, robot,
+    mount=None,
 ) -> tuple[np.ndarray, dict]:
     """(H, W) float32 heights of one lidar view of ``terrain`` (NaN = no return) and what was
-    drawn for it; a pure function of (seed, tile, view)."""
+    drawn for it; a pure function of (seed, tile, view, the robot's lidar ``mount``)."""
     from mtrmap.sensing.scan import scan_terrain
     from mtrmap.sensing.trajectory import random_trajectory
 
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_VIEW_STREAM, tile, view)))
-    lidar, scan, count, step = draw_view(cfg, rng)
+    lidar, scan, count, step = draw_view(cfg, rng, mount)
     poses = random_trajectory(terrain, count, rng, step_m=step)
     smap = scan_terrain(terrain, poses, lidar, scan, rng, robot)
     drawn = {"lidar": lidar.name, "mount_z_m": lidar.mount_z_m, "poses": count, "step_m": step}
@@ -147,8 +155,10 @@ def _write_view(job) -> Path:
     """Simulate one view and write it atomically (a worker's job)."""
     from mtrmap.data.dataset import Dataset
 
-    root, cfg, seed, tile, view, robot, path = job
-    heights, drawn = view_heights(Dataset(root).tile(tile)[0], cfg, seed, tile, view, robot)
+    root, cfg, seed, tile, view, robot, mount, path = job
+    heights, drawn = view_heights(
+        Dataset(root).tile(tile)[0], cfg, seed, tile, view, robot, mount
+    )
     save_npz(path, {"heights": heights, "drawn": np.array(json.dumps(drawn))})
     return path
 
@@ -156,11 +166,17 @@ def _write_view(job) -> Path:
 class SensorViews:
     """The cached lidar views of a dataset's training tiles (see the module docstring)."""
 
-    def __init__(self, folder: Path, cfg: SensorTrainingConfig, key: dict):
+    def __init__(self, folder: Path, cfg: SensorTrainingConfig, key: dict, mount=None):
+        """``mount``: the robot's lidar (:class:`~mtrmap.robots.SensorSpec`; None or the
+        Hunter SE's keep the key of views made before robot files had sensors)."""
+        from mtrmap.robots import SensorSpec
+
         self.cfg = cfg
-        self.folder = keyed_cache(
-            folder, {**key, "sensor": to_dict(cfg)}, "lidar views of another config or dataset"
-        )
+        self.mount = None if mount is None or mount == SensorSpec() else mount
+        key = {**key, "sensor": to_dict(cfg)}
+        if self.mount is not None:
+            key["mount"] = to_dict(self.mount)
+        self.folder = keyed_cache(folder, key, "lidar views of another config or dataset")
 
     def path(self, tile: int, view: int) -> Path:
         return self.folder / f"tile_{tile:05d}_view_{view:02d}.npz"
@@ -169,7 +185,7 @@ class SensorViews:
         """Simulate every missing view over ``workers`` processes (0 = every core; progress
         bar); finished ones are kept, so an interrupted build resumes."""
         todo = [
-            (Path(ds.root), self.cfg, seed, t, v, robot, self.path(t, v))
+            (Path(ds.root), self.cfg, seed, t, v, robot, self.mount, self.path(t, v))
             for t in tiles
             for v in range(self.cfg.views_per_tile)
             if self._read(self.path(t, v)) is None
