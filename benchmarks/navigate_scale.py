@@ -61,14 +61,14 @@ TILE_SEED = 2041
 TILE = TileConfig(blocks=2)
 PAIRS_PER_TILE = 4
 PAIR_DISTANCE_M = (8.0, 16.0)
-VARIANTS = {  # name: NavigateConfig fields; which tasks
+VARIANTS = {  # name: NavigateConfig fields; which tasks (run in this order)
     "directional": ({}, "all"),
-    "isotropic max": ({"isotropic": "max"}, "feasible"),
-    "geometric": ({"isotropic": "geometric"}, "feasible"),
     "directional true pose": ({"pose": "true"}, "drift"),
     "directional drift 1%": ({"drift": 0.01}, "drift"),
     "directional drift 3%": ({"drift": 0.03}, "drift"),
     "directional fix 10 s": ({"fix_every_s": 10.0}, "drift"),
+    "isotropic max": ({"isotropic": "max"}, "feasible"),
+    "geometric": ({"isotropic": "geometric"}, "feasible"),
 }
 GIVE_UPS = ("no path", "time out")
 

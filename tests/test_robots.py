@@ -697,3 +697,35 @@ def test_a_bad_sensors_section_is_refused_naming_the_field(tmp_path, capsys, sen
     save_elevation(flat_map(), terrain)
     assert main(["scan", str(terrain), "--robot", str(path), "--out", str(out)]) == 2
     assert message in capsys.readouterr().err and not out.exists()
+
+
+LIDAR_LINK = """
+  <link name="{name}"><collision><geometry><cylinder radius="0.05" length="0.07"/></geometry>
+    </collision><inertial><mass value="0.8"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0"
+    ixz="0" iyz="0"/></inertial></link>
+  <joint name="{name}_joint" type="fixed"><parent link="base_link"/><child link="{name}"/>
+    <origin xyz="0.12 0.03 0.45" rpy="0 0.1 0"/></joint>"""
+
+
+def test_robot_import_finds_the_lidar_link_and_writes_its_mount(tmp_path, capsys):
+    """A Hunter-like URDF with a Velodyne 0.45 m above base_link (itself 0.1375 m up), 12 cm
+    ahead and 3 cm left of the axles' middle, pitched 0.1 rad: the sensors section says so;
+    --sensor-link names another; a URDF with no lidar link gets none and says why."""
+    from mtrmap.robots import load_robot
+
+    urdf = write(tmp_path, hunter_like(extra=LIDAR_LINK.format(name="velodyne")))
+    out = tmp_path / "r.yaml"
+    assert main(["robot", "import", str(urdf), "--out", str(out)]) == 0
+    robot = load_robot(out)
+    s = robot.sensors
+    assert (s.lidar, s.x_m, s.y_m) == ("vlp16", pytest.approx(0.12), pytest.approx(0.03))
+    assert s.z_m == pytest.approx(0.45 + 0.1375) and s.pitch_deg == pytest.approx(5.73, abs=0.01)
+    assert "lidar: link velodyne (found by name)" in robot.source
+    assert robot.lidar().mount_z_m == pytest.approx(0.5875)
+    two = write(tmp_path, hunter_like(extra=LIDAR_LINK.format(name="top_sensor")), "two.urdf")
+    named = import_urdf(two, sensor_link="top_sensor")
+    assert named.sensors.z_m == pytest.approx(0.5875) and "(given)" in named.source
+    bare = import_urdf(write(tmp_path, hunter_like(), "bare.urdf"))
+    assert bare.sensors is None and "no link named as a lidar" in bare.source
+    with pytest.raises(MtrmapError, match="--sensor-link 'laser' is not a link"):
+        import_urdf(two, sensor_link="laser")

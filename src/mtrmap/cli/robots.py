@@ -20,8 +20,9 @@ def cmd_robot(args: argparse.Namespace) -> None:
             raise MtrmapError("mtrmap robot import needs --out robot.yaml (the file to write)")
         check_output_file(Path(args.out), "--out")
         robot = import_urdf(
-            args.file, tuple(Path(p) for p in args.package_path), tuple(args.exclude_link)
-        )
+            args.file, tuple(Path(p) for p in args.package_path), tuple(args.exclude_link),
+            args.sensor_link,
+        )  # fmt: skip
         save_robot(robot, args.out)  # written only once the whole import succeeded
         print(f"wrote {args.out} ({robot.robot.name}, {robot.drive}); check it with "
               f"`mtrmap robot show {args.out} --png robot.png`")  # fmt: skip
@@ -79,6 +80,12 @@ def add_parsers(sub) -> None:
         help="import: leave this link's collisions, and those of the links below it, out of "
         "the chassis (an arm, a rocker-bogie's links beside the wheels); their masses still "
         "count (repeatable)",
+    )
+    p.add_argument(
+        "--sensor-link",
+        metavar="LINK",
+        help="import: the lidar's link, whose pose is the sensors section's mount (default: "
+        "the one link named as a lidar: velodyne, os1, lidar, ...)",
     )
     p.add_argument("--png", help="show: draw the robot's top and side views here")
     p.set_defaults(func=cmd_robot, parser=p)

@@ -15,6 +15,11 @@ joints' origins from the root link):
   With three, a revolute joint about the lateral axis that carries one side's front and middle
   wheels (and no others) is a bogie; both sides having one sets ``bogie``.
 
+- **lidar**: the link ``sensor_link`` names, or else the one link whose name says lidar
+  (:data:`LIDAR_WORDS`); its pose gives the ``sensors`` mount (the model: an OS1-32 for a
+  name that says Ouster, else a VLP-16). No such link: no ``sensors`` section (the lidar on
+  top of the body), which ``source`` says.
+
 What the URDF does not hold (wheel torque, top speed, steering rate, tyre friction, the label
 rules' limits) keeps the Hunter SE's value, and the file's ``source`` says which were taken
 so. The body frame of :class:`~mtrmap.robot.RobotSpec` is centred midway between the front
@@ -35,7 +40,10 @@ import numpy as np
 from mtrmap.drives import ACKERMANN, SKID
 from mtrmap.errors import MtrmapError
 from mtrmap.robot import RobotSpec, SteeringSpec
-from mtrmap.robots import RobotFile
+from mtrmap.robots import RobotFile, SensorSpec
+
+# words in a link's name that make it the lidar (lower case)
+LIDAR_WORDS = ("lidar", "velodyne", "vlp", "ouster", "os1", "os0", "hesai", "livox", "rslidar")
 
 # RobotSpec fields a URDF gives; the rest keep the Hunter SE's (RobotFile.source names them)
 FROM_URDF = (
@@ -58,7 +66,10 @@ class Wheel:
 
 
 def import_urdf(
-    path: str | Path, package_paths: tuple[Path, ...] = (), exclude_links: tuple[str, ...] = ()
+    path: str | Path,
+    package_paths: tuple[Path, ...] = (),
+    exclude_links: tuple[str, ...] = (),
+    sensor_link: str | None = None,
 ) -> RobotFile:
     """The :class:`RobotFile` of the URDF at ``path`` (module docstring). The collisions of
     ``exclude_links`` and of every link below them are left out of the chassis (an arm, a
@@ -74,7 +85,10 @@ def import_urdf(
     wheels = urdf.wheels()
     axles = _axles(urdf, wheels)
     steer_deg = urdf.steering_limit_deg(wheels)
-    boxes = urdf.chassis_boxes({w.joint for w in wheels}, exclude_links)
+    lidar = _lidar_link(urdf, sensor_link)
+    # the lidar is no part of the chassis a terrain can touch (its mass counts)
+    left_out = (*exclude_links, lidar) if lidar else exclude_links
+    boxes = urdf.chassis_boxes({w.joint for w in wheels}, left_out)
     drive = (ACKERMANN if steer_deg is not None else SKID).name
     robot = _robot_spec(urdf, wheels, axles, boxes, drive)
     if len(axles) == 3 and urdf.has_bogies(axles):
@@ -100,11 +114,61 @@ def import_urdf(
         notes.append(f"middle axle {offset:+.3f} m from midway, simulated midway")
     if exclude_links:
         notes.append(f"collisions of {', '.join(exclude_links)} and below left out")
+    sensors, note = _sensors(urdf, wheels, axles, lidar, sensor_link is not None)
+    notes.append(note)
     source = (
         f"imported from {path.name} by mtrmap robot import; defaults (the Hunter SE's) for "
         f"{', '.join(kept)}" + "".join(f"; {n}" for n in notes)
     )
-    return RobotFile(robot=robot, steering=steering, source=source)
+    try:
+        return RobotFile(robot=robot, steering=steering, sensors=sensors, source=source)
+    except MtrmapError as err:
+        raise MtrmapError(f"{path}: {err}") from None
+
+
+def _lidar_link(urdf: _Urdf, named: str | None) -> str | None:
+    """The lidar's link: ``named``, or the one link whose name says lidar, or None."""
+    if named is not None:
+        if named not in urdf.links:
+            raise MtrmapError(
+                f"{urdf.path}: --sensor-link {named!r} is not a link of it; its links: "
+                f"{', '.join(sorted(urdf.links))}"
+            )
+        return named
+    found = [n for n in urdf.links if any(w in n.lower() for w in LIDAR_WORDS)]
+    return found[0] if len(found) == 1 else None
+
+
+def _sensors(urdf: _Urdf, wheels, axles, link: str | None, named: bool):
+    """(the sensors section or None, a note for ``source``) from the lidar's link."""
+    if link is None:
+        found = sorted(n for n in urdf.links if any(w in n.lower() for w in LIDAR_WORDS))
+        which = f"links {', '.join(found)} all" if found else "no link"
+        return None, (f"{which} named as a lidar: no sensors section (the lidar on top; "
+                      "give --sensor-link LINK)")  # fmt: skip
+    origin, ground = _body_origin(wheels, axles)
+    pose = urdf.poses[link]
+    r = pose[:3, :3]
+    roll = math.degrees(math.atan2(r[2, 1], r[2, 2]))
+    pitch = math.degrees(-math.asin(max(-1.0, min(1.0, r[2, 0]))))
+    model = "os1-32" if any(w in link.lower() for w in ("ouster", "os1", "os0")) else "vlp16"
+    x, y, z = pose[:3, 3] - [origin[0], origin[1], ground]
+    sensors = SensorSpec(lidar=model, x_m=round(float(x), 4), y_m=round(float(y), 4),
+                         z_m=round(float(z), 4), roll_deg=round(roll, 3),
+                         pitch_deg=round(pitch, 3))  # fmt: skip
+    how = "given" if named else "found by name"
+    return sensors, f"lidar: link {link} ({how}), its model taken as {model}"
+
+
+def _body_origin(wheels, axles) -> tuple[np.ndarray, float]:
+    """(the body frame's origin in the root frame: midway between the front and rear axles
+    at axle height, the ground's z there)."""
+    centres = np.array([w.centre for w in wheels])
+    radius = float(np.median([w.radius_m for w in wheels]))
+    front_x, rear_x = _axle_x(axles[0]), _axle_x(axles[-1])
+    axle_z = float(np.mean(centres[:, 2]))
+    origin = np.array([(front_x + rear_x) / 2, float(np.mean(centres[:, 1])), axle_z])
+    return origin, axle_z - radius
 
 
 def _robot_spec(
@@ -123,9 +187,7 @@ def _robot_spec(
     front_x, rear_x = _axle_x(front), _axle_x(rear)
     wheelbase = front_x - rear_x
     track = float(np.mean([abs(w.centre[1]) for w in wheels]) * 2)
-    axle_z = float(np.mean(centres[:, 2]))
-    ground = axle_z - radius
-    origin = np.array([(front_x + rear_x) / 2, float(np.mean(centres[:, 1])), axle_z])
+    origin, ground = _body_origin(wheels, axles)
     wheel_lo = centres - [radius, width / 2, radius]
     wheel_hi = centres + [radius, width / 2, radius]
     chassis = np.array(boxes) if boxes else np.empty((0, 2, 3))
