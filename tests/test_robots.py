@@ -729,3 +729,53 @@ def test_robot_import_finds_the_lidar_link_and_writes_its_mount(tmp_path, capsys
     assert bare.sensors is None and "no link named as a lidar" in bare.source
     with pytest.raises(MtrmapError, match="--sensor-link 'laser' is not a link"):
         import_urdf(two, sensor_link="laser")
+
+
+def test_a_urdf_xacro_is_expanded_with_its_args_and_packages(tmp_path, capsys):
+    """The Hunter-like robot as a xacro: a wheel macro in a package's include (found by
+    $(find) through --package-path), the wheel radius an argument: the import reads it."""
+    pkg = tmp_path / "ws" / "src" / "hunter_like_description"
+    (pkg / "urdf").mkdir(parents=True)
+    (pkg / "package.xml").write_text(
+        "<package format='3'><name>hunter_like_description</name></package>")
+    (pkg / "urdf" / "wheel.xacro").write_text("""<?xml version="1.0"?>
+<robot xmlns:xacro="http://www.ros.org/wiki/xacro">
+  <xacro:macro name="wheel" params="name x y r">
+    <link name="${name}"><inertial><mass value="4.5"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+      <collision><origin rpy="1.5708 0 0"/><geometry><cylinder radius="${r}" length="0.15"/>
+      </geometry></collision></link>
+    <joint name="${name}_joint" type="continuous"><parent link="base_link"/>
+      <child link="${name}"/><origin xyz="${x} ${y} 0"/><axis xyz="0 1 0"/></joint>
+  </xacro:macro>
+</robot>""")
+    text = """<?xml version="1.0"?>
+<robot name="hunter_xacro" xmlns:xacro="http://www.ros.org/wiki/xacro">
+  <xacro:arg name="radius" default="0.1"/>
+  <xacro:property name="r" value="$(arg radius)"/>
+  <xacro:include filename="$(find hunter_like_description)/urdf/wheel.xacro"/>
+  <link name="base_link"><inertial><mass value="28"/>
+    <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.0875"/><geometry><box size="0.82 0.64 0.19"/></geometry>
+    </collision></link>
+  <xacro:wheel name="fl" x="0.275" y="0.26" r="${r}"/>
+  <xacro:wheel name="fr" x="0.275" y="-0.26" r="${r}"/>
+  <xacro:wheel name="rl" x="-0.275" y="0.26" r="${r}"/>
+  <xacro:wheel name="rr" x="-0.275" y="-0.26" r="${r}"/>
+</robot>"""
+    path = write(tmp_path, text, "robot.urdf.xacro")
+    out = tmp_path / "r.yaml"
+    ws = str(tmp_path / "ws")
+    assert main(["robot", "import", str(path), "--out", str(out), "--package-path", ws,
+                 "--xacro-arg", "radius:=0.1375"]) == 0  # fmt: skip
+    from mtrmap.robots import load_robot
+
+    robot = load_robot(out)
+    assert robot.robot.wheel_radius_m == pytest.approx(0.1375) and robot.drive == "skid"
+    assert robot.robot.wheelbase_m == pytest.approx(0.55)
+    assert main(["robot", "import", str(path), "--out", str(tmp_path / "x.yaml")]) == 2
+    assert "ROS package 'hunter_like_description' not found" in capsys.readouterr().err
+    assert main(["robot", "import", str(path), "--out", str(tmp_path / "y.yaml"),
+                 "--xacro-arg", "radius=1"]) == 2  # fmt: skip
+    assert "NAME:=VALUE" in capsys.readouterr().err
+    assert not (tmp_path / "x.yaml").exists() and not (tmp_path / "y.yaml").exists()

@@ -25,6 +25,7 @@ EXTRAS = {
     "onnx": "train",
     "mujoco": "sim",
     "pyarrow": "sim",
+    "xacro": "sim",
     "ray": "cluster",
     "rdata": "rdata",
     "rclpy": "ros2",

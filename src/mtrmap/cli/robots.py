@@ -21,7 +21,7 @@ def cmd_robot(args: argparse.Namespace) -> None:
         check_output_file(Path(args.out), "--out")
         robot = import_urdf(
             args.file, tuple(Path(p) for p in args.package_path), tuple(args.exclude_link),
-            args.sensor_link,
+            args.sensor_link, _xacro_args(args.xacro_arg),
         )  # fmt: skip
         save_robot(robot, args.out)  # written only once the whole import succeeded
         print(f"wrote {args.out} ({robot.robot.name}, {robot.drive}); check it with "
@@ -36,6 +36,17 @@ def cmd_robot(args: argparse.Namespace) -> None:
         check_output_file(Path(args.png), "--png")
         draw_robot(robot.robot, robot.steering, robot.drive, args.png)
         print(f"wrote {args.png}")
+
+
+def _xacro_args(values: list[str]) -> dict[str, str]:
+    """{name: value} of ``--xacro-arg name:=value`` options."""
+    out = {}
+    for value in values:
+        name, sep, text = value.partition(":=")
+        if not sep or not name:
+            raise MtrmapError(f"--xacro-arg takes NAME:=VALUE (as xacro does), got {value!r}")
+        out[name] = text
+    return out
 
 
 def _print_figures(robot) -> None:
@@ -70,7 +81,8 @@ def add_parsers(sub) -> None:
         action="append",
         default=[],
         metavar="DIR",
-        help="import: a folder holding ROS packages, for package:// mesh URIs (repeatable)",
+        help="import: a folder holding ROS packages, for package:// mesh URIs and xacro's "
+        "$(find pkg) (repeatable)",
     )
     p.add_argument(
         "--exclude-link",
@@ -80,6 +92,14 @@ def add_parsers(sub) -> None:
         help="import: leave this link's collisions, and those of the links below it, out of "
         "the chassis (an arm, a rocker-bogie's links beside the wheels); their masses still "
         "count (repeatable)",
+    )
+    p.add_argument(
+        "--xacro-arg",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="import: an argument of a .urdf.xacro (repeatable); a .xacro file is expanded "
+        "with the xacro package, $(find pkg) through --package-path",
     )
     p.add_argument(
         "--sensor-link",

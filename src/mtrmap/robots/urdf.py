@@ -70,6 +70,7 @@ def import_urdf(
     package_paths: tuple[Path, ...] = (),
     exclude_links: tuple[str, ...] = (),
     sensor_link: str | None = None,
+    xacro_args: dict[str, str] | None = None,
 ) -> RobotFile:
     """The :class:`RobotFile` of the URDF at ``path`` (module docstring). The collisions of
     ``exclude_links`` and of every link below them are left out of the chassis (an arm, a
@@ -81,7 +82,7 @@ def import_urdf(
             <= 0; an excluded link that does not exist; naming the link or joint.
     """
     path = Path(path)
-    urdf = _Urdf(path, tuple(Path(p) for p in package_paths))
+    urdf = _Urdf(path, tuple(Path(p) for p in package_paths), xacro_args)
     wheels = urdf.wheels()
     axles = _axles(urdf, wheels)
     steer_deg = urdf.steering_limit_deg(wheels)
@@ -257,12 +258,15 @@ def _axles(urdf: _Urdf, wheels: list[Wheel]) -> list[list[Wheel]]:
 class _Urdf:
     """A parsed URDF: links, joints, and each link's pose in the root frame."""
 
-    def __init__(self, path: Path, package_paths: tuple[Path, ...]):
+    def __init__(self, path: Path, package_paths: tuple[Path, ...], xacro_args=None):
         self.path, self.package_paths = path, package_paths
         if not path.is_file():
             raise MtrmapError(f"URDF {path} does not exist")
         try:
-            root = ET.parse(path).getroot()
+            if path.suffix == ".xacro" or xacro_args:
+                root = ET.fromstring(expand_xacro(path, xacro_args or {}, package_paths))
+            else:
+                root = ET.parse(path).getroot()
         except ET.ParseError as err:
             raise MtrmapError(f"{path} is not valid XML: {err}") from None
         if root.tag != "robot":
@@ -489,6 +493,53 @@ class _Urdf:
         if not total > 0:
             raise MtrmapError(f"{self.path}: no link has a mass; the robot's mass must be > 0")
         return total, moment / total
+
+
+def find_package(name: str, package_paths: tuple[Path, ...]) -> Path:
+    """The folder of ROS package ``name`` under one of ``package_paths``: the path itself if
+    it is that package, a child of it of that name, or a folder below holding a package.xml
+    that names it (a colcon workspace's src)."""
+    for root in package_paths:
+        root = Path(root)
+        for candidate in (root, root / name, root / "share" / name):
+            if candidate.name == name and candidate.is_dir():
+                return candidate
+        for manifest in sorted(root.glob("**/package.xml")):
+            try:
+                if ET.parse(manifest).getroot().findtext("name") == name:
+                    return manifest.parent
+            except ET.ParseError:
+                continue
+    where = ", ".join(map(str, package_paths)) or "no --package-path"
+    raise MtrmapError(f"ROS package {name!r} not found under {where}: give its folder with "
+                      "--package-path DIR")  # fmt: skip
+
+
+def expand_xacro(path: Path, args: dict[str, str], package_paths: tuple[Path, ...]) -> str:
+    """The URDF text of the xacro file at ``path`` with ``args`` (``name:=value``), its
+    ``$(find pkg)`` resolved through ``package_paths`` (no ROS installation needed)."""
+    try:
+        import xacro
+        import xacro.substitution_args as substitution
+    except ModuleNotFoundError:
+        from mtrmap.errors import missing_extra
+
+        raise missing_extra("xacro") from None
+
+    def find(pkg: str) -> str:
+        return str(find_package(pkg, package_paths))
+
+    saved = substitution._eval_find, substitution._eval_dict["find"]
+    substitution._eval_find = substitution._eval_dict["find"] = find
+    try:
+        doc = xacro.process_file(str(path), mappings=dict(args))
+    except MtrmapError:
+        raise
+    except Exception as err:  # xacro raises its own and Python's errors for a bad file
+        raise MtrmapError(f"{path}: xacro could not expand it: {err}") from None
+    finally:
+        substitution._eval_find, substitution._eval_dict["find"] = saved
+    return doc.toxml()
 
 
 def _origin(element) -> np.ndarray:
