@@ -8,6 +8,7 @@ compared (Fast-CDR leaves alignment padding uninitialised)."""
 from __future__ import annotations
 
 import array
+import math
 import os
 import time
 
@@ -423,6 +424,7 @@ def test_sim_robot_drives_on_cmd_vel_and_brakes_when_it_stops(graph, tmp_path):
                        name="sim")  # fmt: skip
     graph.wait_for_node("mtrmap_sim", proc)
     odom_sub, odoms = graph.collect(Odometry, "/s/odom")
+    truth_sub, truths = graph.collect(Odometry, "/mtrmap/sim/ground_truth")
     cloud_sub, clouds = graph.collect(PointCloud2, "/s/points")
     wait_for(clouds, 2)
     points = messages.points_of(clouds[-1])
@@ -439,6 +441,9 @@ def test_sim_robot_drives_on_cmd_vel_and_brakes_when_it_stops(graph, tmp_path):
     assert moved > 0.3, moved
     time.sleep(1.5)  # no command for 0.5 s: the driver brakes
     assert abs(odoms[-1].twist.twist.linear.x) < 0.05
+    # /odom is the robot's own odometry; the truth beside it, a few cm off after a straight run
+    est, true = odoms[-1].pose.pose.position, truths[-1].pose.pose.position
+    assert 0 < math.hypot(est.x - true.x, est.y - true.y) < 0.05
     assert graph.stop(proc, signal_term()) < 1.5 and proc.returncode == 0, graph.log(proc)
 
 

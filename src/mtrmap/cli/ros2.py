@@ -97,6 +97,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--points", default="/points", help="sensor_msgs/PointCloud2 topic")
     p.add_argument("--lidar-hz", type=POSITIVE, default=10.0, help="scans per second (10)")
     p.add_argument("--seed", type=int, default=0, help="the lidar's noise")
+    add_pose_args(p)
     add_qos_args(p)
     p.set_defaults(func=cmd_sim)
 
@@ -192,6 +193,7 @@ def add_parsers(sub) -> None:
         help="the simulated lidar's scans a second (default 10, a spinning lidar's rate)",
     )
     p.add_argument("--time-limit", type=POSITIVE, help="seconds of simulated time")
+    add_pose_args(p)
     p.set_defaults(func=cmd_navigate)
 
 
@@ -214,7 +216,8 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     check_output_file(args.out, "--out")
     terrain = load_elevation(args.terrain)
     robot = _robot(args)
-    cfg = NavigateConfig(**({"time_limit_s": args.time_limit} if args.time_limit else {}))
+    given = {"pose": args.pose, "drift": args.drift / 100}
+    cfg = NavigateConfig(**given, **({"time_limit_s": args.time_limit} if args.time_limit else {}))
     check_task(terrain, robot.robot, start, goal, cfg.goal_tolerance_m)
     task = Task(Path(args.terrain).resolve(), start, goal, args.robot, args.model, args.lidar,
                 args.lidar_hz, cfg, any_robot=args.any_robot)  # fmt: skip
@@ -229,6 +232,27 @@ def cmd_navigate(args: argparse.Namespace) -> None:
     print(
         f"{verdict} ({result['reason']}): {result['detail']}; {result['distance_m']:.1f} m in "
         f"{result['time_s']:.1f} s, {result['cycles']} cycles, {result['replans']} plans -> {out}"
+    )
+
+
+def add_pose_args(p) -> None:
+    """The sim's pose on /odom: the robot's odometry (with drift) or the simulator's."""
+    from mtrmap.cli.common import DRIFT_PERCENT
+
+    p.add_argument(
+        "--pose",
+        choices=("odometry", "true"),
+        default="odometry",
+        help="what the sim publishes on --odom (and /tf): the robot's own odometry (default; "
+        "wheels and gyro, slip included) or the true pose; the truth is always on "
+        "/mtrmap/sim/ground_truth",
+    )
+    p.add_argument(
+        "--drift",
+        type=DRIFT_PERCENT,
+        default=0.0,
+        metavar="PCT",
+        help="odometry error beyond slip, %% of the distance driven (default 0)",
     )
 
 
@@ -254,7 +278,8 @@ def cmd_sim(args: argparse.Namespace) -> None:
     def build(node):
         ros_node.declare_options(node, args, ["cmd_vel", "odom", "points", "lidar_hz"])
         opts = SimOptions(cmd_vel=args.cmd_vel, odom=args.odom, points=args.points,
-                          lidar_hz=args.lidar_hz, seed=args.seed)  # fmt: skip
+                          lidar_hz=args.lidar_hz, seed=args.seed, pose=args.pose,
+                          drift=args.drift / 100)  # fmt: skip
         return SimNode(node, terrain, robot, lidar, (x, y, yaw), opts, ros_node.qos(args))
 
     ros_node.run(NODE_NAME, args.ros_args, build)

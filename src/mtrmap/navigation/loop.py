@@ -558,7 +558,7 @@ class Navigator:
             changed_fraction=_median_of(recomputed, 1),
             new_fraction=_median_of(recomputed, 2),
             pose=self.cfg.pose,
-            pose_error_m=_error_stats([*log.pose_errors, _distance((x, y), believed)]),
+            pose_error_m=error_stats([*log.pose_errors, _distance((x, y), believed)]),
             map_error_m=height_error(self.fusion.elevation().heights, self.terrain.heights),
             plans=log.plans,
             track=self.vehicle.track(),
@@ -657,7 +657,7 @@ def _distance(a, b) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
-def _error_stats(errors: list[float]) -> dict[str, float]:
+def error_stats(errors: list[float]) -> dict[str, float]:
     """The median, 95th percentile and largest of ``errors`` (m), and the last."""
     e = np.asarray(errors, np.float64)
     return {"median": round(float(np.median(e)), 4), "p95": round(float(np.percentile(e, 95)), 4),

@@ -15,7 +15,7 @@ from pathlib import Path
 
 LAUNCH_FILE = Path(__file__).with_name("launch") / "mtrmap.launch.py"
 # LoopOptions fields a launch file on a robot does not take
-SIM_ONLY = ("sim", "sim_lidar_hz", "mapper_args")
+SIM_ONLY = ("sim", "sim_lidar_hz", "sim_pose", "sim_drift", "mapper_args")
 
 
 @dataclass
@@ -28,7 +28,9 @@ class LoopOptions:
     follower: "mtrmap" runs mtrmap's follower on ``plan``; "none" leaves the Path to another
         controller (Nav2's).
     sim: (terrain file, start "X,Y,YAW_DEG", lidar or None) runs the MuJoCo robot; None on a
-        real robot. sim_lidar_hz: its scans a second (None: the sim's 10 Hz).
+        real robot. sim_lidar_hz: its scans a second (None: the sim's 10 Hz). sim_pose,
+        sim_drift: what its odometry publishes (the robot's estimate, "odometry", or "true")
+        and the estimate's drift (a fraction of the distance).
     cycle_hz, speed_mps, goal_yaw: the planner's rate, the follower's speed, whether the goal's
         yaw is required.
     the rest: topic names.
@@ -41,6 +43,8 @@ class LoopOptions:
     follower: str = "mtrmap"
     sim: tuple[str, str, str | None] | None = None
     sim_lidar_hz: float | None = None
+    sim_pose: str = "odometry"
+    sim_drift: float = 0.0
     cycle_hz: float = 2.0
     speed_mps: float = 0.5
     goal_yaw: bool = False
@@ -91,6 +95,7 @@ def node_commands(opts: LoopOptions) -> dict[str, list[str]]:
             out["mtrmap_sim"] += ["--lidar", lidar]
         if opts.sim_lidar_hz:
             out["mtrmap_sim"] += ["--lidar-hz", str(opts.sim_lidar_hz)]
+        out["mtrmap_sim"] += ["--pose", opts.sim_pose, "--drift", f"{100 * opts.sim_drift:g}"]
     if opts.elevation == "mtrmap":
         out["mtrmap_elevation"] = ["elevation", "--points", opts.points, *odom,
                                    "--output", opts.elevation_map]  # fmt: skip

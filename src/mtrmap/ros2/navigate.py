@@ -32,7 +32,7 @@ import numpy as np
 
 from mtrmap.errors import MtrmapError
 from mtrmap.mapping.rolling import TOLERANCE_M
-from mtrmap.navigation.loop import NavigateConfig
+from mtrmap.navigation.loop import NavigateConfig, error_stats
 from mtrmap.navigation.replanner import BUDGET, PROVED, SEARCHING
 from mtrmap.navigation.verdict import Judge
 from mtrmap.ros2 import messages
@@ -53,6 +53,7 @@ TOPICS = {
     "/goal_pose": "geometry_msgs/msg/PoseStamped",
     "/mtrmap/status": "std_msgs/msg/String",
     "/mtrmap/sim/status": "std_msgs/msg/String",
+    "/mtrmap/sim/ground_truth": "nav_msgs/msg/Odometry",
     "/tf": "tf2_msgs/msg/TFMessage",
     "/tf_static": "tf2_msgs/msg/TFMessage",
     "/clock": "rosgraph_msgs/msg/Clock",
@@ -111,7 +112,7 @@ def node_commands(task: Task) -> dict[str, list[str]]:
     opts = LoopOptions(
         robot=task.robot, any_robot=task.any_robot, model=task.model,
         sim=(str(task.terrain), sim_start(task.start), task.lidar),
-        sim_lidar_hz=task.lidar_hz,
+        sim_lidar_hz=task.lidar_hz, sim_pose=task.cfg.pose, sim_drift=task.cfg.drift,
         cycle_hz=task.cfg.cycle_hz, speed_mps=task.cfg.speed_mps,
         goal_yaw=task.goal[2] is not None, mapper_args=task.mapper_args,
     )  # fmt: skip
@@ -132,6 +133,8 @@ class Run:
         self.diagnostics: dict[str, dict[str, str]] = {}  # status name -> its values
         self.plan = np.zeros((0, 2))
         self.offsets: list[float] = []
+        self.estimate: tuple[float, float] | None = None  # the robot's latest on /odom
+        self.pose_errors: list[float] = []
         self.seen = MapCoverage(task.terrain)
         self._lock = threading.Lock()
         self.judge = Judge.of(task.cfg, task_robot(task).robot.drivetrain.turns_on_spot)
@@ -208,7 +211,9 @@ class Run:
         from nav_msgs.msg import Odometry, Path
         from std_msgs.msg import String
 
-        node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        # judged on the truth; the robot's own estimate on /odom for its tracking and error
+        node.create_subscription(Odometry, "/mtrmap/sim/ground_truth", self._on_odom, 10)
+        node.create_subscription(Odometry, "/odom", self._on_estimate, 10)
         node.create_subscription(String, "/mtrmap/status", self._on_status, 10)
         node.create_subscription(String, "/mtrmap/sim/status", self._on_sim, 10)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -224,7 +229,14 @@ class Run:
         with self._lock:
             self.odom.append((t, x, y, yaw))
             self.roll_pitch.append((roll, pitch))
-            if len(self.plan) > 1:
+
+    def _on_estimate(self, msg) -> None:
+        x, y, _ = messages.planar_pose(msg.pose.pose)
+        with self._lock:
+            self.estimate = (x, y)
+            if self.odom:  # its error against the latest truth
+                self.pose_errors.append(math.hypot(x - self.odom[-1][1], y - self.odom[-1][2]))
+            if len(self.plan) > 1:  # the plan is in the frame the robot believes in
                 self.offsets.append(offset_from(np.array([x, y]), self.plan))
 
     def _on_plan(self, msg) -> None:
@@ -294,6 +306,13 @@ class Run:
         goal = self.task.goal
         if math.hypot(goal[0] - x, goal[1] - y) <= cfg.goal_tolerance_m:
             return "reached", "reached the goal"
+        with self._lock:
+            believed = self.estimate
+        if believed and math.dist(goal[:2], believed) <= cfg.goal_tolerance_m:
+            return "lost", (
+                f"stopped where it believed the goal was, {math.dist(goal[:2], (x, y)):.2f} m "
+                f"from it: its pose estimate was {math.dist(believed, (x, y)):.2f} m off"
+            )
         if max(abs(roll), abs(pitch)) > math.radians(DriveConfig().max_tilt_deg):
             return (
                 "tilt",
@@ -330,6 +349,7 @@ class Run:
     def _result(self, reason: str, detail: str) -> dict:
         with self._lock:
             odom, rp, statuses = list(self.odom), list(self.roll_pitch), list(self.statuses)
+            pose_errors = list(self.pose_errors)
             offsets = np.array(self.offsets or [0.0])
         track = np.array([row[1:3] for row in odom]) if odom else np.zeros((0, 2))
         t, x, y, yaw = odom[-1] if odom else (0.0, *self.task.start)
@@ -351,6 +371,8 @@ class Run:
             "cycles": sum(not s.startswith("waiting") for s in statuses),
             "observed_fraction": round(self.seen.fraction(), 4),
             "map_error_m": self.seen.error(),
+            "pose": self.task.cfg.pose,
+            "pose_error_m": error_stats(pose_errors or [0.0]),
             **self._compute(),
             "cycle_hz": self.task.cfg.cycle_hz,
             "max_offset_m": round(float(offsets.max()), 4),

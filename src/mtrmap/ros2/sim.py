@@ -4,11 +4,16 @@ It steps :class:`~mtrmap.sim.drive.Vehicle` (the plant of ``mtrmap navigate``) i
 at ``control_hz`` and, as a robot's drivers would, publishes
 
 - ``nav_msgs/Odometry`` (``odom`` topic): the base's pose in the map frame (``map_frame``,
-  child ``base_frame``), its velocity in the base frame;
+  child ``base_frame``), its velocity in the base frame: with ``pose`` "odometry" (default)
+  the pose the robot estimates (:mod:`mtrmap.sim.odometry`: its wheels and gyro, slip
+  included, ``drift`` beyond it), with "true" the simulator's;
+- ``nav_msgs/Odometry`` (``ground_truth`` topic, ``/mtrmap/sim/ground_truth``): the true pose,
+  for judging a run (as a simulator's ground-truth plugin publishes it);
 - ``sensor_msgs/PointCloud2`` (``points`` topic): each turn of the lidar, in the lidar's frame
   (``lidar_frame``), returns only (x, y, z float32);
-- ``/tf`` (map -> base_link, every tick), ``/tf_static`` (base_link -> lidar, the mount, kept
-  for late joiners), and ``/clock`` (the simulated time, for nodes run with use_sim_time).
+- ``/tf`` (map -> base_link as ``odom`` has it, every tick), ``/tf_static`` (base_link ->
+  lidar, the mount, kept for late joiners), and ``/clock`` (the simulated time, for nodes run
+  with use_sim_time).
 
 It takes ``geometry_msgs/Twist`` on ``cmd_vel``: linear.x the centre's speed (m/s), angular.z
 the yaw rate (rad/s); an Ackermann robot steers atan(L * angular.z / linear.x). A command
@@ -38,6 +43,7 @@ from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
 from mtrmap.sensing.scan import scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
+from mtrmap.sim.odometry import OdometryConfig
 
 NODE_NAME = "mtrmap_sim"
 
@@ -54,6 +60,9 @@ class SimOptions:
     lidar_hz: float = 10.0
     command_timeout_s: float = 0.5
     seed: int = 0
+    pose: str = "odometry"
+    drift: float = 0.0
+    ground_truth: str = "/mtrmap/sim/ground_truth"
 
 
 class SimNode:
@@ -68,7 +77,10 @@ class SimNode:
 
         self.node, self.opts, self.lidar = node, opts, lidar
         self.log = node.get_logger()
-        self.vehicle = Vehicle(terrain, DriveConfig(), robot.robot, robot.steering)
+        odometry = None
+        if opts.pose == "odometry":
+            odometry = OdometryConfig.for_drift(opts.drift, seed=opts.seed)
+        self.vehicle = Vehicle(terrain, DriveConfig(), robot.robot, robot.steering, None, odometry)
         failure = self.vehicle.start(start)
         if failure:
             raise MtrmapError(f"the robot cannot start at {start}: {failure}")
@@ -85,6 +97,7 @@ class SimNode:
         self._cmd = (0.0, 0.0, -math.inf)  # speed, yaw rate, wall time received
         self._lock = threading.Lock()
         self.odom_pub = node.create_publisher(Odometry, opts.odom, qos)
+        self.truth_pub = node.create_publisher(Odometry, opts.ground_truth, qos)
         self.cloud_pub = node.create_publisher(PointCloud2, opts.points, qos)
         self.tf_pub = node.create_publisher(TFMessage, "/tf", qos)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -96,7 +109,7 @@ class SimNode:
         node.create_subscription(Twist, opts.cmd_vel, self._command, qos)
         self.tf_static_pub.publish(TFMessage(transforms=[self._mount_transform()]))
         self._stop = threading.Event()
-        self._last = (position.copy(), self.vehicle.pose()[2])
+        self._last = (self._believed()[0], self.vehicle.estimated_pose()[2])
         self._thread = threading.Thread(target=self._run, name="mtrmap-sim", daemon=True)
         self._thread.start()
         self.log.info(
@@ -161,8 +174,8 @@ class SimNode:
         from rosgraph_msgs.msg import Clock
         from tf2_msgs.msg import TFMessage
 
-        position, body = self.vehicle.body_frame()
-        yaw = self.vehicle.pose()[2]
+        position, body = self._believed()
+        yaw = self.vehicle.estimated_pose()[2]
         q = messages.quaternion_of(body)
         last_position, last_yaw = self._last
         velocity = body.T @ (position - last_position) / dt
@@ -176,12 +189,28 @@ class SimNode:
                                                 z=float(velocity[2])),
                                  angular=Vector3(z=float(yaw_rate)))  # fmt: skip
         self.odom_pub.publish(odom)
+        true_position, true_body = self.vehicle.body_frame()
+        truth = Odometry(header=hdr, child_frame_id=self.opts.base_frame)
+        truth.pose.pose = Pose(position=Point(x=float(true_position[0]), y=float(true_position[1]),
+                                              z=float(true_position[2])),
+                               orientation=messages.quaternion_of(true_body))  # fmt: skip
+        self.truth_pub.publish(truth)
         tf = TransformStamped(header=hdr, child_frame_id=self.opts.base_frame)
         tf.transform.translation = Vector3(x=float(position[0]), y=float(position[1]),
                                            z=float(position[2]))  # fmt: skip
         tf.transform.rotation = q
         self.tf_pub.publish(TFMessage(transforms=[tf]))
         self.clock_pub.publish(Clock(clock=messages.time_msg(stamp)))
+
+    def _believed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) position and (3, 3) body-to-map rotation of the base as the robot estimates
+        them: its odometry's position and yaw, the IMU's (true) roll and pitch."""
+        position, body = self.vehicle.body_frame()
+        dyaw = self.vehicle.estimated_pose()[2] - self.vehicle.pose()[2]
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        x, y, _ = self.vehicle.estimated_pose()
+        return np.array([x, y, self.vehicle.estimated_height()]), turn @ body
 
     def _publish_scan(self, stamp: int) -> None:
         position, body = self.vehicle.body_frame()
