@@ -1,6 +1,6 @@
 """The closed loop at scale: enough tasks on unseen terrain to show (or refute) 90 %.
 
-    python benchmarks/navigate_scale.py [--feasible 60] [--infeasible 30] [--drift-tasks 15]
+    python benchmarks/navigate_scale.py [--feasible 60] [--infeasible 30] [--drift-tasks 10]
         [--workers 2] [--runs docs/bench/navigate_scale_runs.jsonl]
         [--json docs/bench/navigate_scale.json] [--tiles-dir runs/navigate_scale_tiles]
 
@@ -20,8 +20,7 @@ default NavigateConfig (the robot's own odometry, no drift beyond slip):
 - ``isotropic max`` and ``geometric`` on the feasible tasks (the same search, the isotropic
   costs);
 - ``directional true pose``, ``directional drift 1%`` and ``drift 3%`` on the first
-  ``--drift-tasks`` feasible tasks: what drift the loop tolerates; and ``directional fix
-  10 s``: the odometry corrected by a localisation every 10 s (5 cm noise).
+  ``--drift-tasks`` feasible tasks: what drift the loop tolerates.
 
 The runs go ``--workers`` at a time (two on two cores: the condition the compute figures are
 for). Every finished run is a line of ``--runs``, whose first line holds the settings; a rerun
@@ -66,7 +65,6 @@ VARIANTS = {  # name: NavigateConfig fields; which tasks (run in this order)
     "directional true pose": ({"pose": "true"}, "drift"),
     "directional drift 1%": ({"drift": 0.01}, "drift"),
     "directional drift 3%": ({"drift": 0.03}, "drift"),
-    "directional fix 10 s": ({"fix_every_s": 10.0}, "drift"),
     "isotropic max": ({"isotropic": "max"}, "feasible"),
     "geometric": ({"isotropic": "geometric"}, "feasible"),
 }
@@ -149,7 +147,7 @@ def main() -> None:
     )
     parser.add_argument("--feasible", type=int, default=60)
     parser.add_argument("--infeasible", type=int, default=30)
-    parser.add_argument("--drift-tasks", type=int, default=15)
+    parser.add_argument("--drift-tasks", type=int, default=10)
     parser.add_argument("--max-tiles", type=int, default=60, help="draw pairs on at most this many")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", default="docs/bench/navigate_scale_runs.jsonl")

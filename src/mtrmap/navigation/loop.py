@@ -125,7 +125,9 @@ class NavigateConfig:
         pose: "odometry": the robot registers its returns, maps, plans and follows with the
             pose it estimates (:mod:`mtrmap.sim.odometry`: its wheels and gyro, slip
             included); "true": with the simulator's pose. Success, tilt and the map's error
-            are judged on the true pose either way.
+            are judged on the true pose either way; a robot whose estimate is within half
+            the goal tolerance of the goal believes it has arrived (it aims at the goal, not
+            at the tolerance's edge), and ends "lost" where the truth is not within it.
         drift: the odometry's error beyond slip, as a fraction of the distance driven
             (:meth:`~mtrmap.sim.odometry.OdometryConfig.for_drift`: 0.01 is 1 %).
         fix_every_s: a localisation corrects the estimate this often, with a jump (None:
@@ -440,7 +442,7 @@ class Navigator:
         if distance <= self.cfg.goal_tolerance_m:
             return "reached", "reached the goal"
         bx, by, _ = self.vehicle.estimated_pose()
-        if math.hypot(goal[0] - bx, goal[1] - by) <= self.cfg.goal_tolerance_m:
+        if math.hypot(goal[0] - bx, goal[1] - by) <= self.cfg.goal_tolerance_m / 2:
             off = math.hypot(bx - x, by - y)
             return "lost", (
                 f"stopped where it believed the goal was, {distance:.2f} m from it: its pose "

@@ -9,11 +9,12 @@ the same cost would alternate as noise moves their costs, and the robot would di
 **Anytime.** A cycle's search stops at its budget (``cycle_expansions`` and ``cycle_s`` of
 compute), so that planning fits the cycle. The robot keeps following its current plan while
 the search goes on; a robot without a plan stands, and its search goes on next cycle where it
-stopped (its open list kept: :class:`~mtrmap.plan.hybrid_astar.Search`), on the costmap it
-began with, until it finds a plan, proves there is none, or spends the planner's whole
-``max_expansions``. A plan found that way is checked on the newest costmap before it is
-followed (the map changed while the search went on), and the search starts afresh if it is
-no longer allowed.
+stopped (its open list kept: :class:`~mtrmap.plan.hybrid_astar.Search`), what it expands
+from then on read on the newest costmap, until it finds a plan, proves there is none, or
+spends the planner's whole ``max_expansions``. A plan found that way is checked on the newest
+costmap before it is followed (its first poses were expanded on an older one); where it is no
+longer allowed the search goes on (restarting it lost every cycle's work while the standing
+robot's map moved by its noise).
 
 **Bumps.** A robot that followed its plan for a cycle and did not move was held by something
 its map let it near (a stair's nosing, a rock under the chassis). What it felt overrides what
@@ -116,6 +117,7 @@ class Replanner:
         self.bumps: list[tuple[float, float, float]] = []  # (x, y, heading of travel)
         self._search: Search | None = None
         self._goal_unknown = False  # the search counts a forbidden goal's cells as unknown
+        self._finder: Search | None = None  # the search this cycle stepped
         self._last: tuple[float, float, float] | None = None  # the pose planned from last
 
     def update(
@@ -149,8 +151,8 @@ class Replanner:
         searched = self._as_searched(costmap, goal)
         if plan is not None and not math.isfinite(
             searched.path_cost(plan.poses, plan.directions, turn_cost)
-        ):  # found on an older map, and not allowed on this one
-            plan, why = None, SEARCHING
+        ):  # partly found on an older map, and not allowed on this one: search on
+            plan, why, self._search = None, SEARCHING, self._finder
         self._last = tuple(pose)
         if plan is None:
             if math.isfinite(current):
@@ -175,6 +177,9 @@ class Replanner:
                 return None, PROVED, 0, False
             except MtrmapError as err:  # the goal is forbidden, seen from near enough
                 return None, str(err), 0, True
+        else:  # what it expands from now on reads the newest map
+            search.use_map(self._as_searched(costmap, goal))
+        self._finder = search
         before = search.expansions
         deadline = None if self.cycle_s is None else time.perf_counter() + self.cycle_s
         try:

@@ -208,6 +208,13 @@ class Search:
         length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
         return Plan(poses, cost, length, self.expansions, self.seconds, directions)
 
+    def use_map(self, costmap: DirectionalCostmap) -> None:
+        """Read ``costmap`` (the same grid, newer) for every expansion from now on, and its
+        heuristic; the open list keeps the costs it was given on the older one."""
+        search = self._search
+        self.costmap = search.map = costmap
+        search.heuristic = _heuristic_grid(costmap, self.goal, self.cfg)
+
     @property
     def spent(self) -> bool:
         """The search has used its whole budget (``cfg.max_expansions``)."""

@@ -308,7 +308,7 @@ class Run:
             return "reached", "reached the goal"
         with self._lock:
             believed = self.estimate
-        if believed and math.dist(goal[:2], believed) <= cfg.goal_tolerance_m:
+        if believed and math.dist(goal[:2], believed) <= cfg.goal_tolerance_m / 2:  # as navigate
             return "lost", (
                 f"stopped where it believed the goal was, {math.dist(goal[:2], (x, y)):.2f} m "
                 f"from it: its pose estimate was {math.dist(believed, (x, y)):.2f} m off"
