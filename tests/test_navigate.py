@@ -278,7 +278,9 @@ def test_a_skid_robot_turns_round_on_the_spot_to_a_goal_behind_it(tmp_path):
     path, out = tmp_path / "flat.npz", tmp_path / "result.json"
     save_elevation(flat(8.0), path)
     mini = HUNTER_SE_FILE.parent / "scout_mini.yaml"
-    args = ["navigate", str(path), "--start=0,0,0", "--goal=-2,0,180", "--out", str(out)]
+    # the simulator's pose: the turn is under test here, its odometry in tests/test_odometry.py
+    args = ["navigate", str(path), "--start=0,0,0", "--goal=-2,0,180", "--out", str(out),
+            "--pose", "true"]  # fmt: skip
     with pytest.warns(UserWarning, match="--any-robot"):
         assert main([*args, "--robot", str(mini), "--any-robot"]) == 0
     result = json.loads(out.read_text())
