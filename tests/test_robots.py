@@ -224,6 +224,7 @@ def test_robot_import_then_show_writes_the_file_and_draws_it(tmp_path, capsys):
     assert main(["robot", "show", str(out), "--png", str(png)]) == 0
     text = capsys.readouterr().out
     assert '"centre_turning_radius_m"' in text and png.stat().st_size > 10_000
+    assert '"from": "none given: on top of the body"' in text and '"source": "imported' in text
     assert main(["robot", "show", str(HUNTER_SE_FILE)]) == 0
 
 

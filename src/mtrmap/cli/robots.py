@@ -53,6 +53,13 @@ def _print_figures(robot) -> None:
     from mtrmap.viz.robot import derived_figures
 
     figures = derived_figures(robot.robot, robot.steering, robot.drive, 0.04)
+    mount = robot.lidar_mount()
+    figures["lidar"] = {
+        "model": mount.lidar, "mount_m": [mount.x_m, mount.y_m, mount.z_m],
+        "tilt_deg": [mount.roll_deg, mount.pitch_deg],
+        "from": "the sensors section" if robot.sensors else "none given: on top of the body",
+    }  # fmt: skip
+    figures["source"] = robot.source  # what was measured, and what defaulted or estimated
     print(json.dumps(figures, indent=1))
 
 

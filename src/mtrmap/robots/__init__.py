@@ -35,7 +35,7 @@ from pathlib import Path
 
 import yaml
 
-from mtrmap.config import from_dict, read_config_file, save_config, to_dict
+from mtrmap.config import from_dict, read_config_file, require, save_config, to_dict
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.robot import RobotSpec, SteeringSpec, robot_record_dict
@@ -71,18 +71,14 @@ class SensorSpec:
     pitch_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg"):
-            if not math.isfinite(getattr(self, name)):
-                raise MtrmapError(f"robot file sensors.{name} must be a finite number")
-        if not self.z_m > 0:
+        require(self, x_m="(-inf, inf)", y_m="(-inf, inf)", roll_deg="[-90, 90]",
+                pitch_deg="[-90, 90]")  # fmt: skip
+        if not (math.isfinite(self.z_m) and self.z_m > 0):
             raise MtrmapError(
                 f"robot file sensors.z_m is {self.z_m:g} m: the lidar must sit above the "
                 "ground (z_m > 0, its optical centre's height above the ground under the "
                 "robot centre)"
             )
-        for name in ("roll_deg", "pitch_deg"):
-            if not -90 <= getattr(self, name) <= 90:
-                raise MtrmapError(f"robot file sensors.{name} must be in [-90, 90] degrees")
 
     def check(self, robot: RobotSpec) -> None:
         """Refuse a lidar inside the chassis (a box of the robot's length and chassis width
