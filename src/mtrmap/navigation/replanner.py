@@ -118,7 +118,6 @@ class Replanner:
         self._search: Search | None = None
         self._goal_unknown = False  # the search counts a forbidden goal's cells as unknown
         self._finder: Search | None = None  # the search this cycle stepped
-        self._last: tuple[float, float, float] | None = None  # the pose planned from last
 
     def update(
         self,
@@ -153,7 +152,6 @@ class Replanner:
             searched.path_cost(plan.poses, plan.directions, turn_cost)
         ):  # partly found on an older map, and not allowed on this one: search on
             plan, why, self._search = None, SEARCHING, self._finder
-        self._last = tuple(pose)
         if plan is None:
             if math.isfinite(current):
                 return self._keep(remaining, math.nan, spent)
