@@ -12,9 +12,9 @@ the search goes on; a robot without a plan stands, and its search goes on next c
 stopped (its open list kept: :class:`~mtrmap.plan.hybrid_astar.Search`), what it expands
 from then on read on the newest costmap, until it finds a plan, proves there is none, or
 spends the planner's whole ``max_expansions``. A plan found that way is checked on the newest
-costmap before it is followed (its first poses were expanded on an older one); where it is no
-longer allowed the search goes on (restarting it lost every cycle's work while the standing
-robot's map moved by its noise).
+costmap before it is followed, as far as the robot drives before the next check (its first
+poses were expanded on an older map); where that is no longer allowed the search goes on
+(restarting it lost every cycle's work while the standing robot's map moved by its noise).
 
 **Bumps.** A robot that followed its plan for a cycle and did not move was held by something
 its map let it near (a stair's nosing, a rock under the chassis). What it felt overrides what
@@ -53,6 +53,9 @@ RESUME_M, RESUME_RAD = 0.03, math.radians(3.0)
 # A bump forbids the poses whose front (or rear, backing) comes within the stand area's half
 # width of where the robot was held, at headings within BUMP_RAD of the one it drove in.
 BUMP_RAD = math.radians(60.0)
+# A plan a resumed search found is checked on the newest map this far along (m): the next
+# cycle's drive and more (0.5 s at 0.5 m/s is 0.25 m), the rest checked next cycle.
+CHECK_AHEAD_M = 1.5
 # Why there is no plan (Decision.reason), besides the planner's words on a forbidden goal.
 PROVED, SEARCHING, BUDGET = "no path", "searching", "search budget"
 
@@ -146,11 +149,10 @@ class Replanner:
         costmap = self.with_bumps(costmap).without_footprint(*pose, *self.stand_m)
         turn_cost = self.cfg.point_turn_cost_m if self.cfg.point_turns else 0.0
         current = math.inf if remaining is None else costmap.path_cost(*remaining, turn_cost)
-        plan, why, spent, forbidden = self._search_step(costmap, pose, goal)
-        searched = self._as_searched(costmap, goal)
-        if plan is not None and not math.isfinite(
-            searched.path_cost(plan.poses, plan.directions, turn_cost)
-        ):  # partly found on an older map, and not allowed on this one: search on
+        plan, why, spent, forbidden, resumed = self._search_step(costmap, pose, goal)
+        if plan is not None and resumed and not self._allowed_ahead(plan, costmap, goal):
+            # partly found on an older map, and what the robot would drive next is not
+            # allowed on this one: search on
             plan, why, self._search = None, SEARCHING, self._finder
         if plan is None:
             if math.isfinite(current):
@@ -164,17 +166,18 @@ class Replanner:
         return self._keep(remaining, plan.cost, spent)
 
     def _search_step(self, costmap, pose, goal):
-        """(plan or None, why not, expansions this cycle, goal forbidden): go on with the
-        search under way where it still applies, or begin one, for one cycle's budget."""
+        """(plan or None, why not, expansions this cycle, goal forbidden, resumed): go on
+        with the search under way where it still applies (resumed), or begin one, for one
+        cycle's budget."""
         search = self._search
-        if search is None or not self._resumable(search, pose, goal):
-            search = None
+        resumed = search is not None and self._resumable(search, pose, goal)
+        if not resumed:
             try:
                 search = self._begin(costmap, pose, goal)
             except NoPathError:
-                return None, PROVED, 0, False
+                return None, PROVED, 0, False, False
             except MtrmapError as err:  # the goal is forbidden, seen from near enough
-                return None, str(err), 0, True
+                return None, str(err), 0, True, False
         else:  # what it expands from now on reads the newest map
             search.use_map(self._as_searched(costmap, goal))
         self._finder = search
@@ -184,13 +187,25 @@ class Replanner:
             plan = search.step(self.cycle_expansions, deadline)
         except NoPathError:
             self._search = None
-            return None, PROVED, search.expansions - before, False
+            return None, PROVED, search.expansions - before, False, resumed
         spent = search.expansions - before
         if plan is not None or search.spent:
             self._search = None
-            return plan, ("" if plan is not None else BUDGET), spent, False
+            return plan, ("" if plan is not None else BUDGET), spent, False, resumed
         self._search = search
-        return None, SEARCHING, spent, False
+        return None, SEARCHING, spent, False, resumed
+
+    def _allowed_ahead(self, plan, costmap: DirectionalCostmap, goal) -> bool:
+        """The plan's first :data:`CHECK_AHEAD_M` (what the robot drives before the next
+        cycle checks the rest as the current plan) is allowed on ``costmap``. Not the whole
+        plan: the search's own check samples its arcs, the resampled plan is read every
+        5 cm, and a pose between two allowed samples can read forbidden beside an edge, which
+        rejected every plan of a standing robot (it then stood 30 s)."""
+        steps = np.hypot(*np.diff(plan.poses[:, :2], axis=0).T)
+        n = int(np.searchsorted(np.cumsum(steps), CHECK_AHEAD_M)) + 2
+        turn_cost = self.cfg.point_turn_cost_m if self.cfg.point_turns else 0.0
+        ahead = plan.poses[:n], plan.directions[:n]
+        return math.isfinite(self._as_searched(costmap, goal).path_cost(*ahead, turn_cost))
 
     def _begin(self, costmap: DirectionalCostmap, pose, goal) -> Search:
         """A new search from ``pose``; while the robot is farther than ``look_m`` from the
