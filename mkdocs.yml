@@ -82,6 +82,7 @@ nav:
       - The path follower: experiments/follower.md
       - Backing up: experiments/reverse.md
       - Closed-loop navigation: experiments/navigate.md
+      - The loop at scale: experiments/navigate_scale.md
       - The loop over ROS 2: experiments/ros2.md
   - Design: design.md
   - API reference: api.md

@@ -628,6 +628,12 @@ def test_a_pipeline_for_another_robot_records_it_and_its_models_refuse_the_hunte
 # --- sensors in the robot file (issue 40) ----------------------------------------------------
 
 
+def robot_lidar(robot, override=None):
+    from mtrmap.sensing.lidar import robot_lidar as lidar_of
+
+    return lidar_of(robot, override)
+
+
 def _with_sensors(tmp_path, sensors: dict | None, base: str = "scout_mini.yaml"):
     from mtrmap.robots import HUNTER_SE_FILE
 
@@ -655,10 +661,11 @@ def test_a_robot_file_s_lidar_is_the_one_every_part_uses(tmp_path):
     from mtrmap.robots import load_robot
 
     robot = load_robot(_with_sensors(tmp_path, LOW_LIDAR))
-    lidar = robot.lidar()
+    lidar = robot_lidar(robot)
     assert (lidar.name, lidar.mount_x_m, lidar.mount_z_m, lidar.mount_pitch_deg) == (
         "os1-32", 0.1, 0.35, 5.0)  # fmt: skip
-    assert robot.lidar("vlp16").name == "vlp16" and robot.lidar("vlp16").mount_z_m == 0.35
+    other = robot_lidar(robot, "vlp16")
+    assert other.name == "vlp16" and other.mount_z_m == 0.35
     from mtrmap.pretrained import pretrained_student
 
     nav = Navigator(flat_map(), pretrained_student(), None, robot=robot, any_robot=True)
@@ -673,12 +680,12 @@ def test_a_robot_file_without_sensors_has_its_lidar_on_top():
     from mtrmap.robots import HUNTER_SE_FILE, LIDAR_BELOW_TOP_M, load_robot
 
     hunter = load_robot(HUNTER_SE_FILE)
-    assert hunter.sensors is None and hunter.lidar().mount_z_m == 0.645  # as always
+    assert hunter.sensors is None and robot_lidar(hunter).mount_z_m == 0.645  # as always
     scout = load_robot(HUNTER_SE_FILE.with_name("scout_mini.yaml"))
     # its height is its chassis': the lidar half a housing above the chassis top
-    assert scout.lidar().mount_z_m == pytest.approx(
+    assert robot_lidar(scout).mount_z_m == pytest.approx(
         scout.robot.chassis_height_m + LIDAR_BELOW_TOP_M)  # fmt: skip
-    assert scout.lidar().mount_z_m != 0.645
+    assert robot_lidar(scout).mount_z_m != 0.645
 
 
 @pytest.mark.parametrize(
@@ -722,7 +729,7 @@ def test_robot_import_finds_the_lidar_link_and_writes_its_mount(tmp_path, capsys
     assert (s.lidar, s.x_m, s.y_m) == ("vlp16", pytest.approx(0.12), pytest.approx(0.03))
     assert s.z_m == pytest.approx(0.45 + 0.1375) and s.pitch_deg == pytest.approx(5.73, abs=0.01)
     assert "lidar: link velodyne (found by name)" in robot.source
-    assert robot.lidar().mount_z_m == pytest.approx(0.5875)
+    assert robot_lidar(robot).mount_z_m == pytest.approx(0.5875)
     two = write(tmp_path, hunter_like(extra=LIDAR_LINK.format(name="top_sensor")), "two.urdf")
     named = import_urdf(two, sensor_link="top_sensor")
     assert named.sensors.z_m == pytest.approx(0.5875) and "(given)" in named.source

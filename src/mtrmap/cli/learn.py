@@ -100,7 +100,9 @@ def _evaluate_sensor(args: argparse.Namespace) -> None:
 
     # --sensor's lidar, mounted where the model's robot file puts its own
     model = resolve_model(args.model)
-    lidar = robot_for_model(read_meta(model), str(model)).lidar(args.sensor)
+    from mtrmap.sensing.lidar import robot_lidar
+
+    lidar = robot_lidar(robot_for_model(read_meta(model), str(model)), args.sensor)
     students = {}
     for i, spec in enumerate([args.model, *args.compare]):
         path = resolve_model(spec)

@@ -273,7 +273,9 @@ def cmd_sim(args: argparse.Namespace) -> None:
     x, y, yaw = parse_pose(args.start, "--start", yaw_required=True)
     terrain = load_elevation(args.terrain)
     robot = _robot(args)
-    lidar = robot.lidar(args.lidar)  # --lidar's model (or the robot's), mounted as it says
+    from mtrmap.sensing.lidar import robot_lidar
+
+    lidar = robot_lidar(robot, args.lidar)  # --lidar's model (or the robot's), as it mounts it
 
     def build(node):
         ros_node.declare_options(node, args, ["cmd_vel", "odom", "points", "lidar_hz"])

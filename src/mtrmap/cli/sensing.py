@@ -30,7 +30,9 @@ def cmd_scan(args: argparse.Namespace) -> None:
         raise MtrmapError("give either --trajectory CSV or --poses N, not both")
     robot_file = robot_alone_from_args(args)
     # --sensor's model (or the robot's own), mounted where the robot file says
-    lidar, robot = robot_file.lidar(args.sensor), robot_file.robot
+    from mtrmap.sensing.lidar import robot_lidar
+
+    lidar, robot = robot_lidar(robot_file, args.sensor), robot_file.robot
     cfg = ScanConfig(fusion=args.fusion)
     terrain = load_map_from_args(args.terrain, args)
     if args.trajectory:

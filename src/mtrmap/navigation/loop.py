@@ -46,7 +46,7 @@ from mtrmap.plan.run import geometric_baseline, planning_radius
 from mtrmap.robot import RobotSpec, SteeringSpec
 from mtrmap.robots import RobotFile, robot_for_model
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig, height_error
-from mtrmap.sensing.lidar import SpinningLidar
+from mtrmap.sensing.lidar import SpinningLidar, robot_lidar
 from mtrmap.sensing.raycast import TerrainRaycaster
 from mtrmap.sensing.scan import register, scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
@@ -324,7 +324,7 @@ class Navigator:
         self.steering: SteeringSpec = robot.steering
         # a SpinningLidar as given; a preset or file (or None: the robot's own) where the
         # robot file mounts its lidar
-        lidar = robot.lidar(lidar)
+        lidar = robot_lidar(robot, lidar)
         self.terrain, self.lidar, self.cfg = terrain, lidar, cfg
         self.fusion = ElevationFusion(
             terrain, fusion or FusionConfig(range_noise_std_m=lidar.range_noise_std_m)

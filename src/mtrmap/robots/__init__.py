@@ -129,22 +129,6 @@ class RobotFile:
         """The robot's lidar and its mount: the file's ``sensors``, or the stated default."""
         return self.sensors if self.sensors is not None else default_sensors(self.robot)
 
-    def lidar(self, override=None, folder: Path | None = None):
-        """The robot's :class:`~mtrmap.sensing.lidar.SpinningLidar`, mounted where the file
-        says: its ``sensors.lidar`` model, or ``override`` (a preset name, a file, or a
-        SpinningLidar: ``--sensor``), whose own mount is kept only where it states one (a
-        file naming ``mount_*`` fields). ``folder``: where a relative lidar file is."""
-        from mtrmap.sensing.lidar import SpinningLidar
-
-        mount = self.lidar_mount()
-        lidar, own_mount = load_lidar(override if override is not None else mount.lidar,
-                                      folder)  # fmt: skip
-        if isinstance(override, SpinningLidar) or own_mount:
-            return lidar
-        return dataclasses.replace(
-            lidar, mount_x_m=mount.x_m, mount_y_m=mount.y_m, mount_z_m=mount.z_m,
-            mount_roll_deg=mount.roll_deg, mount_pitch_deg=mount.pitch_deg,
-        )  # fmt: skip
 
     def require_simulated(self) -> None:
         self.robot.require_simulated()
@@ -170,27 +154,6 @@ def robot_from_dict(values: dict, where: str) -> RobotFile:
 
 
 SECTIONS = ("robot", "steering", "sensors", "source")  # none: a bare RobotSpec file
-
-
-def load_lidar(spec, folder: Path | None = None):
-    """(SpinningLidar, whether it states its own mount) of a preset name, a YAML/JSON file of
-    SpinningLidar fields, or a SpinningLidar."""
-    from mtrmap.config import load_config
-    from mtrmap.sensing.lidar import LIDAR_PRESETS, SpinningLidar, lidar_preset
-
-    if isinstance(spec, SpinningLidar):
-        return spec, True
-    if spec in LIDAR_PRESETS:
-        return lidar_preset(spec), False
-    path = Path(spec)
-    if not path.is_absolute() and folder is not None and not path.is_file():
-        path = folder / path
-    if not path.is_file():
-        raise MtrmapError(
-            f"lidar {spec} is neither a preset ({', '.join(LIDAR_PRESETS)}) nor a file"
-        )
-    own = any(str(k).startswith("mount_") for k in read_config_file(path))
-    return load_config(SpinningLidar, path), own
 
 
 # RobotSpec fields a file may leave out: the body's layout, whose defaults are stated (two axles,

@@ -167,3 +167,41 @@ def lidar_preset(name: str, **changes) -> SpinningLidar:
             "YAML/JSON file of SpinningLidar fields"
         )
     return replace(LIDAR_PRESETS[name], **changes)
+
+
+def load_lidar(spec, folder=None) -> tuple[SpinningLidar, bool]:
+    """(SpinningLidar, whether it states its own mount) of a preset name, a YAML/JSON file of
+    SpinningLidar fields (a relative path also looked up in ``folder``), or a SpinningLidar."""
+    from pathlib import Path
+
+    from mtrmap.config import load_config, read_config_file
+
+    if isinstance(spec, SpinningLidar):
+        return spec, True
+    if spec in LIDAR_PRESETS:
+        return lidar_preset(spec), False
+    path = Path(spec)
+    if not path.is_absolute() and folder is not None and not path.is_file():
+        path = Path(folder) / path
+    if not path.is_file():
+        raise MtrmapError(
+            f"lidar {spec} is neither a preset ({', '.join(LIDAR_PRESETS)}) nor a file"
+        )
+    own = any(str(k).startswith("mount_") for k in read_config_file(path))
+    return load_config(SpinningLidar, path), own
+
+
+def robot_lidar(robot, override=None, folder=None) -> SpinningLidar:
+    """The lidar of ``robot`` (a :class:`~mtrmap.robots.RobotFile`), mounted where its file
+    says: its ``sensors.lidar`` model, or ``override`` (a preset name, a file, or a
+    SpinningLidar: ``--sensor``), whose own mount is kept only where it states one (a
+    SpinningLidar, or a file naming ``mount_*`` fields). ``folder``: where a relative lidar
+    file is."""
+    mount = robot.lidar_mount()
+    lidar, own_mount = load_lidar(override if override is not None else mount.lidar, folder)
+    if own_mount:
+        return lidar
+    return replace(
+        lidar, mount_x_m=mount.x_m, mount_y_m=mount.y_m, mount_z_m=mount.z_m,
+        mount_roll_deg=mount.roll_deg, mount_pitch_deg=mount.pitch_deg,
+    )  # fmt: skip
