@@ -39,7 +39,7 @@ from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.mapping.rolling import RollingMTrMapper
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.navigation.replanner import MAX_EXPANSIONS, Decision, Replanner
-from mtrmap.navigation.verdict import Judge
+from mtrmap.navigation.verdict import Judge, believed_arrival
 from mtrmap.plan.costmap import ISOTROPIC, CostConfig, DirectionalCostmap, isotropic
 from mtrmap.plan.hybrid_astar import PlannerConfig
 from mtrmap.plan.run import geometric_baseline, planning_radius
@@ -48,7 +48,7 @@ from mtrmap.robots import RobotFile, robot_for_model
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig, height_error
 from mtrmap.sensing.lidar import SpinningLidar, robot_lidar
 from mtrmap.sensing.raycast import TerrainRaycaster
-from mtrmap.sensing.scan import register, scan_points
+from mtrmap.sensing.scan import believed_frame, register, scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
 from mtrmap.sim.odometry import POSE_SOURCES, OdometryConfig
 
@@ -356,7 +356,7 @@ class Navigator:
         true, believed = np.array(self.vehicle.pose()), np.array(self.vehicle.estimated_pose())
         dz = self.vehicle.estimated_height() - float(position[2])
         points = register(ranges, lidar, self.caster, (origin, rotation), true, believed, dz)
-        return points, _believed_point(origin, true, believed, dz)
+        return points, believed_frame(origin, true, believed, dz)[0]
 
     def map(self, x: float, y: float) -> tuple[ElevationMap, MTrMap]:
         """The fused window around (x, y) and its MTrMap, which is pasted into the robot's
@@ -441,13 +441,9 @@ class Navigator:
         log.nearest_m = min(log.nearest_m, distance)
         if distance <= self.cfg.goal_tolerance_m:
             return "reached", "reached the goal"
-        bx, by, _ = self.vehicle.estimated_pose()
-        if math.hypot(goal[0] - bx, goal[1] - by) <= self.cfg.goal_tolerance_m / 2:
-            off = math.hypot(bx - x, by - y)
-            return "lost", (
-                f"stopped where it believed the goal was, {distance:.2f} m from it: its pose "
-                f"estimate was {off:.2f} m off"
-            )
+        lost = believed_arrival(goal, (x, y), self.vehicle.estimated_pose(), self.cfg)
+        if lost:
+            return "lost", lost
         if self.vehicle.time_s >= limit:
             return "time out", f"time limit {limit:.0f} s passed"
         return "", ""
@@ -520,7 +516,7 @@ class Navigator:
 
     def _result(self, reason: str, detail: str, log: _Log) -> NavigationResult:
         x, y, yaw = self.vehicle.pose()
-        believed = self.vehicle.estimated_pose()
+        believed, fused = self.vehicle.estimated_pose(), self.fusion.elevation()
         timings, recomputed = log.timings, log.recomputed
         parts = {p: [t[p] for t in timings] for p in PARTS}
         parts["total"] = [sum(t.values()) for t in timings]
@@ -561,10 +557,10 @@ class Navigator:
             new_fraction=_median_of(recomputed, 2),
             pose=self.cfg.pose,
             pose_error_m=error_stats([*log.pose_errors, _distance((x, y), believed)]),
-            map_error_m=height_error(self.fusion.elevation().heights, self.terrain.heights),
+            map_error_m=height_error(fused.heights, self.terrain.heights),
             plans=log.plans,
             track=self.vehicle.track(),
-            observed=self.fusion.elevation(),
+            observed=fused,
         )
 
 
@@ -670,15 +666,6 @@ def _median_of(rows: list[tuple], i: int) -> float:
     """The median of field ``i`` over the cycles that have it (a first frame has no change)."""
     values = [r[i] for r in rows if math.isfinite(r[i])]
     return float(np.median(values)) if values else math.nan
-
-
-def _believed_point(point: np.ndarray, true: np.ndarray, believed: np.ndarray, dz: float):
-    """(3,) map-frame ``point`` of the robot's body where the robot believes it: its offset
-    from the true pose (x, y, yaw) applied to the believed one, ``dz`` added."""
-    dyaw = float(believed[2] - true[2])
-    c, s = math.cos(dyaw), math.sin(dyaw)
-    rx, ry = point[0] - true[0], point[1] - true[1]
-    return np.array([believed[0] + c * rx - s * ry, believed[1] + s * rx + c * ry, point[2] + dz])
 
 
 def _corner_centre(emap: ElevationMap) -> tuple[float, float]:

@@ -108,3 +108,16 @@ class Judge:
                 f"allowed at its cost ({self.refusals} cycles in a row)"
             )
         return why
+
+
+def believed_arrival(goal, truth_xy, belief, cfg) -> str:
+    """Why a run ends "lost", or "": the robot's estimate ``belief`` (x, y, ...) is within
+    half ``cfg.goal_tolerance_m`` of the goal (it believes it has arrived: it aims at the goal,
+    not at the tolerance's edge) and its true centre ``truth_xy`` is not within the tolerance
+    (checked before this)."""
+    if math.dist(goal[:2], belief[:2]) > cfg.goal_tolerance_m / 2:
+        return ""
+    return (
+        f"stopped where it believed the goal was, {math.dist(goal[:2], truth_xy):.2f} m from "
+        f"it: its pose estimate was {math.dist(belief[:2], truth_xy):.2f} m off"
+    )

@@ -34,7 +34,7 @@ from mtrmap.errors import MtrmapError
 from mtrmap.mapping.rolling import TOLERANCE_M
 from mtrmap.navigation.loop import NavigateConfig, error_stats
 from mtrmap.navigation.replanner import BUDGET, PROVED, SEARCHING
-from mtrmap.navigation.verdict import Judge
+from mtrmap.navigation.verdict import Judge, believed_arrival
 from mtrmap.ros2 import messages
 from mtrmap.ros2.loop import LoopOptions, sim_start
 from mtrmap.ros2.loop import node_commands as node_commands_of
@@ -308,11 +308,9 @@ class Run:
             return "reached", "reached the goal"
         with self._lock:
             believed = self.estimate
-        if believed and math.dist(goal[:2], believed) <= cfg.goal_tolerance_m / 2:  # as navigate
-            return "lost", (
-                f"stopped where it believed the goal was, {math.dist(goal[:2], (x, y)):.2f} m "
-                f"from it: its pose estimate was {math.dist(believed, (x, y)):.2f} m off"
-            )
+        lost = believed_arrival(goal, (x, y), believed, cfg) if believed else ""
+        if lost:
+            return "lost", lost
         if max(abs(roll), abs(pitch)) > math.radians(DriveConfig().max_tilt_deg):
             return (
                 "tilt",

@@ -41,7 +41,7 @@ from mtrmap.ros2 import messages
 from mtrmap.ros2.node import die_unless_shutting_down
 from mtrmap.sensing.lidar import SpinningLidar
 from mtrmap.sensing.raycast import TerrainRaycaster
-from mtrmap.sensing.scan import scan_points
+from mtrmap.sensing.scan import believed_frame, scan_points
 from mtrmap.sim.drive import DriveConfig, Vehicle
 from mtrmap.sim.odometry import OdometryConfig
 
@@ -206,11 +206,11 @@ class SimNode:
         """(3,) position and (3, 3) body-to-map rotation of the base as the robot estimates
         them: its odometry's position and yaw, the IMU's (true) roll and pitch."""
         position, body = self.vehicle.body_frame()
-        dyaw = self.vehicle.estimated_pose()[2] - self.vehicle.pose()[2]
-        c, s = math.cos(dyaw), math.sin(dyaw)
+        true, believed = self.vehicle.pose(), self.vehicle.estimated_pose()
+        dz = self.vehicle.estimated_height() - float(position[2])
+        c, s = math.cos(believed[2] - true[2]), math.sin(believed[2] - true[2])
         turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        x, y, _ = self.vehicle.estimated_pose()
-        return np.array([x, y, self.vehicle.estimated_height()]), turn @ body
+        return believed_frame(position, true, believed, dz)[0], turn @ body
 
     def _publish_scan(self, stamp: int) -> None:
         position, body = self.vehicle.body_frame()

@@ -236,10 +236,20 @@ def register(
     origin, rotation = true_frame
     points = local @ rotation.T + origin
     points = points[caster.on_known(points)]
+    return believed_frame(points, true_pose, estimated_pose, dz_m)
+
+
+def believed_frame(
+    points: np.ndarray, true_pose, estimated_pose, dz_m: float = 0.0
+) -> np.ndarray:
+    """(M, 3) map-frame ``points`` of the robot's world moved to where the robot believes
+    they are: their offset from the true pose (x, y, yaw) applied to the ``estimated_pose``,
+    and ``dz_m``, the estimate's height error, added."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
     dyaw = float(estimated_pose[2] - true_pose[2])
     c, s = math.cos(dyaw), math.sin(dyaw)
-    rel = points[:, :2] - true_pose[:2]
-    xy = rel @ np.array([[c, s], [-s, c]]) + estimated_pose[:2]
+    rel = points[:, :2] - np.asarray(true_pose[:2], np.float64)
+    xy = rel @ np.array([[c, s], [-s, c]]) + np.asarray(estimated_pose[:2], np.float64)
     return np.column_stack([xy, points[:, 2] + dz_m])
 
 

@@ -624,10 +624,13 @@ class _Drive:
         """One control step of the robot's odometry: its driven wheels, its gyro, its IMU."""
         data, body = self.scene.data, self.scene.base_body
         rotation = data.xmat[body].reshape(3, 3)
-        xy, yaw = self._centre()
-        truth = (np.array([*xy, data.xpos[body][2]]), yaw)
         wheels = data.qvel[self._wheel_dofs]
-        self.odometry.step(self.dt, wheels, rotation, data.qvel[3:6], truth)
+        self.odometry.step(self.dt, wheels, rotation, data.qvel[3:6], self._truth)
+
+    def _truth(self) -> tuple[np.ndarray, float]:
+        """(3,) position and yaw of the base: what a localisation fix reads."""
+        xy, yaw = self._centre()
+        return np.array([*xy, self.scene.data.xpos[self.scene.base_body][2]]), yaw
 
     def start_odometry(self, odometry) -> None:
         """Let ``odometry`` (:class:`~mtrmap.sim.odometry.Odometry`) estimate the pose from
@@ -746,7 +749,8 @@ class Vehicle:
         steered = self.robot.drivetrain.steered
         while d.t < t_end:
             xy, yaw = d._centre()
-            cmd = self.follower.command(*self._believed(xy, yaw))
+            x, y, believed_yaw = self.estimated_pose()  # the robot follows what it believes
+            cmd = self.follower.command(np.array([x, y]), believed_yaw)
             if cmd is None:
                 break
             if not cmd.turning:
@@ -764,13 +768,6 @@ class Vehicle:
                 )
             d._step(cmd.speed_mps, cmd.steer_rad if steered else cmd.yaw_rate_rad_s)
         return ""
-
-    def _believed(self, xy: np.ndarray, yaw: float) -> tuple[np.ndarray, float]:
-        """The pose the robot's follower works with: its estimate, or the true one."""
-        if self._drive.odometry is None:
-            return xy, yaw
-        x, y, est_yaw = self._drive.odometry.pose()
-        return np.array([x, y]), est_yaw
 
     def hold(self, duration_s: float) -> str:
         """Brake with the wheels straight for ``duration_s``; "" or why it failed."""

@@ -106,12 +106,12 @@ class Odometry:
         wheel_rad_s: np.ndarray,
         body_rotation: np.ndarray,
         body_rate: np.ndarray,
-        truth: tuple[np.ndarray, float],
+        truth,
     ) -> None:
         """Integrate one control step of ``dt_s``: the driven wheels' angular velocities
         (rad/s), the base's (3, 3) body-to-map rotation (for the IMU's roll and pitch) and its
-        (3,) angular velocity in the body frame (the gyro); ``truth`` (position, yaw) is read
-        only by a localisation fix."""
+        (3,) angular velocity in the body frame (the gyro); ``truth()`` gives (position, yaw),
+        called only by a localisation fix."""
         cfg = self.cfg
         speed = float(np.mean(wheel_rad_s)) * self.radius * (1 + cfg.scale_error)
         yaw_rate = float((body_rotation @ body_rate)[2])
@@ -128,7 +128,7 @@ class Odometry:
         )  # fmt: skip
         self.since_fix += dt_s
         if cfg.fix_every_s is not None and self.since_fix >= cfg.fix_every_s:
-            self._fix(*truth)
+            self._fix(*truth())
 
     def _fix(self, position: np.ndarray, yaw: float) -> None:
         std = self.cfg.fix_std_m
