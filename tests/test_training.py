@@ -17,6 +17,7 @@ from mtrmap.mapping.mtrmapper import MTrMapper
 from mtrmap.models.checkpoint import load_weights, read_meta
 from mtrmap.models.registry import load_model
 from mtrmap.models.unitrat import UniTraT, UniTraTConfig, predict_traversable
+from mtrmap.robot import RobotSpec
 from mtrmap.sim.batch import SimulateConfig, simulate_dataset
 from mtrmap.sim.sampling import PlanConfig
 from mtrmap.terrain.batch import write_tiles
@@ -545,3 +546,81 @@ def test_privileged_distillation_trains_on_cached_lidar_views(dataset, teacher, 
     again = attach_unseen_penalty(student, dataset, refit=True, note="refitted in a test")
     assert again == {**entry, "note": "refitted in a test"}
     assert MTrMapper.from_checkpoint(student).unseen_penalty == entry["value"]
+
+
+def test_unlabelled_tiles_enter_distillation_with_the_teacher_targets_and_never_evaluation(
+    dataset, teacher, tmp_path, monkeypatch
+):
+    """student.unlabelled: tiles nobody simulated (new streams, other block sizes) add their
+    crops to training with the teacher's soft labels as targets, never to validation or
+    evaluation; a rerun makes nothing again, another ratio in the same folder is refused
+    before anything is written, and the dataset's own crops are those of ratio 0."""
+    import mtrmap.train.distill as distill_module
+    from mtrmap.evaluation.evaluate import evaluate
+    from mtrmap.train.distill import (
+        _teacher_grid,
+        _val_set,
+        dense_labels,
+        distillation_crops,
+        training_crops,
+    )
+    from mtrmap.train.unlabelled import STREAM, UnlabelledConfig, UnlabelledTiles
+
+    tasks = []
+    real_task = distill_module.DistillTask
+    monkeypatch.setattr(
+        distill_module, "DistillTask", lambda *a, **k: tasks.append(a) or real_task(*a, **k)
+    )
+    train = TrainConfig(epochs=1, batch_size=8, lr=3e-3, lr_min=1.5e-4)
+    plain = StudentConfig(train=train, crops_per_tile=12)
+    cfg = replace(plain, unlabelled=UnlabelledConfig(ratio=1.5, seed=4, blocks=(1, 2)))
+    run = tmp_path / "s"
+    distill(dataset, teacher / "best", run, cfg)
+    distill(dataset, teacher / "best", tmp_path / "plain", plain)
+    ds = Dataset(dataset)
+    n_train = len({t.index for t in ds.tiles if t.split == "train"})
+    tiles = UnlabelledTiles(run / "unlabelled")
+    assert len(tiles.tiles) == round(1.5 * n_train)
+    assert {t.name.split("/")[0] for t in tiles.tiles} == {"blocks_1", "blocks_2"}
+    known = [ds.tile(t.index)[0].heights for t in ds.tiles]
+    for i in range(len(tiles.tiles)):  # terrain of the dataset's size, none of its tiles
+        h = tiles.tile(i)[0].heights
+        assert h.shape == known[0].shape and not any(np.array_equal(h, k) for k in known)
+    assert read_meta(run / "best")["unlabelled_tiles"] == len(tiles.tiles)
+    (x, soft, val, _), (x0, soft0, _, _) = tasks[0], tasks[1]
+    n_dataset = 12 * n_train
+    assert len(x) == n_dataset + 12 * len(tiles.tiles) and len(x0) == n_dataset
+    np.testing.assert_array_equal(x[:n_dataset], x0)  # ratio 0's crops, unchanged
+    np.testing.assert_array_equal(soft[:n_dataset], soft0)
+    crops = distillation_crops(tiles, cfg, cfg.train.seed, None, RobotSpec(), 27, STREAM)
+    np.testing.assert_array_equal(x[n_dataset:], training_crops(tiles, crops, cfg))
+    model = load_model(teacher / "best")
+    grid = _teacher_grid(tiles, crops, model, RobotSpec(), cfg, "cpu")  # the teacher, directly
+    np.testing.assert_allclose(soft[n_dataset:], dense_labels(grid, cfg), atol=1e-6)
+    assert np.isfinite(grid).mean() > 0.9
+    for got, want in zip(val, _val_set(ds, cfg.max_val_samples), strict=True):  # dataset only
+        np.testing.assert_array_equal(got, want)
+    scores = evaluate(run / "best", dataset, "test")
+    assert scores["student"]["n_samples"] == int((ds.samples("test")["label"] >= 0).sum())
+    with pytest.raises(MtrmapError, match="manifest"):
+        Dataset(run / "unlabelled")  # no samples, no manifest: nothing can score on them
+    files = sorted((run / "unlabelled").rglob("*.np[yz]"))
+    stamps = [p.stat().st_mtime_ns for p in files]
+    distill(dataset, teacher / "best", run, cfg)  # finished: resumes, makes nothing
+    with pytest.raises(MtrmapError, match="another config"):
+        distill(dataset, teacher / "best", run, replace(cfg, unlabelled=UnlabelledConfig(ratio=3)))
+    assert sorted((run / "unlabelled").rglob("*.np[yz]")) == files
+    assert [p.stat().st_mtime_ns for p in files] == stamps
+
+
+def test_a_teacher_of_another_robot_or_cell_is_refused_before_distilling(dataset, teacher):
+    from mtrmap.train.distill import check_teacher_fits
+
+    meta = read_meta(teacher / "best")
+    ds = Dataset(dataset)
+    check_teacher_fits(meta, ds.robot(), ds, teacher)
+    with pytest.raises(MtrmapError, match="0.05 m cells.*0.04 m"):
+        check_teacher_fits({**meta, "resolution": 0.05}, ds.robot(), ds, teacher)
+    other = replace(ds.robot(), name="small", mass_kg=30.0)
+    with pytest.raises(MtrmapError, match="robot 'small'.*another body"):
+        check_teacher_fits(meta, other, ds, teacher)

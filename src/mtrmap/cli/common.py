@@ -198,6 +198,8 @@ def stage_config(cls, section: str, args: argparse.Namespace):
             train[name] = getattr(args, name)
     if getattr(args, "max_samples", None) is not None:
         values["max_train_samples"] = args.max_samples
+    if getattr(args, "unlabelled_ratio", None) is not None:
+        values["unlabelled"]["ratio"] = args.unlabelled_ratio
     return from_dict(cls, values, where=f"{section} config")
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from mtrmap.cli.common import (
     COUNT,
     NATURAL,
+    NON_NEGATIVE,
     POSITIVE,
     add_fill_holes_arg,
     add_map_reading_args,
@@ -217,11 +218,22 @@ def add_parsers(sub) -> None:
         help="distil the teacher into the MultiTCNN student",
         description="Computes teacher soft labels for the training cells (cached, "
         "resumable) and trains MultiTCNN with a KL loss. Refuses to start without a "
-        "trained teacher. Resumes from OUT/last; best validation in OUT/best.",
+        "trained teacher, or with one of another robot or cell size than the dataset's. "
+        "With --unlabelled-ratio it also generates terrain nobody simulated, labelled by the "
+        "teacher alone (OUT/unlabelled; the config's student.unlabelled section sets its "
+        "kinds, seed and block sizes). Resumes from OUT/last; best validation in OUT/best.",
     )
     p.add_argument("--teacher", required=True, help="teacher checkpoint (e.g. RUN/best)")
     p.add_argument("--out", required=True, help="run folder")
     add_training_args(p, "StudentConfig")
+    p.add_argument(
+        "--unlabelled-ratio",
+        dest="unlabelled_ratio",
+        type=NON_NEGATIVE,
+        metavar="R",
+        help="add R unlabelled tiles per training tile of the dataset, labelled by the teacher "
+        "(0 = none, the preset's default; they enter training only, never validation)",
+    )
     p.set_defaults(func=cmd_distill)
 
     p = sub.add_parser(

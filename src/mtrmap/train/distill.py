@@ -19,7 +19,7 @@ The distillation runner is the training loop plus one invariant: a trained teach
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +52,14 @@ from mtrmap.train.metrics import binary_metrics
 from mtrmap.train.patch_predict import crops_for, student_probabilities
 from mtrmap.train.sensor_views import SensorTrainingConfig, SensorViews
 from mtrmap.train.teacher import manifest_sha256
+from mtrmap.train.unlabelled import FOLDER as UNLABELLED
+from mtrmap.train.unlabelled import STREAM as UNLABELLED_STREAM
+from mtrmap.train.unlabelled import (
+    UnlabelledConfig,
+    UnlabelledTiles,
+    make_unlabelled_tiles,
+)
+from mtrmap.train.unlabelled import cache_key as unlabelled_key
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,8 @@ class StudentConfig:
             these terrain kinds, nor do the teacher patches of its supervised cells
             (:func:`excluded_centres`), and validation leaves out the samples whose receptive
             field reaches them; empty = every kind.
+        unlabelled: tiles nobody simulated, labelled by the teacher alone, added to the
+            training crops (:mod:`mtrmap.train.unlabelled`; ratio 0 = none).
     """
 
     model: MultiTCNNConfig = field(default_factory=MultiTCNNConfig)
@@ -99,9 +109,12 @@ class StudentConfig:
     max_val_samples: int = 20_000
     sensor: SensorTrainingConfig = field(default_factory=SensorTrainingConfig)
     exclude_kinds: tuple[str, ...] = ()
+    unlabelled: UnlabelledConfig = field(default_factory=UnlabelledConfig)
 
     def __post_init__(self) -> None:
         check_kind_names(self.exclude_kinds, "student.exclude_kinds")
+        if self.unlabelled.enabled:
+            self.unlabelled.kind_names(self.exclude_kinds)  # a held-out kind named: refused
         require(
             self,
             crops_per_tile="[1, inf)",
@@ -165,6 +178,7 @@ def distillation_crops(
     views: SensorViews | None = None,
     robot: RobotSpec | None = None,
     teacher_patch_cells: int = 27,
+    stream: int = 0xD157,
 ) -> dict[str, np.ndarray]:
     """``crops_per_tile`` crops in every training tile, by their top-left (row0, col0).
 
@@ -174,9 +188,10 @@ def distillation_crops(
     crops reads one of its lidar views instead (``view`` >= 0; -1 = clean), centred where
     some heading's footprint is at least ``sensor.min_observed`` observed (and weighted by
     kind). ``supervise`` (N, 8, g, g) is False for the supervised cells and headings of a
-    lidar crop whose footprint is less observed than that.
+    lidar crop whose footprint is less observed than that. ``ds``: a dataset, or a student's
+    unlabelled tiles (drawn from their own ``stream``).
     """
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xD157,)))
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
     tiles = training_tiles(ds)
     rf = cfg.model.receptive_field
     margin = _teacher_margin_cells(ds, teacher_patch_cells, robot, rf) if cfg.exclude_kinds else 0
@@ -564,55 +579,129 @@ def distill(
     teacher_meta = require_teacher(teacher_path)
     ds = Dataset(data)
     robot = from_dict(RobotSpec, teacher_meta["robot"], where="teacher robot")
+    check_teacher_fits(teacher_meta, robot, ds, teacher_path)
     teacher = load_model(teacher_path, device)
     dataset_sha = manifest_sha256(data)
     # before the lidar views and the soft labels: a dataset without a val split fails now
     check_patch_sizes(robot, ds.tile(0)[0].resolution, multi=cfg.model.receptive_field)
     val = _val_set(ds, cfg.max_val_samples, cfg.exclude_kinds, cfg.model.receptive_field)
-    views = None
-    if cfg.sensor.enabled:
-        mount = dataset_robot(ds.root, ds.robot()).lidar_mount()  # where its lidar sits
-        views = SensorViews(Path(out) / "lidar_views", cfg.sensor, {"dataset_sha256": dataset_sha},
-                            mount)  # fmt: skip
-        views.build(ds, training_tiles(ds), cfg.train.seed, robot)
-    crops = distillation_crops(ds, cfg, cfg.train.seed, views, robot, teacher.cfg.patch_cells)
-    key = {
-        "teacher_sha256": teacher_sha256(teacher_path),
-        "dataset_sha256": dataset_sha,
-        "crops": [cfg.crops_per_tile, cfg.crop_outputs, cfg.supervise_stride, cfg.soft_label_chunk]
-        + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else [])
-        + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else [])
-        + ([to_dict(cfg.sensor)] if cfg.sensor.enabled else [])
-        + ([sorted(cfg.exclude_kinds)] if cfg.exclude_kinds else []),
-        "seed": cfg.train.seed,
-    }
-    part = {k: crops[k] for k in ("tile_index", "row0", "col0")}
-    grid = soft_labels(ds, part, teacher, Path(out) / "soft_labels", key, robot, cfg, device)
+    mount = dataset_robot(ds.root, ds.robot()).lidar_mount() if cfg.sensor.enabled else None
+    labels = SoftLabeller(teacher, teacher_path, robot, cfg, device)
+    views = _views(Path(out) / "lidar_views", {"dataset_sha256": dataset_sha}, mount, cfg,
+                   ds, robot)  # fmt: skip
+    x, grid, supervise = labels.crops(
+        ds, views, Path(out) / "soft_labels", {"dataset_sha256": dataset_sha}
+    )
+    extra = 0
+    if cfg.unlabelled.enabled:  # after the dataset's crops: theirs are those of ratio 0
+        tiles, key = _unlabelled_tiles(Path(out) / UNLABELLED, ds, cfg)
+        extra = len(tiles.tiles)
+        uviews = _views(Path(out) / UNLABELLED / "lidar_views", key, mount, cfg, tiles, robot)
+        names = set(tiles.tile(0)[2])  # a crop weight of a kind they never draw is dropped
+        weights = {k: w for k, w in cfg.crop_kind_weights.items() if k in names}
+        own = replace(cfg, crop_kind_weights=weights)
+        cache = Path(out) / UNLABELLED / "soft_labels"
+        parts = labels.crops(tiles, uviews, cache, key, own, UNLABELLED_STREAM)
+        x, grid, supervise = (
+            np.concatenate(pair) for pair in zip((x, grid, supervise), parts, strict=True)
+        )
     weight = None
     if cfg.pattern_balance:  # the pattern of the clean terrain, whatever the crop observed
         w = pattern_weights(grid, cfg.pattern_balance, cfg.pattern_weight_max)
         weight = dense_labels(w, cfg, fill=0.0)
-    grid = np.where(crops["supervise"], grid, np.nan).astype(np.float32)
-    task = DistillTask(
-        training_crops(ds, crops, cfg, views),
-        dense_labels(grid, cfg),
-        val,
-        weight,
-    )
+    grid = np.where(supervise, grid, np.nan).astype(np.float32)
+    task = DistillTask(x, dense_labels(grid, cfg), val, weight)
     torch.manual_seed(cfg.train.seed)
     model = MultiTCNN(cfg.model)
     meta = {
         "kind": "student",
         "model": to_dict(cfg.model),
         "dataset": str(data),
-        "dataset_sha256": key["dataset_sha256"],
-        "teacher_sha256": key["teacher_sha256"],
+        "dataset_sha256": dataset_sha,
+        "teacher_sha256": labels.teacher_sha256,
         "robot": to_dict(robot),
         "receptive_field": cfg.model.receptive_field,
         "robot_file": teacher_meta.get("robot_file")
         or robot_record(dataset_robot(ds.root, ds.robot())),
         "resolution": teacher_meta["resolution"],
     }
+    if extra:
+        meta["unlabelled_tiles"] = extra
     # best/ is the epoch with the highest validation balanced accuracy; the log-likelihood is
     # logged beside it (README, "Exact symmetry", for what each would select)
     return Trainer(model, task, cfg.train, out, meta, device).fit()
+
+
+def check_teacher_fits(meta: dict, robot: RobotSpec, ds: Dataset, where: Path) -> None:
+    """Refuse a teacher made for another robot or cell size than the dataset's: its soft labels
+    would teach the student another robot's terrain, or patches of another scale."""
+    res = ds.tile(0)[0].resolution
+    if not np.isclose(float(meta["resolution"]), res):
+        raise MtrmapError(
+            f"teacher {where} reads {meta['resolution']} m cells, the dataset {ds.root} has "
+            f"{res} m: distil a teacher trained at the dataset's resolution"
+        )
+    if to_dict(ds.robot()) != to_dict(robot):
+        raise MtrmapError(
+            f"teacher {where} was trained for robot {robot.name!r}, the dataset "
+            f"{ds.root} was simulated with {ds.robot().name!r} (another body): distil a teacher "
+            "of the dataset's robot (mtrmap train-teacher on it)"
+        )
+
+
+def _views(folder: Path, key: dict, mount, cfg: StudentConfig, tiles, robot) -> SensorViews | None:
+    """The lidar views of ``tiles``' training tiles (built where missing), or None without
+    privileged distillation."""
+    if not cfg.sensor.enabled:
+        return None
+    views = SensorViews(folder, cfg.sensor, key, mount)
+    views.build(tiles, training_tiles(tiles), cfg.train.seed, robot)
+    return views
+
+
+def _unlabelled_tiles(root: Path, ds: Dataset, cfg: StudentConfig) -> tuple[UnlabelledTiles, dict]:
+    """The run's unlabelled tiles, made where missing (the dataset's tile size and cell), and
+    the key their caches share."""
+    emap = ds.tile(0)[0]
+    size_m = round(emap.shape[0] * emap.resolution, 6)
+    n = len(training_tiles(ds))
+    tiles = make_unlabelled_tiles(root, cfg.unlabelled, n, size_m, emap.resolution,
+                                  cfg.exclude_kinds)  # fmt: skip
+    return tiles, unlabelled_key(cfg.unlabelled, n, size_m, emap.resolution)
+
+
+class SoftLabeller:
+    """A teacher's soft labels on the distillation crops of a set of tiles, cached by key."""
+
+    def __init__(
+        self, teacher: nn.Module, path: Path, robot: RobotSpec, cfg: StudentConfig, device
+    ):
+        self.teacher, self.robot, self.cfg, self.device = teacher, robot, cfg, device
+        self.teacher_sha256 = teacher_sha256(path)
+
+    def crops(self, tiles, views, cache: Path, key: dict, cfg: StudentConfig | None = None,
+              stream: int = 0xD157):  # fmt: skip
+        """(x (N, C, C), grid (N, 8, g, g) teacher P on the clean terrain, supervise (N, 8, g,
+        g)) of the crops of ``tiles`` (a dataset, or unlabelled tiles), by ``cfg`` (default:
+        the labeller's); ``key`` names the tiles (the cache holds nothing else's)."""
+        cfg = cfg or self.cfg
+        crops = distillation_crops(tiles, cfg, cfg.train.seed, views, self.robot,
+                                   self.teacher.cfg.patch_cells, stream)  # fmt: skip
+        key = {
+            **key,
+            "teacher_sha256": self.teacher_sha256,
+            "crops": [
+                cfg.crops_per_tile,
+                cfg.crop_outputs,
+                cfg.supervise_stride,
+                cfg.soft_label_chunk,
+            ]
+            + ([cfg.feature_crop_fraction] if cfg.feature_crop_fraction else [])
+            + ([cfg.crop_kind_weights] if cfg.crop_kind_weights else [])
+            + ([to_dict(cfg.sensor)] if cfg.sensor.enabled else [])
+            + ([sorted(cfg.exclude_kinds)] if cfg.exclude_kinds else []),
+            "seed": cfg.train.seed,
+        }
+        part = {k: crops[k] for k in ("tile_index", "row0", "col0")}
+        grid = soft_labels(tiles, part, self.teacher, cache, key, self.robot, cfg, self.device)
+        return training_crops(tiles, crops, cfg, views), grid, crops["supervise"]

@@ -134,7 +134,12 @@ def draw_view(cfg: SensorTrainingConfig, rng: np.random.Generator, mount=None):
 
 
 def view_heights(
-    terrain: ElevationMap, cfg: SensorTrainingConfig, seed: int, tile: int, view: int, robot,
+    terrain: ElevationMap,
+    cfg: SensorTrainingConfig,
+    seed: int,
+    tile: int,
+    view: int,
+    robot,
     mount=None,
 ) -> tuple[np.ndarray, dict]:
     """(H, W) float32 heights of one lidar view of ``terrain`` (NaN = no return) and what was
@@ -152,19 +157,17 @@ def view_heights(
 
 
 def _write_view(job) -> Path:
-    """Simulate one view and write it atomically (a worker's job)."""
-    from mtrmap.data.dataset import Dataset
-
-    root, cfg, seed, tile, view, robot, mount, path = job
-    heights, drawn = view_heights(
-        Dataset(root).tile(tile)[0], cfg, seed, tile, view, robot, mount
-    )
+    """Simulate one view and write it atomically (a worker's job). ``opener(root)`` reads the
+    tiles: a :class:`~mtrmap.data.Dataset`, or the unlabelled tiles of a student's run."""
+    opener, root, cfg, seed, tile, view, robot, mount, path = job
+    heights, drawn = view_heights(opener(root).tile(tile)[0], cfg, seed, tile, view, robot, mount)
     save_npz(path, {"heights": heights, "drawn": np.array(json.dumps(drawn))})
     return path
 
 
 class SensorViews:
-    """The cached lidar views of a dataset's training tiles (see the module docstring)."""
+    """The cached lidar views of a dataset's training tiles, or of a student's unlabelled tiles
+    (see the module docstring)."""
 
     def __init__(self, folder: Path, cfg: SensorTrainingConfig, key: dict, mount=None):
         """``mount``: the robot's lidar (:class:`~mtrmap.robots.SensorSpec`; None or the
@@ -185,7 +188,7 @@ class SensorViews:
         """Simulate every missing view over ``workers`` processes (0 = every core; progress
         bar); finished ones are kept, so an interrupted build resumes."""
         todo = [
-            (Path(ds.root), self.cfg, seed, t, v, robot, self.mount, self.path(t, v))
+            (type(ds), Path(ds.root), self.cfg, seed, t, v, robot, self.mount, self.path(t, v))
             for t in tiles
             for v in range(self.cfg.views_per_tile)
             if self._read(self.path(t, v)) is None
