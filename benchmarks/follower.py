@@ -39,6 +39,7 @@ from mtrmap.hardware import machine_summary
 from mtrmap.plan.run import PlanRequest, plan_on_map, planning_radius
 from mtrmap.pretrained import pretrained_student
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+from mtrmap.robots import RobotFile
 from mtrmap.sim.drive import TRACK_COLUMNS, DriveConfig, drive_path
 from mtrmap.terrain.planning_scenes import SCENES
 
@@ -136,7 +137,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", default="docs/bench/follower.json")
     args = parser.parse_args()
-    radius = planning_radius(RobotSpec())
+    radius = planning_radius(RobotFile())
     todo = cases(radius)
     rows = {}
     with tqdm(total=len(todo) * len(SETTINGS), desc="drives") as bar:

@@ -46,6 +46,7 @@ from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, plan_path
 from mtrmap.plan.run import planning_radius
 from mtrmap.pretrained import pretrained_student
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+from mtrmap.robots import RobotFile
 from mtrmap.sensing.lidar import lidar_preset
 from mtrmap.sim.drive import DriveConfig, drive_path
 from mtrmap.terrain.batch import write_tiles
@@ -128,7 +129,7 @@ def upper_bound(task: dict) -> dict:
     costmap = DirectionalCostmap.from_mtrmap(mtr, robot.length_m / 2, CostConfig())
     try:
         plan = plan_path(
-            costmap, task["start"], task["goal"], PlannerConfig(planning_radius(robot))
+            costmap, task["start"], task["goal"], PlannerConfig(planning_radius(RobotFile()))
         )
     except (NoPathError, MtrmapError) as err:
         return {"key": task["key"], "variant": "upper bound", "feasible": False, "why": str(err)}

@@ -63,8 +63,8 @@ class Bench:
         self.window_m = entry["patch_cells"] * meta["resolution"]
         self.mapper = MTrMapper.from_checkpoint(student, backend="torch", precision="fp32")
         self.planner = PlannerConfig(
-            turning_radius_m=planning_radius(self.robot, self.steering),
-            point_turns=self.robot.drive == "skid",
+            turning_radius_m=planning_radius(robot),
+            point_turns=self.robot.drivetrain.turns_on_spot,
         )
         self.front = self.robot.length_m / 2
 

@@ -299,6 +299,7 @@ def test_the_causeway_is_crossed_lengthwise_and_the_drive_gets_there():
     from mtrmap.mapping.mtrmapper import MTrMapper
     from mtrmap.plan.run import planning_radius
     from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
     from mtrmap.sim.drive import DriveConfig, drive_path
     from mtrmap.terrain.planning_scenes import causeway
 
@@ -306,7 +307,7 @@ def test_the_causeway_is_crossed_lengthwise_and_the_drive_gets_there():
     task = tasks[0]
     mtr = MTrMapper.from_pretrained(backend="torch", precision="fp32")(emap)
     robot = RobotSpec()
-    cfg = PlannerConfig(turning_radius_m=planning_radius(robot))
+    cfg = PlannerConfig(turning_radius_m=planning_radius(load_robot(HUNTER_SE_FILE)))
     start = (*task.start[:2], math.radians(task.start[2]))
     plan = plan_path(DirectionalCostmap.from_mtrmap(mtr, FRONT), start, (*task.goal, None), cfg)
     on_causeway = plan.poses[(plan.poses[:, 0] > 7) & (plan.poses[:, 0] < 9)]

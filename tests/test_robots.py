@@ -21,6 +21,7 @@ from mtrmap.labels import LabelThresholds
 from mtrmap.robot import HUNTER_SE_STEERING, RobotSpec
 from mtrmap.robots import (
     HUNTER_SE_FILE,
+    MotionSpec,
     RobotFile,
     label_overrides,
     load_robot,
@@ -346,7 +347,14 @@ def test_records_of_four_wheeled_robots_read_as_before_six_wheels_existed():
         record = plan_record(SimulateConfig(sim=sim))
         assert not {"wheels_per_side", "bogie"} & set(record["sim"]["robot"])
         assert "wheels_per_side" not in robot_record(RobotFile(robot=old))["file"]["robot"]
-    assert robot_record(mini)["sha256"].startswith("98aa467646811cf2")  # models/scout_mini's
+    # models/scout_mini's record, made before robot files had a motion section: the same
+    # robot less that section, so the model still matches its file
+    assert robot_record(dataclasses.replace(mini, motion=None))["sha256"].startswith(
+        "98aa467646811cf2"
+    )
+    assert robot_record(mini)["sha256"] != robot_record(dataclasses.replace(mini, motion=None))[
+        "sha256"
+    ]
     assert robot_record_dict(rover.robot)["wheels_per_side"] == 3
     assert robot_record_dict(rover.robot)["bogie"] is True
 
@@ -787,3 +795,123 @@ def test_a_urdf_xacro_is_expanded_with_its_args_and_packages(tmp_path, capsys):
                  "--xacro-arg", "radius=1"]) == 2  # fmt: skip
     assert "NAME:=VALUE" in capsys.readouterr().err
     assert not (tmp_path / "x.yaml").exists() and not (tmp_path / "y.yaml").exists()
+
+
+SLOW_TURNS = {"speed_mps": 0.3, "reverse_speed_mps": 0.15, "yaw_rate_deg_s": 90.0,
+              "turning_radius_m": 0.8}  # fmt: skip
+
+
+def _with_motion(tmp_path, motion: dict | None, base: str = "scout_mini.yaml", **extra):
+    values = yaml.safe_load(HUNTER_SE_FILE.with_name(base).read_text())
+    values.pop("motion", None)
+    if motion is not None:
+        values["motion"] = motion
+    values.update(extra)
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(values))
+    return path
+
+
+def test_a_robot_file_s_motion_is_what_the_follower_drives_and_the_planner_turns(tmp_path):
+    """The Scout Mini at 0.3 m/s, 90 deg/s, arcs of 0.8 m: the follower of mtrmap drive, the
+    loop and the ROS 2 follower cruise at 0.3 m/s (the drive's track shows it), the planner's
+    radius is 1.25 x 0.8 m; --speed still wins. Nothing of the Hunter SE's 0.5 m/s, 120 deg/s or
+    1.7 m is left."""
+    from mtrmap.io import save_elevation
+    from mtrmap.navigation.loop import NavigateConfig, Navigator, loop_replanner
+    from mtrmap.pretrained import pretrained_student
+    from mtrmap.robots import TURNING_MARGIN
+    from mtrmap.sim.drive import DriveConfig
+
+    path = _with_motion(tmp_path, SLOW_TURNS)
+    robot = load_robot(path)
+    cfg = DriveConfig.for_robot(robot)
+    assert (cfg.speed_mps, cfg.reverse_speed_mps, cfg.max_yaw_rate_deg_s) == (0.3, 0.15, 90.0)
+    assert cfg.curve_speed_mps == 0.3  # bends not slowed unless asked
+    assert cfg.curve_radius_m == pytest.approx(TURNING_MARGIN * 0.8)
+    assert DriveConfig.for_robot(robot, speed_mps=0.4).speed_mps == 0.4
+    _, replanner = loop_replanner(robot, NavigateConfig(), 0.04)
+    assert replanner.cfg.turning_radius_m == pytest.approx(1.0)
+    nav = Navigator(flat_map(), pretrained_student(), None, robot=robot, any_robot=True)
+    assert nav.speed_mps == 0.3 and nav.vehicle.follower.cfg.speed_mps == 0.3
+    terrain, csv, out = tmp_path / "flat.npz", tmp_path / "path.csv", tmp_path / "drive.json"
+    save_elevation(flat_map(), terrain)
+    csv.write_text("x,y,yaw_deg\n" + "".join(f"{x / 10:.1f},0,0\n" for x in range(-20, 21)))
+    argv = ["drive", str(terrain), "--path", str(csv), "--robot", str(path), "--out", str(out)]
+    assert main(argv) == 0
+    record = json.loads(out.read_text())
+    track = np.array(record["track"])
+    t, x = track[:, 0], track[:, 1]
+    cruise = (x > -1.0) & (x < 0.8)  # past the start, before the end's slowing
+    speed = np.diff(x[cruise]) / np.diff(t[cruise])
+    assert np.median(speed) == pytest.approx(0.3, abs=0.03), np.median(speed)
+    assert record["config"]["speed_mps"] == 0.3
+
+
+def test_a_robot_file_without_motion_has_the_stated_default():
+    from mtrmap.robots import (
+        ARC_RADIUS_OVER_TRACK,
+        DEFAULT_SPEED_MPS,
+        SIDE_SPEED_OVER_CRUISE,
+        default_motion,
+    )
+
+    hunter = load_robot(HUNTER_SE_FILE)  # an Ackermann robot: its steering sets its turns
+    assert hunter.motion is None and hunter.motion_limits() == MotionSpec()
+    assert hunter.planning_radius_m == pytest.approx(1.25 * math.hypot(1.36, 0.275))
+    scout = dataclasses.replace(load_robot(ROBOTS / "scout_mini.yaml"), motion=None)
+    m = scout.motion_limits()
+    track = scout.robot.track_m
+    side = SIDE_SPEED_OVER_CRUISE * DEFAULT_SPEED_MPS
+    assert m.yaw_rate_deg_s == pytest.approx(math.degrees(2 * side / track), abs=0.05)
+    assert m.turning_radius_m == pytest.approx(ARC_RADIUS_OVER_TRACK * track)
+    assert m == default_motion(scout.robot) and scout.planning_radius_m < 1.5
+
+
+def test_the_importer_writes_a_motion_section_that_reads_back(tmp_path):
+    robot = import_urdf(write(tmp_path, hunter_like(steering=False)))
+    assert robot.motion is not None and robot.motion.turning_radius_m is not None
+    assert "motion estimated by the stated rule" in robot.source
+    save_robot(robot, tmp_path / "r.yaml")
+    text = (tmp_path / "r.yaml").read_text()
+    assert "steering:" not in text and "motion:" in text  # a skid robot does not steer
+    assert load_robot(tmp_path / "r.yaml").motion == robot.motion
+    steered = import_urdf(write(tmp_path, hunter_like()))
+    save_robot(steered, tmp_path / "s.yaml")
+    back = load_robot(tmp_path / "s.yaml")
+    assert back.motion == MotionSpec() and "yaw_rate_deg_s" not in (tmp_path / "s.yaml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("motion", "extra", "message"),
+    [
+        ({"speed_mps": 0.3}, {}, "leaves out motion.reverse_speed_mps, motion.yaw_rate_deg_s, "
+         "motion.turning_radius_m"),
+        ({**SLOW_TURNS, "speed_mps": 9.0}, {}, "speed_mps must be in (0, 5]"),
+        ({**SLOW_TURNS, "turning_radius_m": None}, {}, "motion leaves out turning_radius_m"),
+        (None, {"steering": HUNTER_SE_FILE}, "gives a skid robot a steering section"),
+    ],
+)
+def test_a_bad_motion_section_is_refused_naming_the_field(tmp_path, capsys, motion, extra, message):
+    from mtrmap.io import save_elevation
+
+    if "steering" in extra:
+        extra = {"steering": yaml.safe_load(HUNTER_SE_FILE.read_text())["steering"]}
+    path = _with_motion(tmp_path, motion, **extra)
+    terrain, out = tmp_path / "t.npz", tmp_path / "d.json"
+    save_elevation(flat_map(), terrain)
+    (tmp_path / "p.csv").write_text("x,y,yaw_deg\n0,0,0\n1,0,0\n")
+    argv = ["drive", str(terrain), "--path", str(tmp_path / "p.csv"), "--robot", str(path)]
+    assert main([*argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_an_ackermann_robot_s_motion_has_no_turns_of_its_own(tmp_path):
+    path = _with_motion(tmp_path, SLOW_TURNS, base="hunter_se.yaml")
+    with pytest.raises(MtrmapError, match="yaw_rate_deg_s, turning_radius_m are for robots that"):
+        load_robot(path)
+    path = _with_motion(tmp_path, {"speed_mps": 0.8, "reverse_speed_mps": 0.3}, "hunter_se.yaml")
+    from mtrmap.sim.drive import DriveConfig
+
+    cfg = DriveConfig.for_robot(load_robot(path))
+    assert (cfg.speed_mps, cfg.reverse_speed_mps) == (0.8, 0.3)

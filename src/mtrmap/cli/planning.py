@@ -92,11 +92,11 @@ def cmd_drive(args: argparse.Namespace) -> None:
 
     check_output_file(args.out, "--out")
     check_output_file(args.plot, "--plot")
-    cfg = DriveConfig() if args.speed is None else DriveConfig(speed_mps=args.speed)
     path = read_path_csv(args.path)
     emap = load_map_from_args(args.elevation, args)
     goal_yaw = None if args.goal_yaw is None else math.radians(args.goal_yaw)
     robot_file = robot_alone_from_args(args)
+    cfg = DriveConfig.for_robot(robot_file, speed_mps=args.speed)
     robot, steering = robot_file.robot, robot_file.steering
     physics = drive_physics(robot)
     result = drive_path(emap, path, cfg, robot, steering, goal_yaw_rad=goal_yaw, physics=physics)
@@ -273,7 +273,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--path", required=True, help="PATH.csv with columns x, y, yaw_deg")
     p.add_argument("--out", required=True, help="RESULT.json to write")
     p.add_argument("--plot", help="also draw the path, the track and the tilt here (.png, .pdf)")
-    p.add_argument("--speed", type=POSITIVE, metavar="V", help="cruise speed in m/s (default 0.5)")
+    p.add_argument(
+        "--speed",
+        type=POSITIVE,
+        metavar="V",
+        help="cruise speed in m/s (default: the robot file's motion.speed_mps)",
+    )
     p.add_argument(
         "--goal-yaw",
         dest="goal_yaw",
@@ -321,7 +326,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--seed", type=NATURAL, help="lidar noise seed (default 0)")
     p.add_argument("--time-limit", type=POSITIVE, metavar="S", help="simulated seconds")
     p.add_argument("--cycle-hz", type=POSITIVE, help="cycles per second (default 2)")
-    p.add_argument("--speed", type=POSITIVE, metavar="V", help="cruise speed, m/s (default 0.5)")
+    p.add_argument(
+        "--speed",
+        type=POSITIVE,
+        metavar="V",
+        help="cruise speed, m/s (default: the robot file's motion.speed_mps)",
+    )
     p.add_argument(
         "--max-reverse-climb",
         type=float,

@@ -59,6 +59,14 @@ def _print_figures(robot) -> None:
         "tilt_deg": [mount.roll_deg, mount.pitch_deg],
         "from": "the sensors section" if robot.sensors else "none given: on top of the body",
     }  # fmt: skip
+    motion = robot.motion_limits()
+    figures["motion"] = {
+        "speed_mps": motion.speed_mps, "reverse_speed_mps": motion.reverse_speed_mps,
+        **({"yaw_rate_deg_s": motion.yaw_rate_deg_s, "turning_radius_m": motion.turning_radius_m}
+           if motion.turning_radius_m is not None else {}),
+        "planning_radius_m": round(robot.planning_radius_m, 3),
+        "from": "the motion section" if robot.motion else "none given: the stated default",
+    }  # fmt: skip
     figures["source"] = robot.source  # what was measured, and what defaulted or estimated
     print(json.dumps(figures, indent=1))
 

@@ -161,7 +161,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--odom", default="/odom", help="nav_msgs/Odometry topic")
     p.add_argument("--cmd-vel", default="/cmd_vel", help="geometry_msgs/Twist topic")
     p.add_argument("--rate", type=POSITIVE, default=20.0, help="commands a second (20)")
-    p.add_argument("--speed", type=POSITIVE, default=0.5, help="cruise speed (m/s, 0.5)")
+    p.add_argument(
+        "--speed", type=POSITIVE, help="cruise speed (m/s; default: the robot file's motion)"
+    )
     p.add_argument("--model", default="default", help="student whose robot to use")
     add_robot_args(p)
     add_qos_args(p)
@@ -336,6 +338,8 @@ def cmd_follower(args: argparse.Namespace) -> None:
     from mtrmap.ros2.follower import NODE_NAME, FollowerNode, FollowerOptions
 
     robot = _robot(args)
+    if args.speed is None:  # the robot file's cruise speed, declared as the parameter's value
+        args.speed = robot.motion_limits().speed_mps
 
     def build(node):
         ros_node.declare_options(node, args, ["path", "odom", "cmd_vel", "rate", "speed"])

@@ -72,7 +72,7 @@ class NavigateConfig:
             robot moves 0.25 m a cycle, less than the planner's 0.3 m step and a small part
             of the 10 m the window sees ahead, and a cycle's compute fits it on a 2-core CPU
             (``keeps_up``; docs/bench/navigate.json measures it).
-        speed_mps: cruise speed.
+        speed_mps: cruise speed (None: the robot file's ``motion.speed_mps``).
         window_m: side of the robot-centred MTrMap window recomputed each cycle.
         isotropic: None (the 8 directions), or the planner's isotropic variant "min", "max"
             (of the 8 directions) or "geometric" (the slope / step / roughness baseline).
@@ -136,7 +136,7 @@ class NavigateConfig:
     """
 
     cycle_hz: float = 2.0
-    speed_mps: float = 0.5
+    speed_mps: float | None = None
     window_m: float = 20.0
     isotropic: str | None = None
     unknown_cost: float = 1.0
@@ -166,7 +166,6 @@ class NavigateConfig:
         require(
             self,
             cycle_hz="(0, 50]",
-            speed_mps="(0, 2]",
             window_m="[2, 200]",
             unknown_cost="[0, inf)",
             min_probability="[0, 1]",
@@ -188,6 +187,8 @@ class NavigateConfig:
             )
         if self.time_limit_s is not None:
             require(self, time_limit_s="(0, inf)")
+        if self.speed_mps is not None:
+            require(self, speed_mps="(0, 2]")
         if self.unseen_penalty is not None:
             require(self, unseen_penalty="[0, inf)")
         if self.plan_time_s is not None:
@@ -207,10 +208,12 @@ class NavigateConfig:
             return None
         return OdometryConfig.for_drift(self.drift, fix_every_s=self.fix_every_s, seed=self.seed)
 
-    def time_limit_for(self, distance_m: float) -> float:
+    def time_limit_for(self, distance_m: float, speed_mps: float) -> float:
+        """The time limit of a task ``distance_m`` apart for a robot cruising at
+        ``speed_mps``."""
         if self.time_limit_s is not None:
             return self.time_limit_s
-        return 3.0 * distance_m / self.speed_mps + 30.0
+        return 3.0 * distance_m / speed_mps + 30.0
 
 
 @dataclass
@@ -338,7 +341,8 @@ class Navigator:
         if cfg.isotropic == "geometric":
             self.geometric = geometric_baseline(meta, model, terrain.resolution)
         self.rng = np.random.default_rng(cfg.seed)
-        drive = DriveConfig(speed_mps=cfg.speed_mps)
+        drive = DriveConfig.for_robot(robot, speed_mps=cfg.speed_mps)
+        self.speed_mps = drive.speed_mps  # the robot file's, or cfg's
         self.vehicle = Vehicle(terrain, drive, self.robot, self.steering, None, cfg.odometry())
         self._mount_height = 0.0
         self._reverse_limits = (cfg.max_reverse_climb_deg, cfg.max_reverse_descent_deg)
@@ -412,7 +416,8 @@ class Navigator:
         """
         check_task(self.terrain, self.robot, start, goal, self.cfg.goal_tolerance_m)
         failure = self._start(start)
-        limit = self.cfg.time_limit_for(math.hypot(goal[0] - start[0], goal[1] - start[1]))
+        distance = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        limit = self.cfg.time_limit_for(distance, self.speed_mps)
         log = _Log(Judge.of(self.cfg, self.robot.drivetrain.turns_on_spot))
         reason, detail = (_reason_of(failure), failure) if failure else ("", "")
         while not reason:
@@ -586,7 +591,7 @@ def loop_replanner(
     stand area its footprint grown by the costmap's margin."""
     cost = CostConfig(cfg.min_probability, unknown_cost=cfg.unknown_cost)
     planner = PlannerConfig(
-        planning_radius(robot.robot, robot.steering),
+        planning_radius(robot),
         reverse=cfg.reverse,
         max_expansions=MAX_EXPANSIONS,
         point_turns=robot.robot.drivetrain.turns_on_spot,

@@ -20,7 +20,6 @@ from mtrmap.plan.costmap import (
     isotropic,
 )
 from mtrmap.plan.hybrid_astar import Plan, PlannerConfig, plan_path
-from mtrmap.robot import RobotSpec
 from mtrmap.robots import RobotFile, robot_for_model
 
 
@@ -85,7 +84,7 @@ def plan_on_map(
             costmap = isotropic(mtr, request.isotropic, front, cost)
         else:
             costmap = DirectionalCostmap.from_mtrmap(mtr, front, cost)
-    radius = request.turning_radius_m or planning_radius(robot, robot_file.steering)
+    radius = request.turning_radius_m or planning_radius(robot_file)
     planner = PlannerConfig(radius, point_turns=robot.drivetrain.turns_on_spot)
     return PlanResult(plan_path(costmap, start, goal, planner), costmap, mtr)
 
@@ -101,20 +100,13 @@ def geometric_baseline(meta: dict, model: Path, resolution: float):
     return GeometricThresholds(**entry["thresholds"]), entry["patch_cells"] * resolution
 
 
-# Plans turn no tighter than this times the robot's smallest turn, so that a path follower
-# that lags a little (pure pursuit cuts corners) still has steering left to stay on the path.
-TURNING_MARGIN = 1.25
-
-
-def planning_radius(robot: RobotSpec, steering=None) -> float:
+def planning_radius(robot: RobotFile) -> float:
     """The turning radius paths are planned with: the robot centre's smallest turning radius
-    (its steering spec; the Hunter SE's by default) times :data:`TURNING_MARGIN`. A skid robot
-    plans its arcs with its file's steering section too (the radius it should turn on while
-    driving; its slip makes tighter ones slow) and turns on the spot where that pays."""
-    from mtrmap.robot import HUNTER_SE_STEERING
-
-    steering = steering or HUNTER_SE_STEERING
-    return TURNING_MARGIN * steering.centre_turning_radius_m(robot)
+    times :data:`~mtrmap.robots.TURNING_MARGIN` (:attr:`RobotFile.planning_radius_m`). An
+    Ackermann robot's comes from its steering; a robot that turns on the spot drives arcs no
+    tighter than its ``motion.turning_radius_m`` (its wheels slip more on tighter ones) and
+    turns on the spot where that pays."""
+    return robot.planning_radius_m
 
 
 def compute_mtrmap(emap: ElevationMap, model: Path, request: PlanRequest) -> MTrMap:

@@ -1,6 +1,6 @@
 """Robot description files: ``robot.yaml``, written by hand or imported from a URDF (issue 31).
 
-A robot file holds what mtrmap needs of a robot, in three sections:
+A robot file holds what mtrmap needs of a robot, in these sections:
 
 - ``robot``: the body (:class:`~mtrmap.robot.RobotSpec`: sizes, masses, wheels, drive torque,
   and its ``drive``: ``ackermann``, front steering and rear drive, or ``skid``, every wheel
@@ -8,11 +8,14 @@ A robot file holds what mtrmap needs of a robot, in three sections:
   but not simulated yet), metres, kilograms, newton metres;
 - ``steering``: the front-wheel steering of an Ackermann robot
   (:class:`~mtrmap.robot.SteeringSpec`: angle limit, turning radius, servo), degrees and
-  metres; a skid robot ignores it;
+  metres; only an Ackermann robot has one;
 - ``sensors``: the lidar, a preset or a file, and where it sits on the body
   (:class:`SensorSpec`); a file without it has its lidar on top of the body centre
   (:func:`default_sensors`). The lidar simulation, ``scan``,
   ``navigate``, the training's lidar views and the ROS 2 sim read it;
+- ``motion``: the follower's speeds, and for a robot that turns on the spot its yaw rate and
+  the radius it drives arcs on (:class:`MotionSpec`); a file without it has the stated
+  default (:func:`default_motion`);
 - ``source``: where the numbers came from (the URDF's path and what was defaulted).
 
 A file is complete or refused (:func:`load_robot`): a field it leaves out would be the Hunter
@@ -36,6 +39,7 @@ from pathlib import Path
 import yaml
 
 from mtrmap.config import from_dict, read_config_file, require, save_config, to_dict
+from mtrmap.drives import DRIVES
 from mtrmap.errors import MtrmapError
 from mtrmap.fsutil import atomic_write_bytes
 from mtrmap.robot import RobotSpec, SteeringSpec, robot_record_dict
@@ -102,6 +106,80 @@ def default_sensors(robot: RobotSpec) -> SensorSpec:
     return SensorSpec(z_m=round(top, 6))
 
 
+# A robot file without a motion section: the cruise speed the loop was built and measured at
+# (0.5 m/s), backward at the labelling protocol's 0.2 m/s (the speed its labels were driven at);
+# a robot that turns on the spot asks for at most the yaw rate at which each side runs 10 %
+# faster than the cruise speed across its track, and plans its arcs no tighter than twice its
+# track (the inner side then at a quarter of the outer's speed: a skid robot's wheels slip
+# less the wider the arc) [est].
+DEFAULT_SPEED_MPS, DEFAULT_REVERSE_SPEED_MPS = 0.5, 0.2
+# Plans turn no tighter than this times the robot's smallest turn, so that a path follower
+# that lags a little (pure pursuit cuts corners) still has steering left to stay on the path.
+TURNING_MARGIN = 1.25
+SIDE_SPEED_OVER_CRUISE, ARC_RADIUS_OVER_TRACK = 1.1, 2.0
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    """How fast the follower drives the robot and how it turns (the ``motion`` section).
+
+    Attributes:
+        speed_mps: cruise speed forward (m/s), the follower's (mtrmap drive, navigate, the
+            ROS 2 follower); the loop and its labels were measured at 0.5 m/s.
+        reverse_speed_mps: speed backward (m/s), on a path's reversing parts.
+        yaw_rate_deg_s: robots that turn on the spot (skid, differential): the largest yaw
+            rate the follower asks for, driving or turning on the spot (deg/s); none for an
+            Ackermann robot, whose steering limits its turns.
+        turning_radius_m: robots that turn on the spot: the smallest radius the chassis
+            centre turns on while driving, which plans are drawn with (times the planner's
+            margin); none for an Ackermann robot (its steering section gives it).
+    """
+
+    speed_mps: float = DEFAULT_SPEED_MPS
+    reverse_speed_mps: float = DEFAULT_REVERSE_SPEED_MPS
+    yaw_rate_deg_s: float | None = None
+    turning_radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        require(self, speed_mps="(0, 5]", reverse_speed_mps="(0, 5]")
+        if self.yaw_rate_deg_s is not None:
+            require(self, yaw_rate_deg_s="(0, 360]")
+        if self.turning_radius_m is not None:
+            require(self, turning_radius_m="(0, 100]")
+
+    def check(self, robot: RobotSpec) -> None:
+        """Refuse the turning fields on an Ackermann robot, or without them on another."""
+        turning = {"yaw_rate_deg_s": self.yaw_rate_deg_s, "turning_radius_m": self.turning_radius_m}
+        if robot.drivetrain.steered:
+            given = [k for k, v in turning.items() if v is not None]
+            if given:
+                raise MtrmapError(
+                    f"robot file motion: {', '.join(given)} are for robots that turn on the "
+                    f"spot; robot {robot.name!r} has {robot.drive} steering, whose steering "
+                    "section sets its turns: drop them"
+                )
+            return
+        missing = [k for k, v in turning.items() if v is None]
+        if missing:
+            raise MtrmapError(
+                f"robot file motion leaves out {', '.join(missing)}: a {robot.drive} robot "
+                "turns on the spot and needs its yaw rate (deg/s) and the smallest radius it "
+                "drives arcs on (m)"
+            )
+
+
+def default_motion(robot: RobotSpec) -> MotionSpec:
+    """The motion of a robot file that has none (:data:`DEFAULT_SPEED_MPS` and the rule above
+    it)."""
+    if robot.drivetrain.steered:
+        return MotionSpec()
+    side = SIDE_SPEED_OVER_CRUISE * DEFAULT_SPEED_MPS
+    return MotionSpec(
+        yaw_rate_deg_s=round(math.degrees(2 * side / robot.track_m), 1),
+        turning_radius_m=round(ARC_RADIUS_OVER_TRACK * robot.track_m, 4),
+    )
+
+
 @dataclass(frozen=True)
 class RobotFile:
     """A robot as a ``robot.yaml`` holds it (module docstring)."""
@@ -109,10 +187,12 @@ class RobotFile:
     robot: RobotSpec = field(default_factory=RobotSpec)
     steering: SteeringSpec = field(default_factory=SteeringSpec)
     sensors: SensorSpec | None = None  # None: default_sensors(robot), a lidar on top
+    motion: MotionSpec | None = None  # None: default_motion(robot)
     source: str = ""
 
     def __post_init__(self) -> None:
         self.lidar_mount().check(self.robot)
+        self.motion_limits().check(self.robot)
         if self.robot.drivetrain.steered:
             if self.steering == SteeringSpec() and self.robot.wheelbase_m != _HUNTER_WHEELBASE:
                 # steering left at the Hunter SE's: its angle, the turning radius of this body
@@ -129,6 +209,23 @@ class RobotFile:
         """The robot's lidar and its mount: the file's ``sensors``, or the stated default."""
         return self.sensors if self.sensors is not None else default_sensors(self.robot)
 
+    def motion_limits(self) -> MotionSpec:
+        """The robot's speeds and turns: the file's ``motion``, or the stated default."""
+        return self.motion if self.motion is not None else default_motion(self.robot)
+
+    @property
+    def centre_turning_radius_m(self) -> float:
+        """The smallest radius (m) the chassis centre turns on while driving: an Ackermann
+        robot's steering's, another's ``motion.turning_radius_m``."""
+        if self.robot.drivetrain.steered:
+            return self.steering.centre_turning_radius_m(self.robot)
+        return float(self.motion_limits().turning_radius_m)
+
+    @property
+    def planning_radius_m(self) -> float:
+        """The turning radius paths are planned with: :attr:`centre_turning_radius_m` times
+        :data:`TURNING_MARGIN`."""
+        return TURNING_MARGIN * self.centre_turning_radius_m
 
     def require_simulated(self) -> None:
         self.robot.require_simulated()
@@ -153,7 +250,7 @@ def robot_from_dict(values: dict, where: str) -> RobotFile:
     return from_dict(RobotFile, values, where=where)
 
 
-SECTIONS = ("robot", "steering", "sensors", "source")  # none: a bare RobotSpec file
+SECTIONS = ("robot", "steering", "sensors", "motion", "source")  # none: a bare RobotSpec file
 
 
 # RobotSpec fields a file may leave out: the body's layout, whose defaults are stated (two axles,
@@ -176,9 +273,30 @@ def load_robot(path: str | Path) -> RobotFile:
     bare = bool(values) and not set(values) & set(SECTIONS)
     if bare:
         values = {"robot": values}
+    _refuse_partial_motion(values, path)
     robot = robot_from_dict(values, where=str(path))  # unknown or bad fields first
     _refuse_missing(_given_sections(values), robot, path, bare)
     return robot
+
+
+def _refuse_partial_motion(values: dict, path) -> None:
+    """A motion section is whole: both speeds, and for a robot that turns on the spot its yaw
+    rate and arc radius (an unknown drive is left to the robot section's check)."""
+    motion = values.get("motion")
+    if not isinstance(motion, dict):
+        return
+    drive = DRIVES.get(str((values.get("robot") or {}).get("drive", values.get("drive"))))
+    needed = ["speed_mps", "reverse_speed_mps"]
+    if drive is not None and not drive.steered:
+        needed += ["yaw_rate_deg_s", "turning_radius_m"]
+    missing = [f"motion.{n}" for n in needed if n not in motion]
+    if missing:
+        turns = "" if drive is None or drive.steered else " (it turns on the spot)"
+        raise MtrmapError(
+            f"robot file {path} leaves out {', '.join(missing)}: a motion section gives "
+            f"{', '.join(needed)}{turns}; leave the section out for the stated default "
+            f"(mtrmap.robots.default_motion)"
+        )
 
 
 def _given_sections(values: dict) -> dict:
@@ -186,9 +304,10 @@ def _given_sections(values: dict) -> dict:
     robot = dict(values.get("robot") or {})
     if "drive" in values:
         robot["drive"] = values["drive"]
-    sensors = values.get("sensors")
-    return {"robot": robot, "steering": dict(values.get("steering") or {}),
-            "sensors": None if sensors is None else dict(sensors)}  # fmt: skip
+    sensors, motion = values.get("sensors"), values.get("motion")
+    return {"robot": robot, "steering": values.get("steering"),
+            "sensors": None if sensors is None else dict(sensors),
+            "motion": None if motion is None else dict(motion)}  # fmt: skip
 
 
 def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
@@ -196,7 +315,15 @@ def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
     missing = [f"robot.{n}" for n in needed if n not in given["robot"]]
     if robot.robot.drivetrain.steered:
         missing += [f"steering.{f.name}" for f in fields(SteeringSpec)
-                    if f.name not in given["steering"]]  # fmt: skip
+                    if f.name not in (given["steering"] or {})]  # fmt: skip
+    elif given["steering"] is not None:
+        raise MtrmapError(
+            f"robot file {path} gives a {robot.drive} robot a steering section: only an "
+            "Ackermann robot steers. Drop it; the radius it drives arcs on and its yaw rate are "
+            "motion.turning_radius_m and motion.yaw_rate_deg_s (without a motion section: "
+            f"{motion_text(default_motion(robot.robot))})"
+        )
+
     if given["sensors"] is not None:  # a sensors section is whole: only the tilt defaults to 0
         missing += [f"sensors.{n}" for n in ("lidar", "x_m", "y_m", "z_m")
                     if n not in given["sensors"]]  # fmt: skip
@@ -212,6 +339,13 @@ def _refuse_missing(given: dict, robot: RobotFile, path, bare: bool) -> None:
             "Give every field (mtrmap robot import writes them all from a URDF; "
             f"{HUNTER_SE_FILE} is a complete example), with the units in their names.{sections}"
         )
+
+
+def motion_text(m: MotionSpec) -> str:
+    """One line of a motion: speeds, and the turns of a robot that turns on the spot."""
+    turns = (f", yaw rate {m.yaw_rate_deg_s:g} deg/s, arcs of {m.turning_radius_m:g} m"
+             if m.turning_radius_m is not None else "")  # fmt: skip
+    return f"{m.speed_mps:g} m/s, {m.reverse_speed_mps:g} m/s backward{turns}"
 
 
 ROBOT_FILE = "robot.yaml"  # the robot file a dataset or a pipeline run keeps beside its data
@@ -237,8 +371,9 @@ def dataset_robot(root: Path, spec: RobotSpec) -> RobotFile:
 
 HEADER = """\
 # An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
-# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), sensors
-# (mtrmap.robots.SensorSpec: the lidar and its mount; none: on top of the body), source.
+# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec, Ackermann only),
+# sensors (mtrmap.robots.SensorSpec: the lidar and its mount; none: on top of the body), motion
+# (mtrmap.robots.MotionSpec: the follower's speeds and turns; none: the stated default), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
 # _s seconds. Every field is required but wheels_per_side (2) and bogie (false); `mtrmap robot
 # show` draws the robot.
@@ -254,8 +389,13 @@ def save_robot(robot: RobotFile, path: str | Path) -> None:
         save_config(robot, path)
         return
     values = to_dict(robot)
-    if values.get("sensors") is None:
-        values.pop("sensors", None)
+    for section in ("sensors", "motion"):
+        if values.get(section) is None:
+            values.pop(section, None)
+    if not robot.robot.drivetrain.steered:
+        values.pop("steering")
+    elif values.get("motion"):  # an Ackermann robot's turns are its steering's
+        values["motion"] = {k: v for k, v in values["motion"].items() if v is not None}
     text = HEADER + yaml.safe_dump(values, sort_keys=False)
     atomic_write_bytes(path, text.encode())
 
@@ -269,6 +409,8 @@ def robot_record(robot: RobotFile) -> dict:
     content = {**to_dict(robot), "robot": robot_record_dict(robot.robot)}
     if robot.sensors is None:  # the default mount: as records made before sensors read
         content.pop("sensors")
+    if robot.motion is None:  # the default motion: as records made before motion read
+        content.pop("motion")
     body = {k: v for k, v in content.items() if k != "source"}
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     return {"file": content, "sha256": digest}

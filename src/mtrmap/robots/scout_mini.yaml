@@ -1,7 +1,10 @@
 # An mtrmap robot file (mtrmap.robots.RobotFile). Sections: robot (mtrmap.robot.RobotSpec; its
-# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec), source.
+# drive: ackermann, skid or differential), steering (mtrmap.robot.SteeringSpec, Ackermann only),
+# sensors (mtrmap.robots.SensorSpec: the lidar and its mount; none: on top of the body), motion
+# (mtrmap.robots.MotionSpec: the follower's speeds and turns; none: the stated default), source.
 # Units are in the field names: _m metres, _kg kilograms, _nm newton metres, _deg degrees,
-# _s seconds. A field left out takes the Hunter SE's value; `mtrmap robot show` draws it.
+# _s seconds. Every field is required but wheels_per_side (2) and bogie (false); `mtrmap robot
+# show` draws the robot.
 robot:
   name: scout_mini
   length_m: 0.627
@@ -26,16 +29,17 @@ robot:
   drive_stiffness_nm_per_rad: 51.0
   drive_damping_nm_s: 0.85
   drive: skid
-steering:
-  max_steer_deg: 22.0
-  min_turning_radius_m: 1.36
-  steer_rate_deg_s: 60.0
-  steer_stiffness_nm_per_rad: 100.0
-  steer_damping_nm_s: 4.0
-  max_steer_torque_nm: 30.0
+  wheels_per_side: 2
+  bogie: false
+motion:
+  speed_mps: 0.5
+  reverse_speed_mps: 0.2
+  yaw_rate_deg_s: 120.0
+  turning_radius_m: 1.3787
 source: 'imported from westonrobot/scout_ros2 (BSD), scout_description/urdf/scout_mini/scout_mini.urdf
   at 34bf5df by mtrmap robot import. Edited [est]: max_wheel_torque_nm 3.4 (a 30 deg
   climb at the URDF''s mass, with the Hunter SE''s margin of 1.43), drive_stiffness_nm_per_rad
   and drive_damping_nm_s scaled from the Hunter SE''s by the same torque ratio. Hunter
-  SE defaults kept: tyre_friction 0.8, steering (a skid robot plans its arcs with
-  its turning radius).'
+  SE defaults kept: tyre_friction 0.8, motion: 0.5 m/s, 0.2 m/s backward, 120 deg/s
+  and arcs of turning_radius_m, the Hunter SE''s smallest turn at the chassis centre
+  (as this robot was planned and driven before robot files had a motion section).'

@@ -40,7 +40,7 @@ import numpy as np
 from mtrmap.drives import ACKERMANN, SKID
 from mtrmap.errors import MtrmapError
 from mtrmap.robot import RobotSpec, SteeringSpec
-from mtrmap.robots import RobotFile, SensorSpec
+from mtrmap.robots import RobotFile, SensorSpec, default_motion, motion_text
 
 # words in a link's name that make it the lidar (lower case)
 LIDAR_WORDS = ("lidar", "velodyne", "vlp", "ouster", "os1", "os0", "hesai", "livox", "rslidar")
@@ -117,12 +117,17 @@ def import_urdf(
         notes.append(f"collisions of {', '.join(exclude_links)} and below left out")
     sensors, note = _sensors(urdf, wheels, axles, lidar, sensor_link is not None)
     notes.append(note)
+    motion = default_motion(robot)  # a URDF holds no cruise speed: the stated rule's
+    notes.append(
+        f"motion estimated by the stated rule (mtrmap.robots.default_motion): {motion_text(motion)}"
+    )
     source = (
         f"imported from {path.name} by mtrmap robot import; defaults (the Hunter SE's) for "
         f"{', '.join(kept)}" + "".join(f"; {n}" for n in notes)
     )
     try:
-        return RobotFile(robot=robot, steering=steering, sensors=sensors, source=source)
+        return RobotFile(robot=robot, steering=steering, sensors=sensors, motion=motion,
+                         source=source)  # fmt: skip
     except MtrmapError as err:
         raise MtrmapError(f"{path}: {err}") from None
 

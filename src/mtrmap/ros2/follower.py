@@ -38,7 +38,7 @@ class FollowerOptions:
     cmd_vel: str = "/cmd_vel"
     rate_hz: float = 20.0
     stale_s: float = 0.5
-    speed_mps: float = 0.5
+    speed_mps: float | None = None  # None: the robot file's motion.speed_mps
 
 
 def directions_of(poses: np.ndarray) -> np.ndarray:
@@ -64,7 +64,9 @@ class FollowerNode:
 
         self.node, self.opts = node, opts
         self.robot = robot.robot
-        self.follower = Follower(DriveConfig(speed_mps=opts.speed_mps), robot.robot)
+        self.follower = Follower(
+            DriveConfig.for_robot(robot, speed_mps=opts.speed_mps), robot.robot
+        )
         self.complaints = Complaints(node.get_logger())
         self._lock = threading.Lock()
         self.pose: tuple[float, float, float] | None = None
@@ -109,7 +111,9 @@ class FollowerNode:
         now = time.monotonic()
         with self._lock:
             if self.pose is None or now - self.pose_at > self.opts.stale_s:
-                self.complaints.warn("odom", f"no pose on {self.opts.odom} for {self.opts.stale_s:g} s: stopped")  # noqa: E501
+                self.complaints.warn(
+                    "odom", f"no pose on {self.opts.odom} for {self.opts.stale_s:g} s: stopped"
+                )  # noqa: E501
                 return 0.0, 0.0
             self.complaints.clear("odom")
             if not self.has_path or now - self.path_at > self.opts.stale_s:

@@ -46,7 +46,7 @@ class LoopOptions:
     sim_pose: str = "odometry"
     sim_drift: float = 0.0
     cycle_hz: float = 2.0
-    speed_mps: float = 0.5
+    speed_mps: float | None = None  # None: the robot file's
     goal_yaw: bool = False
     mapper_args: tuple[str, ...] = ()
     points: str = "/points"
@@ -107,9 +107,9 @@ def node_commands(opts: LoopOptions) -> dict[str, list[str]]:
     if opts.goal_yaw:
         out["mtrmap_planner"].append("--goal-yaw")
     if opts.follower == "mtrmap":
+        speed = [] if opts.speed_mps is None else ["--speed", str(opts.speed_mps)]
         out["mtrmap_follower"] = ["follower", "--path", opts.plan, *odom,
-                                  "--cmd-vel", opts.cmd_vel, *robot, *model,
-                                  "--speed", str(opts.speed_mps)]  # fmt: skip
+                                  "--cmd-vel", opts.cmd_vel, *robot, *model, *speed]  # fmt: skip
     return out
 
 

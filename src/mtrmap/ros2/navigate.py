@@ -277,8 +277,9 @@ class Run:
 
     def _judge(self, node) -> dict:
         cfg, task = self.task.cfg, self.task
+        speed = cfg.speed_mps or task_robot(task).motion_limits().speed_mps
         limit = cfg.time_limit_for(math.hypot(task.goal[0] - task.start[0],
-                                              task.goal[1] - task.start[1]))  # fmt: skip
+                                              task.goal[1] - task.start[1]), speed)  # fmt: skip
         reason = detail = ""
         last_goal = 0.0
         wall0 = time.monotonic()

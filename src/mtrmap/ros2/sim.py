@@ -80,7 +80,8 @@ class SimNode:
         odometry = None
         if opts.pose == "odometry":
             odometry = OdometryConfig.for_drift(opts.drift, seed=opts.seed)
-        self.vehicle = Vehicle(terrain, DriveConfig(), robot.robot, robot.steering, None, odometry)
+        drive = DriveConfig.for_robot(robot)
+        self.vehicle = Vehicle(terrain, drive, robot.robot, robot.steering, None, odometry)
         failure = self.vehicle.start(start)
         if failure:
             raise MtrmapError(f"the robot cannot start at {start}: {failure}")

@@ -53,6 +53,7 @@ from mtrmap.follower import (  # noqa: F401  (PathTrack and pursuit: their old h
 from mtrmap.grid import ElevationMap
 from mtrmap.paths import TURN, direction_runs, with_spot_turns
 from mtrmap.robot import RobotSpec, SteeringSpec, circumcircle_radius
+from mtrmap.robots import RobotFile
 from mtrmap.sim.config import PhysicsConfig
 from mtrmap.sim.mujoco_scene import TerrainScene, import_mujoco
 from mtrmap.sim.odometry import Odometry, OdometryConfig
@@ -143,6 +144,25 @@ class DriveConfig:
     turn_min_yaw_rate_deg_s: float = 60.0
     turn_tolerance_deg: float = 3.0
     turn_time_s: float = 60.0
+
+    @classmethod
+    def for_robot(cls, robot: RobotFile, **fields) -> DriveConfig:
+        """The follower of ``robot``: the speeds of its motion section (or of the stated
+        default), for a robot that turns on the spot its yaw rate, and bends (when
+        ``curve_speed_mps`` slows them) read against its planning radius. ``fields``
+        override; one given as None is left to the robot."""
+        motion = robot.motion_limits()
+        fields = {k: v for k, v in fields.items() if v is not None}
+        values = {
+            "speed_mps": motion.speed_mps,
+            "reverse_speed_mps": motion.reverse_speed_mps,
+            "curve_radius_m": robot.planning_radius_m,
+        }
+        if motion.yaw_rate_deg_s is not None:
+            values["max_yaw_rate_deg_s"] = motion.yaw_rate_deg_s
+        values.update(fields)
+        values.setdefault("curve_speed_mps", values["speed_mps"])  # off unless asked for
+        return cls(**values)
 
     def __post_init__(self) -> None:
         require(
