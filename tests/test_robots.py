@@ -915,3 +915,20 @@ def test_an_ackermann_robot_s_motion_has_no_turns_of_its_own(tmp_path):
 
     cfg = DriveConfig.for_robot(load_robot(path))
     assert (cfg.speed_mps, cfg.reverse_speed_mps) == (0.8, 0.3)
+
+
+def test_a_model_made_before_motion_sections_drives_as_it_did():
+    """models/scout_mini and models/mrover recorded their robot with the Hunter SE's steering
+    and no motion: read back, they turn as they were planned and driven then, which is what
+    the shipped files now state."""
+    from mtrmap.models.checkpoint import read_meta
+    from mtrmap.robots import model_robot
+
+    for name in ("scout_mini", "mrover"):
+        model = HUNTER_SE_FILE.parents[3] / "models" / name
+        if not model.is_dir():
+            pytest.skip(f"{model} is not in this checkout")
+        meta = read_meta(model)
+        assert "motion" not in meta["robot_file"]["file"]
+        robot, shipped = model_robot(meta, str(model)), load_robot(ROBOTS / f"{name}.yaml")
+        assert robot.motion == shipped.motion and robot.same_robot(shipped)

@@ -422,8 +422,27 @@ def model_robot(meta: dict, where: str) -> RobotFile:
     steering."""
     record = meta.get("robot_file")
     if record is not None:
-        return robot_from_dict(record["file"], where=f"{where} robot file")
+        robot = robot_from_dict(record["file"], where=f"{where} robot file")
+        return with_recorded_motion(robot, record["file"])
     return RobotFile(robot=from_dict(RobotSpec, meta.get("robot", {}), where=f"{where} robot"))
+
+
+# What a robot that turns on the spot was driven with before robot files had a motion section.
+LEGACY_YAW_RATE_DEG_S = 120.0
+
+
+def with_recorded_motion(robot: RobotFile, record: dict) -> RobotFile:
+    """``robot`` read from a record made before motion sections: a robot that turns on the
+    spot gets the motion it was planned and driven with then (the cruise speeds, 120 deg/s,
+    arcs of its steering section's centre radius), not today's default rule; any other robot
+    as it is."""
+    if robot.motion is not None or robot.robot.drivetrain.steered or "steering" not in record:
+        return robot
+    legacy = MotionSpec(
+        yaw_rate_deg_s=LEGACY_YAW_RATE_DEG_S,
+        turning_radius_m=round(robot.steering.centre_turning_radius_m(robot.robot), 4),
+    )
+    return dataclasses.replace(robot, motion=legacy)
 
 
 def robot_for_model(
