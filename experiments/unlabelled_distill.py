@@ -71,6 +71,14 @@ def student_recipe(args, ratio: float, exclude: tuple[str, ...]) -> StudentConfi
     )
 
 
+def share(link: Path, target: Path) -> None:
+    """Make ``link`` a symbolic link to the folder ``target`` (both made if missing)."""
+    target.mkdir(parents=True, exist_ok=True)
+    link.parent.mkdir(parents=True, exist_ok=True)
+    if not link.exists():
+        link.symlink_to(target.resolve(), target_is_directory=True)
+
+
 def scores(truth: np.ndarray, p: np.ndarray) -> dict:
     """Balanced accuracy, accuracy, false-"go" rate and ECE of (N,) P on samples with a value."""
     known = np.isfinite(p)
@@ -93,6 +101,10 @@ def run(args, ds: Dataset, fold: str, ratios: list[float]) -> dict:
     students = {}
     for r in ratios:
         out = folder / f"student_w{args.width or 16}_r{r:g}{'_eq' if args.equal_steps else ''}"
+        # the dataset's lidar views (every run's) and its soft labels (the fold teacher's) are
+        # the same for every student: computed once, each student's folder links to them
+        share(out / "lidar_views", args.out / "lidar_views")
+        share(out / "soft_labels", folder / "soft_labels")
         distill(args.data, teacher, out, student_recipe(args, r, kinds))
         students[f"student_r{r:g}"] = out / "best"
     robot = ds.robot()
@@ -176,15 +188,17 @@ def main() -> None:
         print(f"fold {fold}: holding out {', '.join(FAMILIES.get(fold, ())) or 'nothing'}")
         results[fold] = run(args, ds, fold, ratios)
         print(format_rows({fold: results[fold]}), flush=True)
+        if args.json:  # after every fold: a cut run keeps what it measured
+            record = {
+                "machine": machine_summary(),
+                "settings": {
+                    k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
+                },
+                "macs_per_cell": macs_per_cell(cfg),
+                "results": results,
+            }
+            args.json.write_text(json.dumps(record, indent=1) + "\n")
     print(format_rows(results))
-    if args.json:
-        record = {
-            "machine": machine_summary(),
-            "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-            "macs_per_cell": macs_per_cell(cfg),
-            "results": results,
-        }
-        args.json.write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":
