@@ -242,7 +242,7 @@ def test_a_mapper_runs_any_engine_that_gives_logits():
             out[0::2] = 1.0
             return out
 
-    mapper = MTrMapper(Constant(), 0.04)
+    mapper = MTrMapper(Constant(), 0.04, footprint_m=(0.82, 0.69))
     assert (mapper.backend, mapper.precision, mapper.mask_input) == ("constant", "fp32", False)
     trav = mapper(flat_map()).trav
     inner = trav[:, 22:-22, 22:-22]

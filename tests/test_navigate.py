@@ -22,6 +22,8 @@ from mtrmap.pretrained import pretrained_student
 from mtrmap.sensing.fusion import ElevationFusion, FusionConfig
 from mtrmap.sensing.lidar import lidar_preset
 
+STAND = (0.49, 0.43)  # the Hunter SE's footprint grown by the margin: half sides, m
+
 RES = 0.04
 DRIVE_KEYS = {
     "success", "reason", "final_x", "final_y", "final_yaw_deg", "time_s", "distance_m",
@@ -109,7 +111,7 @@ def open_costmap(trav_value=0.95, blocked=None) -> DirectionalCostmap:
 
 
 def test_a_plan_is_kept_until_a_new_one_is_clearly_cheaper_or_it_becomes_invalid():
-    replanner = Replanner(PlannerConfig(turning_radius_m=1.75), gain=0.15)
+    replanner = Replanner(PlannerConfig(turning_radius_m=1.75), gain=0.15, stand_m=STAND)
     start, goal = (-3.0, 0.0, 0.0), (3.0, 0.0, None)
     first = replanner.update(open_costmap(), start, goal)
     assert first.replanned and replanner.replans == 1
@@ -130,7 +132,7 @@ def test_a_tilted_robot_keeps_its_forward_plan_whatever_the_map_now_says():
     wall = np.zeros((250, 250), bool)
     wall[100:150, 120:130] = True
     for committed, expect_straight in ((True, True), (False, False)):
-        replanner = Replanner(PlannerConfig(turning_radius_m=1.75), gain=0.15)
+        replanner = Replanner(PlannerConfig(turning_radius_m=1.75), gain=0.15, stand_m=STAND)
         replanner.update(open_costmap(), start, goal)
         after = replanner.update(
             open_costmap(blocked=wall), (-2.9, 0.0, 0.0), goal, committed=committed
@@ -173,7 +175,7 @@ def test_no_plan_when_the_goal_is_walled_in():
     rows, cols = np.indices(ring.shape)
     d = np.hypot(rows - 125, cols - 200)
     ring[(d > 20) & (d < 26)] = True
-    replanner = Replanner(PlannerConfig(turning_radius_m=1.75))
+    replanner = Replanner(PlannerConfig(turning_radius_m=1.75), stand_m=STAND)
     decision = replanner.update(open_costmap(blocked=ring), (-3.0, 0.0, 0.0), (3.0, 0.0, None))
     assert decision.path is None and decision.reason == "no path"
 

@@ -18,6 +18,7 @@ from mtrmap.plan.hybrid_astar import NoPathError, PlannerConfig, Search, plan_pa
 
 RES = 0.04
 START, GOAL = (-3.0, 0.0, 0.0), (3.0, 0.0, None)
+STAND = (0.49, 0.43)  # the Hunter SE's footprint grown by the margin: half sides, m
 
 
 def costmap(blocked=None, value=0.95, unknown_cost=1.0) -> DirectionalCostmap:
@@ -101,7 +102,7 @@ def test_a_standing_robot_s_search_goes_on_next_cycle_where_it_stopped():
 
 def test_a_robot_that_moved_searches_afresh_and_a_spent_search_says_so():
     cfg = PlannerConfig(turning_radius_m=1.75, reverse=True, max_expansions=100)
-    replanner = Replanner(cfg, cycle_expansions=60)
+    replanner = Replanner(cfg, stand_m=STAND, cycle_expansions=60)
     first = replanner.update(costmap(cup()), IN_CUP, OUT_EAST)
     assert first.reason == SEARCHING and first.expansions == 60
     moved = replanner.update(costmap(cup()), (0.4, 0.0, 0.0), OUT_EAST)  # a new search
@@ -115,7 +116,7 @@ def test_a_plan_found_on_an_older_map_is_not_followed_where_the_new_map_forbids_
     wall showed up there, across the way the search found: that plan is refused, and the
     search starts afresh on the new map."""
     cfg = PlannerConfig(turning_radius_m=1.75, reverse=True)
-    replanner = Replanner(cfg, cycle_expansions=2000)
+    replanner = Replanner(cfg, stand_m=STAND, cycle_expansions=2000)
     assert replanner.update(costmap(cup()), IN_CUP, OUT_EAST).reason == SEARCHING
     closed = cup()
     closed[95:155, 40:45] = True  # x = -3.4: a wall across the open west, y -1.2..1.2
@@ -130,7 +131,7 @@ def test_a_plan_found_on_an_older_map_is_not_followed_where_the_new_map_forbids_
 
 def test_a_bump_forbids_driving_into_where_the_robot_was_held():
     cfg = PlannerConfig(turning_radius_m=1.75, reverse=True)
-    replanner = Replanner(cfg, stand_m=(0.49, 0.43))
+    replanner = Replanner(cfg, stand_m=STAND)
     first = replanner.update(costmap(), START, GOAL)
     assert first.replanned
     held = (-1.0, 0.0, 0.0)  # it drove 2 m and met something its map did not show
@@ -154,9 +155,10 @@ def test_a_forbidden_goal_is_a_verdict_only_from_near_enough():
     goal_cells = np.zeros((250, 250), bool)
     goal_cells[115:135, 190:210] = True  # the goal's own cells, at (3, 0), read P 0
     cfg = PlannerConfig(turning_radius_m=1.75)
-    far = Replanner(cfg, look_m=3.0).update(costmap(goal_cells), START, GOAL)
+    looker = dict(stand_m=STAND, look_m=3.0)
+    far = Replanner(cfg, **looker).update(costmap(goal_cells), START, GOAL)
     assert far.path is not None and not far.goal_forbidden  # 6 m away: go and look
-    near = Replanner(cfg, look_m=3.0).update(costmap(goal_cells), (1.0, 0.0, 0.0), GOAL)
+    near = Replanner(cfg, **looker).update(costmap(goal_cells), (1.0, 0.0, 0.0), GOAL)
     assert near.path is None and near.goal_forbidden and "forbidden" in near.reason
 
 

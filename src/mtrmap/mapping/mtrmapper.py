@@ -49,6 +49,7 @@ from mtrmap.memory import available_memory_bytes, format_bytes
 from mtrmap.models.checkpoint import read_meta
 from mtrmap.models.outputs import RECEPTIVE_FIELD, traversable_probability
 from mtrmap.pretrained import pretrained_student
+from mtrmap.robots import model_robot
 
 if TYPE_CHECKING:  # PyTorch is for the torch engine only: the runtime install maps without it
     import torch
@@ -155,7 +156,7 @@ class MTrMapper:
         *,
         mask_input: bool = False,
         temperature: float = 1.0,
-        footprint_m: tuple[float, float] = (0.82, 0.69),
+        footprint_m: tuple[float, float],
         observed_threshold: float = DEFAULT_OBSERVED_THRESHOLD,
         unseen_penalty: float = 0.0,
         receptive_field: int = RECEPTIVE_FIELD,
@@ -257,10 +258,10 @@ class MTrMapper:
         if providers and backend != "onnx":
             raise MtrmapError("ONNX Runtime providers need the onnx backend (--backend onnx)")
         model_id = f"{path.name}:{meta.get('teacher_sha256', '')[:8]}"
-        robot = meta.get("robot", {})
+        robot = model_robot(meta, str(path)).robot
         policy = {
             "mask_input": bool(meta.get("model", {}).get("mask_input", False)),
-            "footprint_m": (robot.get("length_m", 0.82), robot.get("width_m", 0.69)),
+            "footprint_m": (robot.length_m, robot.width_m),
             "observed_threshold": observed_threshold,
             "temperature": float(meta.get("temperature", {}).get("value", 1.0)),
             "unseen_penalty": float(

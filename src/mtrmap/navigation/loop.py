@@ -599,7 +599,7 @@ def loop_replanner(
     margin = cost.margin_cells * resolution
     stand = (robot.robot.length_m / 2 + margin, robot.robot.width_m / 2 + margin)
     budget = dict(cycle_expansions=cfg.plan_expansions, cycle_s=cfg.plan_time_s, look_m=cfg.look_m)
-    return cost, Replanner(planner, cfg.replan_gain, stand, **budget)
+    return cost, Replanner(planner, cfg.replan_gain, stand_m=stand, **budget)
 
 
 def check_task(terrain: ElevationMap, robot: RobotSpec, start, goal, tolerance_m: float) -> None:

@@ -96,7 +96,8 @@ class Replanner:
         cfg: the planner; ``cfg.max_expansions`` is one search's whole budget.
         gain: hysteresis, in [0, 1).
         stand_m: half sides (along, across) of the cells under the robot that count as
-            unknown when it plans from where it stands.
+            unknown when it plans from where it stands: its footprint grown by the costmap's
+            margin (:func:`mtrmap.navigation.loop.loop_replanner`).
         cycle_expansions, cycle_s: one cycle's search budget (None: no limit).
         look_m: a forbidden goal is a verdict only from this near (module docstring).
     """
@@ -105,7 +106,8 @@ class Replanner:
         self,
         cfg: PlannerConfig,
         gain: float = 0.15,
-        stand_m: tuple[float, float] = (0.49, 0.43),
+        *,
+        stand_m: tuple[float, float],
         cycle_expansions: int | None = None,
         cycle_s: float | None = None,
         look_m: float = 0.0,

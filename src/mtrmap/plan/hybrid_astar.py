@@ -63,8 +63,8 @@ class PlannerConfig:
     """Search settings.
 
     Attributes:
-        turning_radius_m: the tightest turn of a path (of the robot centre); the default is
-            the Hunter SE's, with a margin (:func:`mtrmap.plan.run.planning_radius`).
+        turning_radius_m: the tightest turn of a path (of the robot centre), required: the
+            robot's, with a margin (:attr:`mtrmap.robots.RobotFile.planning_radius_m`).
         step_m: arc length of one expansion.
         xy_bin_m, yaw_bins: the closed set's bins.
         goal_tolerance_m, goal_yaw_tolerance_deg: a pose this close to the goal ends the search.
@@ -79,7 +79,7 @@ class PlannerConfig:
         point_turn_cost_m: a radian turned on the spot costs as many metres driven.
     """
 
-    turning_radius_m: float = 1.75
+    turning_radius_m: float
     step_m: float = 0.3
     xy_bin_m: float = 0.1
     yaw_bins: int = 72
@@ -135,7 +135,7 @@ def plan_path(
     costmap: DirectionalCostmap,
     start: tuple[float, float, float],
     goal: tuple[float, float, float | None],
-    cfg: PlannerConfig = PlannerConfig(),
+    cfg: PlannerConfig,
 ) -> Plan:
     """The cheapest forward path from ``start`` (x, y, yaw rad) to ``goal`` (x, y, yaw rad or
     None for any heading) found by Hybrid A*.
@@ -173,7 +173,7 @@ class Search:
         costmap: DirectionalCostmap,
         start: tuple[float, float, float],
         goal: tuple[float, float, float | None],
-        cfg: PlannerConfig = PlannerConfig(),
+        cfg: PlannerConfig,
     ):
         t0 = time.perf_counter()
         check_endpoints(costmap, start, goal)

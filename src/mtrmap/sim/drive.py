@@ -64,7 +64,10 @@ TRACK_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad", "roll_rad", "pitch_rad", "progr
 
 @dataclass(frozen=True)
 class DriveConfig:
-    """How the follower drives and how a drive is judged.
+    """How the follower drives and how a drive is judged. ``DriveConfig()`` is the default
+    motion's (0.5 m/s) with the Hunter SE's turns; a robot's own is
+    :meth:`DriveConfig.for_robot` (its file's speeds, yaw rate and planning radius), which every
+    command and the loop use.
 
     Attributes:
         speed_mps: cruise speed of the rear-axle centre (issue 11: 0.5 m/s).
