@@ -932,3 +932,60 @@ def test_a_model_made_before_motion_sections_drives_as_it_did():
         assert "motion" not in meta["robot_file"]["file"]
         robot, shipped = model_robot(meta, str(model)), load_robot(ROBOTS / f"{name}.yaml")
         assert robot.motion == shipped.motion and robot.same_robot(shipped)
+
+
+def test_the_importer_s_torque_turns_a_skid_robot_on_the_spot_where_a_climb_s_does_not():
+    """estimated_wheel_torque: the climb rule reproduces the Hunter SE's 20 N m and the
+    MRover's 7.6; on grippier tyres (friction 1.0) the Scout Mini's body needs more for a turn
+    on the spot than for a 30 deg climb. In MuJoCo (the drive's geared wheels) the turn starts
+    near that need: at 0.6 of it the robot does not turn, at the estimate (1.43 x) it turns at a
+    third of the asked 1 rad/s, as the shipped skid robots do. (The climb rule's 3.4 N m sits
+    on the edge there: 0.18-0.27 rad/s as its rounding moves.)"""
+    from mtrmap.robots.urdf import (
+        CLIMB_DEG,
+        TORQUE_MARGIN,
+        G,
+        estimated_wheel_torque,
+        with_estimated_drive,
+    )
+    from mtrmap.sim.drive import drive_physics
+    from test_drive import _spot_turn_rate
+
+    assert estimated_wheel_torque(RobotSpec())[0] == pytest.approx(20.0, abs=0.3)
+    assert estimated_wheel_torque(load_robot(ROBOTS / "mrover.yaml").robot)[0] == pytest.approx(
+        7.6, abs=0.05
+    )
+    grippy = dataclasses.replace(load_robot(ROBOTS / "scout_mini.yaml").robot, tyre_friction=1.0)
+    robot, note = with_estimated_drive(grippy)
+    assert "a turn on the spot at tyre_friction 1" in note
+    climb = grippy.mass_kg * G * math.sin(math.radians(CLIMB_DEG)) * grippy.wheel_radius_m / 4
+    need = robot.max_wheel_torque_nm / TORQUE_MARGIN
+    assert need > 1.5 * climb
+
+    def with_torque(torque):
+        scale = torque / robot.max_wheel_torque_nm
+        return dataclasses.replace(
+            robot,
+            max_wheel_torque_nm=torque,
+            drive_stiffness_nm_per_rad=robot.drive_stiffness_nm_per_rad * scale,
+            drive_damping_nm_s=robot.drive_damping_nm_s * scale,
+        )
+
+    weak = with_torque(0.6 * need)
+    assert _spot_turn_rate(weak, drive_physics(weak)) < 0.05
+    assert _spot_turn_rate(robot, drive_physics(robot)) > 0.3
+
+
+def test_an_imported_robot_s_torque_is_estimated_and_said_so(tmp_path):
+    robot = import_urdf(write(tmp_path, hunter_like(steering=False)))
+    from mtrmap.robots.urdf import estimated_wheel_torque
+
+    assert robot.robot.max_wheel_torque_nm == pytest.approx(
+        estimated_wheel_torque(robot.robot)[0], abs=0.01
+    )
+    assert robot.robot.drive_stiffness_nm_per_rad == pytest.approx(
+        300.0 * robot.robot.max_wheel_torque_nm / 20.0, abs=0.05
+    )
+    assert "max_wheel_torque_nm" in robot.source and "estimated [est]" in robot.source
+    kept = robot.source.split("defaults (the Hunter SE's) for")[1].split(";")[0]
+    assert "max_wheel_torque_nm" not in kept and "tyre_friction" in kept

@@ -20,10 +20,14 @@ joints' origins from the root link):
   name that says Ouster, else a VLP-16). No such link: no ``sensors`` section (the lidar on
   top of the body), which ``source`` says.
 
-What the URDF does not hold (wheel torque, top speed, steering rate, tyre friction, the label
-rules' limits) keeps the Hunter SE's value, and the file's ``source`` says which were taken
-so. The body frame of :class:`~mtrmap.robot.RobotSpec` is centred midway between the front
-and rear axles at axle height; the URDF's root frame is re-centred there.
+What the URDF does not hold is estimated by a stated rule or kept at the Hunter SE's value, and
+the file's ``source`` says which: the wheel torque by :func:`estimated_wheel_torque` (a 30 deg
+climb, and for a robot that turns on the spot a turn on the spot at its tyre friction, with
+the Hunter SE's margin) and the drive servo scaled with it; the motion by
+:func:`~mtrmap.robots.default_motion`; the steering rate, tyre friction and the label rules'
+limits are the Hunter SE's. The body frame of :class:`~mtrmap.robot.RobotSpec` is centred
+midway between the front and rear axles at axle height; the URDF's root frame is re-centred
+there.
 """
 
 from __future__ import annotations
@@ -44,6 +48,15 @@ from mtrmap.robots import RobotFile, SensorSpec, default_motion, motion_text
 
 # words in a link's name that make it the lidar (lower case)
 LIDAR_WORDS = ("lidar", "velodyne", "vlp", "ouster", "os1", "os0", "hesai", "livox", "rslidar")
+
+# The wheel motors' torque: what a 30 deg climb, or (a robot that turns on the spot) a turn on
+# the spot against its tyres' sideways friction, takes of each driven wheel, times the Hunter
+# SE's margin (its 20 N m per rear motor over the 14 N m a 30 deg climb takes of it) [est].
+CLIMB_DEG = 30.0
+TORQUE_MARGIN = 1.43
+G = 9.81
+# the Hunter SE's drive servo per newton metre of torque (300 N m/rad and 5 N m s at 20 N m)
+HUNTER_TORQUE_NM, HUNTER_STIFFNESS, HUNTER_DAMPING = 20.0, 300.0, 5.0
 
 # RobotSpec fields a URDF gives; the rest keep the Hunter SE's (RobotFile.source names them)
 FROM_URDF = (
@@ -101,8 +114,12 @@ def import_urdf(
         steering = dataclasses.replace(
             steering, max_steer_deg=round(steer_deg, 3), min_turning_radius_m=round(radius, 4)
         )
-    kept = [f.name for f in dataclasses.fields(RobotSpec) if f.name not in FROM_URDF]
+    robot, torque_note = with_estimated_drive(robot)
+    estimated = ("max_wheel_torque_nm", "drive_stiffness_nm_per_rad", "drive_damping_nm_s")
+    kept = [f.name for f in dataclasses.fields(RobotSpec)
+            if f.name not in FROM_URDF and f.name not in estimated]  # fmt: skip
     notes = [] if steer_deg is not None else ["no steering joints: skid"]
+    notes.append(torque_note)
     if len(axles) == 3:
         x = [_axle_x(axle) for axle in axles]
         offset = x[1] - (x[0] + x[2]) / 2
@@ -130,6 +147,48 @@ def import_urdf(
                          source=source)  # fmt: skip
     except MtrmapError as err:
         raise MtrmapError(f"{path}: {err}") from None
+
+
+def estimated_wheel_torque(robot: RobotSpec) -> tuple[float, str]:
+    """(N m per driven wheel, which need set it): the larger of a :data:`CLIMB_DEG` climb and,
+    for a robot that turns on the spot, a turn on the spot, times :data:`TORQUE_MARGIN`.
+
+    Climb: the driven wheels carry the weight's component along the slope, m g sin(30 deg) r / n
+    for n driven wheels of radius r. Turn on the spot: the wheels roll along their own axis and
+    slide sideways, so each wheel's sideways friction mu N (N = m g / wheels) at its axle's
+    lever |x| resists, and the driven wheels' push at half the track turns: n (tau / r) t / 2 >=
+    mu sum(N |x|). A skid robot needs far more for this than for climbing once its wheelbase
+    nears its track.
+    """
+    driven = robot.driven_wheels
+    r, n = robot.wheel_radius_m, len(driven)
+    climb = robot.mass_kg * G * math.sin(math.radians(CLIMB_DEG)) * r / n
+    need, why = climb, f"a {CLIMB_DEG:g} deg climb"
+    if robot.drivetrain.turns_on_spot:
+        load = robot.mass_kg * G / len(robot.wheels)
+        resist = robot.tyre_friction * load * sum(abs(robot.axle_x_m(w)) for w in robot.wheels)
+        turn = resist * r / (n * robot.track_m / 2)
+        if turn > climb:
+            need, why = turn, f"a turn on the spot at tyre_friction {robot.tyre_friction:g}"
+    return TORQUE_MARGIN * need, why
+
+
+def with_estimated_drive(robot: RobotSpec) -> tuple[RobotSpec, str]:
+    """``robot`` with its wheel torque estimated (:func:`estimated_wheel_torque`) and its drive
+    servo scaled from the Hunter SE's by the same torque ratio; and the note for ``source``."""
+    torque, why = estimated_wheel_torque(robot)
+    scale = torque / HUNTER_TORQUE_NM
+    robot = dataclasses.replace(
+        robot,
+        max_wheel_torque_nm=round(torque, 2),
+        drive_stiffness_nm_per_rad=round(HUNTER_STIFFNESS * scale, 2),
+        drive_damping_nm_s=round(HUNTER_DAMPING * scale, 3),
+    )
+    return robot, (
+        f"max_wheel_torque_nm {robot.max_wheel_torque_nm:g} estimated [est] ({why}, times "
+        f"{TORQUE_MARGIN:g}; mtrmap.robots.urdf.estimated_wheel_torque), the drive servo scaled "
+        "from the Hunter SE's by the same ratio"
+    )
 
 
 def _lidar_link(urdf: _Urdf, named: str | None) -> str | None:
