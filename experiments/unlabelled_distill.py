@@ -61,10 +61,11 @@ def student_recipe(args, ratio: float, exclude: tuple[str, ...]) -> StudentConfi
     if args.equal_steps:  # (1 + r) times the crops an epoch: as many steps in all
         epochs = max(1, int(round(epochs / (1 + ratio))))
     model = replace(base.model, width=args.width) if args.width else base.model
+    train = replace(base.train, epochs=epochs, precision=args.precision or base.train.precision)
     return replace(
         base,
         model=model,
-        train=replace(base.train, epochs=epochs),
+        train=train,
         crops_per_tile=args.distil_crops or base.crops_per_tile,
         exclude_kinds=exclude,
         unlabelled=UnlabelledConfig(ratio=ratio, seed=args.unlabelled_seed),
@@ -100,11 +101,14 @@ def run(args, ds: Dataset, fold: str, ratios: list[float]) -> dict:
     teacher = train_fold(args, folder / "teacher", kinds)
     students = {}
     for r in ratios:
-        out = folder / f"student_w{args.width or 16}_r{r:g}{'_eq' if args.equal_steps else ''}"
-        # the dataset's lidar views (every run's) and its soft labels (the fold teacher's) are
-        # the same for every student: computed once, each student's folder links to them
+        tag = f"_{args.precision}" if args.precision else ""
+        out = folder / f"student_w{args.width or 16}_r{r:g}{'_eq' if args.equal_steps else ''}{tag}"
+        # the dataset's lidar views (every run's), its soft labels (the fold teacher's) and a
+        # ratio's unlabelled terrain are the same for every student: computed once, linked
         share(out / "lidar_views", args.out / "lidar_views")
         share(out / "soft_labels", folder / "soft_labels")
+        if r:  # a ratio's unlabelled tiles, views and labels: the same for every width
+            share(out / "unlabelled", folder / f"unlabelled_r{r:g}")
         distill(args.data, teacher, out, student_recipe(args, r, kinds))
         students[f"student_r{r:g}"] = out / "best"
     robot = ds.robot()
@@ -163,6 +167,9 @@ def main() -> None:
     parser.add_argument("--distil-crops", type=int, default=200, help="crops per tile")
     parser.add_argument("--equal-steps", action="store_true", help="epochs / (1 + ratio)")
     parser.add_argument("--width", type=int, default=0, help="student width (0 = preset's)")
+    parser.add_argument(
+        "--precision", choices=("fp32", "bf16", "auto"), help="students' (preset's)"
+    )
     parser.add_argument("--unlabelled-seed", type=int, default=0, help="unlabelled tiles' seed")
     parser.add_argument("--json", type=Path, help="write the results here")
     # train_fold reads these leave_kind_out options: the release teacher as it is

@@ -624,3 +624,37 @@ def test_a_teacher_of_another_robot_or_cell_is_refused_before_distilling(dataset
     other = replace(ds.robot(), name="small", mass_kg=30.0)
     with pytest.raises(MtrmapError, match="robot 'small'.*another body"):
         check_teacher_fits(meta, other, ds, teacher)
+
+
+def test_a_non_finite_loss_stops_training_before_it_spoils_the_weights(tmp_path):
+    """A step whose loss or gradient is not finite ends the run with an error that names it
+    (and fp32 where bf16 ran), before the optimiser applies it; the last checkpoint stays."""
+    from mtrmap.train.loop import Trainer
+
+    class Task:
+        n_train, val = 64, None
+
+        def __init__(self, poison_at):
+            self.calls, self.poison_at = 0, poison_at
+
+        def batch(self, indices, step_seed, device):
+            x = torch.ones(len(indices), 4)
+            return x, torch.zeros(len(indices), 1)
+
+        def loss(self, outputs, targets):
+            self.calls += 1
+            loss = ((outputs - targets) ** 2).mean()
+            return (loss * math.nan if self.calls >= self.poison_at else loss), 1.0
+
+        def validate(self, model, device):
+            return {"balanced_accuracy": 0.5}
+
+    cfg = TrainConfig(epochs=2, batch_size=16, lr=1e-2, lr_min=1e-3, precision="fp32")
+    torch.manual_seed(0)
+    model = torch.nn.Linear(4, 1)
+    with pytest.raises(MtrmapError, match=r"step 6: the loss is not finite: lower the learning"):
+        Trainer(model, Task(poison_at=6), cfg, tmp_path / "r", {"kind": "student"}).fit()
+    saved = torch.nn.Linear(4, 1)
+    load_weights(tmp_path / "r" / "last", saved)
+    assert all(torch.isfinite(p).all() for p in saved.parameters())
+    assert all(torch.isfinite(p).all() for p in model.parameters())  # the bad step not applied

@@ -289,12 +289,35 @@ class Trainer:
         loss, accuracy = self.task.loss(outputs.float(), targets)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
+        self._refuse_non_finite(loss)
         self.opt.step()
         self.sched.step()
         if self.ema is not None:
             self.ema.update_parameters(self.model)
         self.step += 1
         return float(loss.detach()), accuracy
+
+    def _refuse_non_finite(self, loss: torch.Tensor) -> None:
+        """Stop, before the step that would spoil the weights, on a non-finite loss or
+        gradient: every later step would train on NaN. The checkpoints already written stay
+        as they were."""
+        bad = [n for n, p in self.net.named_parameters()
+               if p.grad is not None and not bool(torch.isfinite(p.grad).all())]  # fmt: skip
+        if not bad and bool(torch.isfinite(loss)):
+            return
+        finite = bool(torch.isfinite(loss))
+        what = "the loss" if not finite else f"the gradient of {', '.join(bad[:3])}"
+        hint = (
+            " under bf16: some CPUs' bf16 kernels give non-finite gradients for some layer "
+            "widths (seen for MultiTCNN widths other than 16 on an AVX-512 BF16 CPU without "
+            "AMX); train at fp32 (--precision fp32, or train.precision: fp32)"
+            if self.bf16
+            else ": lower the learning rate (--lr) or check the data for non-finite values"
+        )
+        raise MtrmapError(
+            f"{self.meta.get('kind', 'training')} step {self.step + 1}: {what} is not finite"
+            f"{hint}. The checkpoints in {self.out} are kept; the run resumes from last/"
+        )
 
     def fit(self) -> dict:
         """Train to the configured number of epochs; returns the best validation metrics."""
