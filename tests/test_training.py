@@ -658,3 +658,34 @@ def test_a_non_finite_loss_stops_training_before_it_spoils_the_weights(tmp_path)
     load_weights(tmp_path / "r" / "last", saved)
     assert all(torch.isfinite(p).all() for p in saved.parameters())
     assert all(torch.isfinite(p).all() for p in model.parameters())  # the bad step not applied
+
+
+def test_a_bad_unlabelled_config_is_refused_before_anything_is_written(
+    dataset, teacher, tmp_path, capsys
+):
+    """An unknown kind, a ratio below 0 or a held-out kind among the unlabelled ones: exit 2,
+    the message names the field, and a run folder's cached soft labels are untouched."""
+    from mtrmap.cli import main
+
+    run = tmp_path / "s"
+    argv = ["distill", "--data", str(dataset), "--teacher", str(teacher / "best"), "--out"]
+    cache = run / "soft_labels"
+    cache.mkdir(parents=True)
+    (cache / "chunk_00000.npy").write_bytes(b"cached")
+    bad = {
+        "lava.yaml": ("unlabelled: {ratio: 1, kinds: [lava]}", "unknown terrain kind(s) 'lava'"),
+        "held.yaml": (
+            "exclude_kinds: [stairs]\nunlabelled: {ratio: 1, kinds: [stairs, flat]}",
+            "student.exclude_kinds holds out",
+        ),
+        "negative.yaml": ("unlabelled: {ratio: -1}", "ratio must be in [0, inf)"),
+    }
+    for name, (text, message) in bad.items():
+        (tmp_path / name).write_text(text)
+        assert main([*argv, str(run), "--config", str(tmp_path / name)]) == 2, name
+        assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main([*argv, str(run), "--unlabelled-ratio", "-1"])
+    assert exit_.value.code == 2 and "expected a number >= 0" in capsys.readouterr().err
+    assert sorted(p.name for p in run.rglob("*")) == ["chunk_00000.npy", "soft_labels"]
+    assert (cache / "chunk_00000.npy").read_bytes() == b"cached"
