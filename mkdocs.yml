@@ -73,6 +73,7 @@ nav:
       - Student width and epoch: experiments/student_width.md
       - A better teacher: experiments/teacher_x2_students.md
       - Training without bf16: experiments/student_train_speed.md
+      - Unlabelled terrain: experiments/unlabelled_distill.md
       - Where "go" starts: experiments/decision_threshold.md
       - The unseen penalty: experiments/unseen_penalty.md
       - Sensor maps: experiments/sensor_maps.md

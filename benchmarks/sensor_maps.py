@@ -109,7 +109,9 @@ def policy_cost(model: Path, repeats: int) -> dict:
     drifts by 20 % and more within a process, and alternation cancels the drift."""
     meta = read_meta(model)
     cfg = from_dict(MultiTCNNConfig, meta["model"], where="model")
-    clean = MTrMapper.from_model(MultiTCNN(replace(cfg, mask_input=False)).eval(), 0.04)
+    clean = MTrMapper.from_model(
+        MultiTCNN(replace(cfg, mask_input=False)).eval(), 0.04, footprint_m=(0.82, 0.69)
+    )
     masked = MTrMapper.from_checkpoint(model, backend="torch", precision="fp32")
     rng = np.random.default_rng(0)
     wide = ndimage.gaussian_filter(rng.normal(size=(544, 544)), 5).astype(np.float32)

@@ -16,7 +16,7 @@ RES = 0.04
 def mapper():
     torch.manual_seed(0)
     model = MultiTCNN(MultiTCNNConfig(residual_blocks=1, hdc_dilations=(3, 5, 10))).eval()
-    return MTrMapper.from_model(model, RES)
+    return MTrMapper.from_model(model, RES, footprint_m=(0.82, 0.69))  # the Hunter SE's
 
 
 @pytest.fixture(scope="module")

@@ -299,7 +299,11 @@ def test_a_larger_robots_student_grows_its_last_dilation_and_reads_exactly_its_f
     model(x)[0, :, 5, 5].sum().backward()
     rows, cols = torch.nonzero(x.grad[0].abs() > 0, as_tuple=True)
     assert (int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())) == (5, 55, 5, 55)
-    mapper = MTrMapper.from_model(model.eval(), 0.04, mask_input=True)
+    from mtrmap.robots import HUNTER_SE_FILE, load_robot
+
+    scout = load_robot(HUNTER_SE_FILE.with_name("scout_v2.yaml")).robot
+    footprint = (scout.length_m, scout.width_m)
+    mapper = MTrMapper.from_model(model.eval(), 0.04, footprint_m=footprint, mask_input=True)
     assert mapper.receptive_field == 51 and mapper.half == 25
     heights = np.random.default_rng(0).normal(0, 0.05, (70, 80)).astype(np.float32)
     trav = mapper.map(ElevationMap.from_array(heights, 0.04)).mtrmap.trav

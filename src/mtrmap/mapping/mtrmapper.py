@@ -287,15 +287,19 @@ class MTrMapper:
         device: str = "cpu",
         precision: str = "fp32",
         threads: int = 0,
+        *,
+        footprint_m: tuple[float, float],
         **policy,
     ) -> MTrMapper:
         """A mapper for a student network in memory (one being trained, or built in a test),
-        on the torch engine; ``policy``: the constructor's keywords (``mask_input``, ...); the
-        receptive field is the network's own."""
+        on the torch engine, for a robot of ``footprint_m`` (length, width; m); ``policy``: the
+        constructor's other keywords (``mask_input``, ...); the receptive field is the
+        network's own."""
         cfg = getattr(model, "cfg", None)
         if cfg is not None and hasattr(cfg, "receptive_field"):
             policy.setdefault("receptive_field", cfg.receptive_field)
-        return cls(TorchEngine(model, str(device), precision, threads), resolution, **policy)
+        engine = TorchEngine(model, str(device), precision, threads)
+        return cls(engine, resolution, footprint_m=footprint_m, **policy)
 
     @classmethod
     def _resolve_backend(
