@@ -61,6 +61,8 @@ from mtrmap.train.unlabelled import (
 )
 from mtrmap.train.unlabelled import cache_key as unlabelled_key
 
+DATASET_STREAM = 0xD157  # spawn key of the dataset's crops (unlabelled tiles have their own)
+
 
 @dataclass(frozen=True)
 class StudentConfig:
@@ -178,7 +180,7 @@ def distillation_crops(
     views: SensorViews | None = None,
     robot: RobotSpec | None = None,
     teacher_patch_cells: int = 27,
-    stream: int = 0xD157,
+    stream: int = DATASET_STREAM,
 ) -> dict[str, np.ndarray]:
     """``crops_per_tile`` crops in every training tile, by their top-left (row0, col0).
 
@@ -680,7 +682,7 @@ class SoftLabeller:
         self.teacher_sha256 = teacher_sha256(path)
 
     def crops(self, tiles, views, cache: Path, key: dict, cfg: StudentConfig | None = None,
-              stream: int = 0xD157):  # fmt: skip
+              stream: int = DATASET_STREAM):  # fmt: skip
         """(x (N, C, C), grid (N, 8, g, g) teacher P on the clean terrain, supervise (N, 8, g,
         g)) of the crops of ``tiles`` (a dataset, or unlabelled tiles), by ``cfg`` (default:
         the labeller's); ``key`` names the tiles (the cache holds nothing else's)."""

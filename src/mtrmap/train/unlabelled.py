@@ -142,19 +142,6 @@ class UnlabelledTiles:
             self._cache[index] = (tile.elevation, tile.kind_map, tile.kind_names)
         return self._cache[index]
 
-    @property
-    def kinds(self) -> dict[str, float]:
-        """Share of the cells of each terrain kind over all tiles."""
-        counts: dict[str, int] = {}
-        for i in range(len(self.tiles)):
-            _, kind_map, names = self.tile(i)
-            for k, n in zip(
-                names, np.bincount(kind_map.ravel(), minlength=len(names)), strict=True
-            ):
-                counts[k] = counts.get(k, 0) + int(n)
-        total = sum(counts.values())
-        return {k: n / total for k, n in sorted(counts.items()) if n}
-
 
 def make_unlabelled_tiles(
     root: Path,
